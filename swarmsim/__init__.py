@@ -1,0 +1,3 @@
+"""swarmsim: MuJoCo swarms searching for targets (Multi-scale collaborative searching through swarming)."""
+
+__version__ = "0.1.0"

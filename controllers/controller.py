@@ -1,0 +1,250 @@
+"""The whole on-board algorithm of the paper for a set of swarms (Figure 3's flowchart).
+
+``SwarmController.compute_action(t, positions, velocities, readings)`` is all a
+vehicle fleet needs: positions and velocities from any tracker (MuJoCo here, a
+camera system on a testbed), raw sensor readings, and out come the desired planar
+force per agent and the registrations decided this step. It never sees the targets.
+
+Per call, in order:
+ 1. Eq. 20: subtract the model signal of every registered estimate from the readings;
+ 2. Eq. 2-3 and 7-9: Kalman and CUSUM filters of every agent;
+ 3. consensus: a searching swarm with at least a fraction p of agents at b = 1 starts locating;
+ 4. locating swarms: grow the common register, solve Eq. 19, register on stabilisation,
+    give up when the target is lost or the phase runs past its cap;
+ 5. searching swarms: Lévy turns (Eq. 13) and turns back inward at region edges;
+ 6. the force law of Eq. 11-12 / 15-16 with per-swarm phase coefficients.
+
+Parameter objects are read by attribute (``swarmsim.config`` passes its dataclasses;
+a testbed can pass anything with the same fields), so this module imports no simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.filters import FilterParams, cusum_step, kalman_step
+from controllers.locating import (LocatingVerdict, ReadingRegister, StabilisationMonitor, StabilisationRule,
+                                  estimate_target)
+from controllers.search import levy_flight_times, random_headings, rotate_headings, turn_back_inward
+from controllers.signal_model import gaussian_signal
+from controllers.swarming import swarm_forces, swarm_starts
+
+SEARCHING = 0
+LOCATING = 1
+
+
+@dataclass
+class Registration:
+    """A target position a swarm has registered (Section 4)."""
+
+    time: float
+    swarm: int
+    x: float
+    y: float
+
+
+class SwarmController:
+    """Filters, phases, locating and the force law for every swarm of a fleet."""
+
+    def __init__(self, swarm_of_agent: np.ndarray, regions: np.ndarray, swarm, search, locating,
+                 filters: FilterParams, signal_peak: float, signal_width: float, sensing_radius: float,
+                 control_dt: float, rng: np.random.Generator):
+        self.swarm_of_agent = np.asarray(swarm_of_agent, dtype=np.int64)
+        self.starts = swarm_starts(self.swarm_of_agent)
+        self.n_agents = len(self.swarm_of_agent)
+        self.n_swarms = len(self.starts) - 1
+        self.agents_per_swarm = np.diff(self.starts)
+        self.regions = np.asarray(regions, dtype=float)
+        self.swarm_params = swarm
+        self.search = search
+        self.locating = locating
+        self.filters = filters
+        self.peak, self.width, self.rs = signal_peak, signal_width, sensing_radius
+        self.dt = control_dt
+        self.rng = rng
+        self.speed = swarm.cruise_speed
+        need = np.ceil(locating.consensus * self.agents_per_swarm - 1e-9)
+        self.consensus_count = np.maximum(need, 1).astype(np.int64)
+        n, s = self.n_agents, self.n_swarms
+        # Per-agent filter state (Eq. 2-3, 7-9).
+        self.kalman_f = np.zeros(n)
+        self.kalman_P = np.full(n, filters.R)
+        self.cusum_U = np.zeros(n)
+        self.cusum_L = np.zeros(n)
+        self.status_b = np.zeros(n, dtype=np.int8)
+        self.corrected = np.zeros(n)
+        # Per-swarm phase state and the force-law coefficients that encode it.
+        self.phase = np.zeros(s, dtype=np.int8)
+        self.heading = np.zeros((s, 2))
+        self.next_turn = np.zeros(s)
+        self.alpha = np.full(s, swarm.alpha)
+        self.C_o = np.full(s, swarm.C_o)
+        self.C_c = np.zeros(s)
+        self.steer_gain = np.full(s, swarm.heading_gain)
+        self.brake_gain = np.zeros(s)
+        self.estimate = np.full((s, 2), np.nan)
+        self._estimate_for_force = np.zeros((s, 2))
+        self.phase_start = np.zeros(s)
+        self.last_seen = np.zeros(s)
+        self.next_estimate = np.zeros(s)
+        rule = StabilisationRule(min_samples=locating.min_samples, window=locating.window,
+                                 tolerance=locating.tolerance, estimate_interval=locating.estimate_interval,
+                                 lost_timeout=locating.lost_timeout, max_duration=locating.max_duration)
+        self.monitors = [StabilisationMonitor(rule) for _ in range(s)]
+        self.registers = [ReadingRegister() for _ in range(s)]
+        self.registered = np.zeros((0, 2))
+        self.registrations: list[Registration] = []
+        self.centre = np.zeros((s, 2))
+        self.radius = np.zeros(s)
+        self.forces = np.zeros((n, 2))
+        self._count = np.zeros(s, dtype=np.int64)
+
+    # -- set-up -------------------------------------------------------------------------
+    def reset(self, t: float = 0.0) -> None:
+        """Start every swarm searching along a random heading with a fresh flight time."""
+        self.heading[:] = random_headings(self.rng, self.n_swarms)
+        self.next_turn[:] = t + levy_flight_times(self.rng, self.search.mu, self.search.min_flight, self.n_swarms)
+
+    # -- the per-step entry point --------------------------------------------------------
+    def compute_action(self, t: float, positions: np.ndarray, velocities: np.ndarray, readings: np.ndarray,
+                       valid: np.ndarray | None = None) -> np.ndarray:
+        """Desired planar force (N, 2) for every agent; new registrations go to ``self.registrations``."""
+        self.subtract_registered(positions, readings, out=self.corrected)
+        f = self.filters
+        kalman_step(self.kalman_f, self.kalman_P, self.corrected, f.Q, f.R, valid)
+        cusum_step(self.cusum_U, self.cusum_L, self.status_b, self.corrected, f.B, f.U_bar, f.L_bar, valid)
+        self._update_swarm_geometry(positions)
+        self._switch_to_locating(t, positions)
+        for s in np.flatnonzero(self.phase == LOCATING):
+            self._locate(int(s), t, positions)
+        self._steer_searching(t)
+        np.copyto(self._estimate_for_force, self.estimate)
+        np.nan_to_num(self._estimate_for_force, copy=False)
+        sp = self.swarm_params
+        return swarm_forces(positions, velocities, self.starts, self.alpha, self.C_o, self.C_c,
+                            self._estimate_for_force, self.heading, self.steer_gain, self.brake_gain,
+                            sp.beta, sp.C_r, sp.l_r, sp.C_a, sp.l_a, self.speed, self.forces)
+
+    # -- Eq. 20 ---------------------------------------------------------------------------
+    def subtract_registered(self, positions: np.ndarray, readings: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Eq. 20: readings minus the model signal g of every target registered so far."""
+        np.copyto(out, readings)
+        if len(self.registered):
+            diff = positions[:, None, :] - self.registered[None, :, :]
+            r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+            out -= gaussian_signal(r, self.peak, self.width, self.rs).sum(axis=1)
+        return out
+
+    # -- phases -------------------------------------------------------------------------
+    def _update_swarm_geometry(self, positions: np.ndarray) -> None:
+        first = self.starts[:-1]
+        np.divide(np.add.reduceat(positions, first, axis=0), self.agents_per_swarm[:, None], out=self.centre)
+        offset = positions - self.centre[self.swarm_of_agent]
+        self.radius[:] = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", offset, offset), first))
+
+    def _switch_to_locating(self, t: float, positions: np.ndarray) -> None:
+        """Consensus (Section 3.3): a searching swarm with enough agents at b = 1 halts and locates."""
+        self._count[:] = np.add.reduceat(self.status_b, self.starts[:-1])
+        entering = np.flatnonzero((self.phase == SEARCHING) & (self._count >= self.consensus_count))
+        for s in entering:
+            self.phase[s] = LOCATING
+            self.alpha[s] = 0.0
+            self.C_o[s] = 0.0
+            self.steer_gain[s] = 0.0
+            self.C_c[s] = self.swarm_params.C_c
+            self.brake_gain[s] = self.swarm_params.halt_gain
+            self.phase_start[s] = t
+            self.last_seen[s] = t
+            self.next_estimate[s] = t + self.locating.estimate_interval
+            self.monitors[s].start(t)
+            self.registers[s].clear()
+            self.estimate[s] = self._stand_in_estimate(int(s), positions)
+
+    def _stand_in_estimate(self, s: int, positions: np.ndarray) -> np.ndarray:
+        """Before Eq. 19 has a solution: the mean position of the swarm's agents at b = 1."""
+        a, b = self.starts[s], self.starts[s + 1]
+        sensing = self.status_b[a:b] == 1
+        if sensing.any():
+            return positions[a:b][sensing].mean(axis=0)
+        return self.centre[s].copy()
+
+    def _locate(self, s: int, t: float, positions: np.ndarray) -> None:
+        """One control step of a locating swarm (Section 4)."""
+        a, b = self.starts[s], self.starts[s + 1]
+        if t - self.phase_start[s] >= self.swarm_params.halt_time:
+            self.brake_gain[s] = 0.0
+        sensing = self.status_b[a:b] == 1
+        register, monitor = self.registers[s], self.monitors[s]
+        if sensing.any():
+            self.last_seen[s] = t
+            register.append(positions[a:b][sensing], self.kalman_f[a:b][sensing])
+        if t >= self.next_estimate[s]:
+            self.next_estimate[s] = t + self.locating.estimate_interval
+            latest = monitor.latest()
+            if len(register) >= 3:
+                y, ok = estimate_target(register.positions, register.values, self.peak, self.width, self.rs,
+                                        start=latest)
+                monitor.record(y, ok)
+                if ok:
+                    self.estimate[s] = y
+            if latest is None and monitor.latest() is None:
+                self.estimate[s] = self._stand_in_estimate(s, positions)
+        verdict = monitor.verdict(t, len(register), self.last_seen[s])
+        if verdict is LocatingVerdict.LOCATED:
+            self._register(s, t, monitor.latest())
+        if verdict is not LocatingVerdict.CONTINUE:
+            self._return_to_search(s, t)
+
+    def _register(self, s: int, t: float, y: np.ndarray) -> None:
+        if len(self.registered):
+            nearest = np.min(np.linalg.norm(self.registered - y, axis=1))
+            if nearest < self.locating.duplicate_radius:
+                return
+        self.registered = np.vstack([self.registered, y[None, :]])
+        self.registrations.append(Registration(time=t, swarm=s, x=float(y[0]), y=float(y[1])))
+
+    def _return_to_search(self, s: int, t: float) -> None:
+        """Leave the locating phase: restore Eq. 11, reset the swarm's CUSUM, fly off on a new heading."""
+        sp = self.swarm_params
+        a, b = self.starts[s], self.starts[s + 1]
+        self.phase[s] = SEARCHING
+        self.alpha[s] = sp.alpha
+        self.C_o[s] = sp.C_o
+        self.steer_gain[s] = sp.heading_gain
+        self.C_c[s] = 0.0
+        self.brake_gain[s] = 0.0
+        self.estimate[s] = np.nan
+        self.registers[s].clear()
+        # Agents still read the residual of the target just left; without this reset the
+        # consensus would trip again at once.
+        self.cusum_U[a:b] = 0.0
+        self.cusum_L[a:b] = 0.0
+        self.status_b[a:b] = 0
+        self.heading[s] = random_headings(self.rng, 1)[0]
+        self.next_turn[s] = t + levy_flight_times(self.rng, self.search.mu, self.search.min_flight)
+
+    def _steer_searching(self, t: float) -> None:
+        """Lévy turns when a flight ends (Eq. 13), and turns back inward near region edges."""
+        searching = self.phase == SEARCHING
+        due = np.flatnonzero(searching & (t >= self.next_turn))
+        if len(due):
+            angles = self.rng.uniform(-np.pi, np.pi, len(due))
+            self.heading[due] = rotate_headings(self.heading[due], angles)
+            self.next_turn[due] = t + levy_flight_times(self.rng, self.search.mu, self.search.min_flight, len(due))
+        extent = np.minimum(self.regions[:, 2] - self.regions[:, 0], self.regions[:, 3] - self.regions[:, 1])
+        margin = np.minimum(self.search.wall_margin + self.radius, 0.3 * extent)
+        margin = np.where(searching, margin, 0.0)
+        turn_back_inward(self.heading, self.centre, self.regions, margin)
+
+    # -- views for logging ------------------------------------------------------------------
+    @property
+    def locating_mask(self) -> np.ndarray:
+        return self.phase == LOCATING
+
+
+def consensus_threshold(fraction: float, agents_per_swarm: int) -> int:
+    """Smallest number of agents at b = 1 that is at least the fraction p of a swarm (Section 3.3)."""
+    return max(1, math.ceil(fraction * agents_per_swarm - 1e-9))

@@ -1,0 +1,75 @@
+"""The searching phase of Section 3.2: Lévy-flight headings confined to a region.
+
+A searching swarm flies along a commanded heading; after a flight time drawn from
+P(dt) ~ dt^-mu (Eq. 13) it turns by a uniformly random angle. A swarm whose centre
+comes within a margin of its region's boundary while heading outward has that heading
+component reflected, so it turns back inward before any agent reaches a wall.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def levy_flight_times(rng: np.random.Generator, mu: float, min_flight: float, size: int | None = None) -> np.ndarray | float:
+    """Flight times with density P(dt) = (mu - 1) t_min^(mu-1) dt^-mu for dt >= t_min (Eq. 13).
+
+    Inverse-CDF sampling: dt = t_min u^(-1 / (mu - 1)) with u uniform in (0, 1].
+    """
+    if not 1.0 < mu < 3.0:
+        raise ValueError(f"mu must be in (1, 3), got {mu}")
+    u = 1.0 - rng.random(size)  # in (0, 1]: never divides by zero
+    return min_flight * u ** (-1.0 / (mu - 1.0))
+
+
+def fit_tail_exponent(samples: np.ndarray, min_flight: float) -> float:
+    """Maximum-likelihood (Hill) estimate of mu from flight times above min_flight."""
+    x = np.asarray(samples, dtype=float)
+    x = x[x >= min_flight]
+    return 1.0 + len(x) / float(np.sum(np.log(x / min_flight)))
+
+
+def divide_regions(arena_size: float, n_swarms: int) -> np.ndarray:
+    """Split [0, L]^2 into n_swarms equal rectangles (divide-and-conquer, Section 5).
+
+    The grid is rows x cols with rows the largest divisor of n_swarms not above its square
+    root, so 2 -> 1 x 2, 4 -> 2 x 2, 8 -> 2 x 4, 16 -> 4 x 4. Returns (S, 4) rows of
+    [xmin, ymin, xmax, ymax], row-major from the lower-left corner.
+    """
+    rows = max(d for d in range(1, int(math.isqrt(n_swarms)) + 1) if n_swarms % d == 0)
+    cols = n_swarms // rows
+    w, h = arena_size / cols, arena_size / rows
+    return np.array([[c * w, r * h, (c + 1) * w, (r + 1) * h] for r in range(rows) for c in range(cols)], dtype=float)
+
+
+def roam_regions(arena_size: float, n_swarms: int) -> np.ndarray:
+    """Every swarm may use the whole arena (the paper's policy without divide-and-conquer)."""
+    return np.tile(np.array([0.0, 0.0, arena_size, arena_size]), (n_swarms, 1))
+
+
+def random_headings(rng: np.random.Generator, size: int) -> np.ndarray:
+    """Unit vectors at uniformly random angles, (size, 2)."""
+    angle = rng.uniform(-np.pi, np.pi, size)
+    return np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+
+def rotate_headings(heading: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Turn unit headings (k, 2) by angles (k,)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * heading[:, 0] - s * heading[:, 1], s * heading[:, 0] + c * heading[:, 1]], axis=1)
+
+
+def turn_back_inward(heading: np.ndarray, centre: np.ndarray, regions: np.ndarray, margin: np.ndarray) -> np.ndarray:
+    """Reflect, in place, each heading component that points out of the region near its edge.
+
+    A swarm whose centre is within ``margin`` (S,) of an edge of its region and heads
+    outward gets that component negated: a specular turn back inward before contact.
+    Returns the mask (S,) of swarms that turned.
+    """
+    low = centre < regions[:, :2] + margin[:, None]
+    high = centre > regions[:, 2:] - margin[:, None]
+    flip = (low & (heading < 0)) | (high & (heading > 0))
+    np.negative(heading, out=heading, where=flip)
+    return flip.any(axis=1)

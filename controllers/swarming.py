@@ -1,0 +1,188 @@
+"""The swarming force law of Section 3: Eq. 11-12 (searching) and 14-16 (locating).
+
+Each term is one named function on plain arrays, written with numpy for reading and
+testing. :func:`swarm_forces` fuses them into one numba kernel for the per-step loop
+(numpy's per-call overhead dominates at N = 32; see README, "Performance"); a test
+holds the two to 1e-12.
+
+Agents interact through the potential and the alignment only within their own swarm;
+``swarm_of_agent`` names each agent's swarm and per-swarm arrays carry the phase:
+alpha = C_o = 0 and C_c > 0 in the locating phase (Eq. 15-16).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+def self_propulsion_force(vel: np.ndarray, alpha: np.ndarray | float, beta: float) -> np.ndarray:
+    """(alpha - beta |v|^2) v, the self-propulsion and drag of Eq. 11 (alpha = 0 gives Eq. 15's drag)."""
+    alpha = np.asarray(alpha, dtype=float)
+    speed2 = np.einsum("ij,ij->i", vel, vel)
+    return (alpha - beta * speed2)[:, None] * vel
+
+
+def pair_potential(r: np.ndarray, C_r: float, l_r: float, C_a: float, l_a: float) -> np.ndarray:
+    """One pair's term of Eq. 12: C_r exp(-r/l_r) - C_a exp(-r/l_a)."""
+    return C_r * np.exp(-r / l_r) - C_a * np.exp(-r / l_a)
+
+
+def _same_swarm_mask(swarm_of_agent: np.ndarray) -> np.ndarray:
+    same = swarm_of_agent[:, None] == swarm_of_agent[None, :]
+    np.fill_diagonal(same, False)
+    return same
+
+
+def interaction_force(pos: np.ndarray, swarm_of_agent: np.ndarray, C_r: float, l_r: float, C_a: float, l_a: float) -> np.ndarray:
+    """-grad U(x_i) of Eq. 12: the exponential repulsion and attraction from swarm-mates."""
+    diff = pos[:, None, :] - pos[None, :, :]
+    r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    same = _same_swarm_mask(swarm_of_agent)
+    safe_r = np.where(same & (r > 0), r, 1.0)
+    # -dU/dr along the unit vector from j to i; coincident agents exert no force (no direction).
+    magnitude = (C_r / l_r) * np.exp(-safe_r / l_r) - (C_a / l_a) * np.exp(-safe_r / l_a)
+    magnitude = np.where(same & (r > 0), magnitude / safe_r, 0.0)
+    return np.einsum("ij,ijk->ik", magnitude, diff)
+
+
+def alignment_force(vel: np.ndarray, swarm_of_agent: np.ndarray, C_o: np.ndarray | float) -> np.ndarray:
+    """sum_j C_o (v_j - v_i) over swarm-mates j, the velocity alignment of Eq. 11."""
+    same = _same_swarm_mask(swarm_of_agent).astype(float)
+    C_o = np.broadcast_to(np.asarray(C_o, dtype=float), (len(vel),))
+    return C_o[:, None] * (same @ vel - same.sum(axis=1)[:, None] * vel)
+
+
+def target_potential_force(pos: np.ndarray, estimate: np.ndarray, C_c: np.ndarray | float) -> np.ndarray:
+    """-grad of U_c = C_c (x_i - y)^2 / 2, the pull toward the estimate y of Eq. 14."""
+    C_c = np.broadcast_to(np.asarray(C_c, dtype=float), (len(pos),))
+    return -C_c[:, None] * (pos - estimate)
+
+
+def heading_steering_force(vel: np.ndarray, heading: np.ndarray, speed: float, gain: np.ndarray | float) -> np.ndarray:
+    """gain (speed h - v): steers a searching swarm onto its commanded heading h (Section 3.2).
+
+    At cruise speed sqrt(alpha/beta) along h it vanishes, so it changes the direction of
+    the flock, not the speed that Eq. 11 sets.
+    """
+    gain = np.broadcast_to(np.asarray(gain, dtype=float), (len(vel),))
+    return gain[:, None] * (speed * heading - vel)
+
+
+def halt_force(vel: np.ndarray, gain: np.ndarray | float) -> np.ndarray:
+    """-gain v: the halt command that stops a swarm entering the locating phase (Section 3.3)."""
+    gain = np.broadcast_to(np.asarray(gain, dtype=float), (len(vel),))
+    return -gain[:, None] * vel
+
+
+def locating_energy(pos: np.ndarray, vel: np.ndarray, mass: np.ndarray | float, estimate: np.ndarray,
+                    C_c: float, C_r: float, l_r: float, C_a: float, l_a: float) -> float:
+    """Total energy E of Eq. 17 for one swarm in the locating phase.
+
+    The pair potential is counted once per pair: that is the potential whose gradient is
+    the force of Eq. 15-16, so that dE/dt = -beta sum |v|^4 (Eq. 18) holds exactly.
+    """
+    mass = np.broadcast_to(np.asarray(mass, dtype=float), (len(pos),))
+    kinetic = 0.5 * np.sum(mass * np.einsum("ij,ij->i", vel, vel))
+    diff = pos[:, None, :] - pos[None, :, :]
+    r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    upper = np.triu_indices(len(pos), k=1)
+    pairs = np.sum(pair_potential(r[upper], C_r, l_r, C_a, l_a))
+    target = 0.5 * C_c * np.sum((pos - estimate) ** 2)
+    return float(kinetic + pairs + target)
+
+
+def swarm_forces_numpy(pos, vel, swarm_of_agent, alpha, C_o, C_c, estimate, heading, steer_gain, brake_gain,
+                       beta, C_r, l_r, C_a, l_a, speed):
+    """Reference sum of every term above; per-swarm arrays (S,) / (S, 2) are indexed by swarm."""
+    s = swarm_of_agent
+    return (self_propulsion_force(vel, alpha[s], beta)
+            + interaction_force(pos, s, C_r, l_r, C_a, l_a)
+            + alignment_force(vel, s, C_o[s])
+            + target_potential_force(pos, estimate[s], C_c[s])
+            + heading_steering_force(vel, heading[s], speed, steer_gain[s])
+            + halt_force(vel, brake_gain[s]))
+
+
+@njit(cache=True, fastmath=False)
+def swarm_forces(pos, vel, swarm_start, alpha, C_o, C_c, estimate, heading, steer_gain, brake_gain,
+                 beta, C_r, l_r, C_a, l_a, speed, out):
+    """Fused numba kernel of :func:`swarm_forces_numpy`, writing the (N, 2) forces into ``out``.
+
+    Agents of swarm s are the contiguous rows swarm_start[s] : swarm_start[s + 1], so the
+    pair loop visits only swarm-mates, each pair once (Newton's third law).
+    """
+    n_swarms = swarm_start.shape[0] - 1
+    inv_lr = 1.0 / l_r
+    inv_la = 1.0 / l_a
+    kr = C_r / l_r
+    ka = C_a / l_a
+    for s in range(n_swarms):
+        a = swarm_start[s]
+        b = swarm_start[s + 1]
+        n = b - a
+        sum_vx = 0.0
+        sum_vy = 0.0
+        for i in range(a, b):
+            sum_vx += vel[i, 0]
+            sum_vy += vel[i, 1]
+        hx = speed * heading[s, 0]
+        hy = speed * heading[s, 1]
+        for i in range(a, b):
+            vx = vel[i, 0]
+            vy = vel[i, 1]
+            prop = alpha[s] - beta * (vx * vx + vy * vy)
+            fx = prop * vx
+            fy = prop * vy
+            fx += C_o[s] * (sum_vx - n * vx)
+            fy += C_o[s] * (sum_vy - n * vy)
+            fx -= C_c[s] * (pos[i, 0] - estimate[s, 0])
+            fy -= C_c[s] * (pos[i, 1] - estimate[s, 1])
+            fx += steer_gain[s] * (hx - vx) - brake_gain[s] * vx
+            fy += steer_gain[s] * (hy - vy) - brake_gain[s] * vy
+            out[i, 0] = fx
+            out[i, 1] = fy
+        for i in range(a, b):
+            for j in range(i + 1, b):
+                dx = pos[i, 0] - pos[j, 0]
+                dy = pos[i, 1] - pos[j, 1]
+                r = np.sqrt(dx * dx + dy * dy)
+                if r > 0.0:
+                    m = (kr * np.exp(-r * inv_lr) - ka * np.exp(-r * inv_la)) / r
+                    out[i, 0] += m * dx
+                    out[i, 1] += m * dy
+                    out[j, 0] -= m * dx
+                    out[j, 1] -= m * dy
+    return out
+
+
+def swarm_starts(swarm_of_agent: np.ndarray) -> np.ndarray:
+    """Row offsets of each swarm's contiguous block of agents (checked contiguous)."""
+    swarm_of_agent = np.asarray(swarm_of_agent)
+    if np.any(np.diff(swarm_of_agent) < 0):
+        raise ValueError("agents of a swarm must be contiguous and swarms in increasing order")
+    counts = np.bincount(swarm_of_agent)
+    return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+
+def polarisation(vel: np.ndarray) -> float:
+    """Polarisation order parameter |sum v_i| / sum |v_i| (1 = all agents aligned)."""
+    speeds = np.linalg.norm(vel, axis=1)
+    total = speeds.sum()
+    return float(np.linalg.norm(vel.sum(axis=0)) / total) if total > 0 else 0.0
+
+
+def swarm_diameter(pos: np.ndarray) -> float:
+    """D = max |x_i - x_j| over one swarm (Section 6.1)."""
+    if len(pos) < 2:
+        return 0.0
+    diff = pos[:, None, :] - pos[None, :, :]
+    return float(np.sqrt(np.max(np.einsum("ijk,ijk->ij", diff, diff))))
+
+
+def nearest_neighbour_distance(pos: np.ndarray) -> float:
+    """Mean nearest-neighbour distance l of one swarm (Section 6.1)."""
+    diff = pos[:, None, :] - pos[None, :, :]
+    r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    np.fill_diagonal(r, np.inf)
+    return float(np.mean(r.min(axis=1)))

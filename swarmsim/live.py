@@ -1,0 +1,70 @@
+"""A run with its Rerun recording and progress bar (used by ``swarmsim.run``)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from swarmsim.config import SimConfig
+from swarmsim.simulation import RunResult, Simulation
+
+
+def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool = False, progress: bool = False) -> RunResult:
+    """Run one simulation, logging to ``rrd`` (written to a temporary name, renamed when complete)."""
+    sim = Simulation(cfg, seed)
+    recorder = None
+    tmp = None
+    if rrd is not None:
+        from swarmsim.recording import SwarmRecording
+
+        rrd.parent.mkdir(parents=True, exist_ok=True)
+        tmp = rrd.with_name(f".{rrd.stem}.partial{os.getpid()}.rrd")
+        recorder = SwarmRecording(tmp, cfg.arena_size, sim.swarm_of_agent,
+                                  sim.regions if cfg.search.policy == "divide" else None, sim.targets,
+                                  cfg.sensor.rs, sim.filters.B, traced_agents=(0, 1, 2),
+                                  wall_thickness=sim.world.wall_thickness,
+                                  agent_radius=float(sim.world.model.geom_size[sim.world.model.ngeom - 1, 0]),
+                                  recording_id=f"swarmsim-seed{seed}")
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=sim.n_control_steps, unit="step", desc="simulating", file=sys.stderr, mininterval=0.5)
+    frame_every = max(1, round(cfg.log_interval / cfg.control_dt))
+    state = {"logged_regs": 0, "k": 0}
+
+    def on_step(sim: Simulation, record) -> None:
+        c = sim.controller
+        if recorder is not None:
+            recorder.log_sensor(record.time, record.readings, c.kalman_f, c.status_b, record.true_signal)
+            if state["k"] % frame_every == 0:
+                recorder.log_frame(record.time, record.positions, sim.world.read_yaw(), c.heading, c.centre,
+                                   c.locating_mask, c.status_b, c.estimate)
+            new = c.registrations[state["logged_regs"]:]
+            for reg in new:
+                false = not np.any(np.linalg.norm(sim.targets - [reg.x, reg.y], axis=1) < cfg.sensor.rs) \
+                    if len(sim.targets) else True
+                recorder.log_registration(reg.time, reg.x, reg.y, reg.swarm, bool(false))
+            state["logged_regs"] += len(new)
+        state["k"] += 1
+        if bar is not None and state["k"] % 20 == 0:
+            bar.update(20)
+
+    try:
+        result = sim.run(on_step=on_step)
+    finally:
+        if bar is not None:
+            bar.close()
+        if recorder is not None:
+            recorder.close()
+    if tmp is not None:
+        os.replace(tmp, rrd)
+        if spawn:
+            viewer = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+            subprocess.Popen([viewer, str(rrd)])
+    return result

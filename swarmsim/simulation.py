@@ -1,0 +1,179 @@
+"""The simulation: world, targets, sensors and controller wired into one step loop.
+
+Data flows one way per control step (:meth:`Simulation.step`):
+MjData -> plain arrays -> sensor model -> controller -> actuator controls -> mj_step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.adapters import ADAPTERS
+from controllers.controller import SwarmController
+from controllers.filters import FilterParams
+from controllers.search import divide_regions, roam_regions
+from swarmsim.config import SimConfig
+from swarmsim.metrics import Metrics, compute_metrics
+from swarmsim.targets import GaussianNoise, SensorModel, TargetField, place_targets
+from swarmsim.world import World, build_world
+
+#: Subsystems that each get their own child of the run's SeedSequence, in this order.
+RNG_STREAMS = ("targets", "initial_state", "sensor_noise", "controller")
+
+
+def make_rngs(seed: int) -> dict[str, np.random.Generator]:
+    """One independent Generator per subsystem from a single seed (never global state)."""
+    children = np.random.SeedSequence(seed).spawn(len(RNG_STREAMS))
+    return {name: np.random.default_rng(child) for name, child in zip(RNG_STREAMS, children)}
+
+
+def filter_params(cfg: SimConfig) -> FilterParams:
+    """Filter settings derived from the noise level, with any explicit override from the config."""
+    derived = FilterParams.for_noise(cfg.sensor.sigma, peak=cfg.sensor.peak, width=cfg.sensor.width,
+                                     step_length=cfg.swarm.cruise_speed * cfg.control_dt)
+    overrides = {k: v for k, v in vars(cfg.filters).items() if v is not None}
+    return FilterParams(**{**vars(derived), **overrides}) if overrides else derived
+
+
+def swarm_regions(cfg: SimConfig) -> np.ndarray:
+    if cfg.search.policy == "divide":
+        return divide_regions(cfg.arena_size, cfg.n_swarms)
+    return roam_regions(cfg.arena_size, cfg.n_swarms)
+
+
+def initial_swarm_state(cfg: SimConfig, regions: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Each swarm starts as a loose cluster at a random point of its region, moving randomly.
+
+    The cluster spacing is about one inter-agent length of Eq. 12's pair minimum so
+    the swarm forms within a time unit; velocities are small and random so the
+    flocking direction is the swarm's own choice (then steered by its heading).
+    """
+    n = cfg.agents_per_swarm
+    spread = 0.5 * math.sqrt(n) * 0.7
+    positions, velocities = [], []
+    for xmin, ymin, xmax, ymax in regions:
+        margin = min(spread + cfg.search.wall_margin, 0.3 * (xmax - xmin), 0.3 * (ymax - ymin))
+        centre = rng.uniform([xmin + margin, ymin + margin], [xmax - margin, ymax - margin])
+        radius = spread * np.sqrt(rng.random(n))
+        angle = rng.uniform(-np.pi, np.pi, n)
+        positions.append(centre + np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1))
+        velocities.append(0.1 * rng.standard_normal((n, 2)))
+    pos = np.concatenate(positions)
+    lo, hi = 0.15, cfg.arena_size - 0.15
+    return np.clip(pos, lo, hi), np.concatenate(velocities)
+
+
+@dataclass
+class StepRecord:
+    """What one control step produced, for logging."""
+
+    time: float
+    positions: np.ndarray
+    readings: np.ndarray
+    true_signal: np.ndarray
+
+
+@dataclass
+class RunResult:
+    config: SimConfig
+    seed: int
+    sim_steps: int
+    sim_time: float
+    wall_seconds: float
+    final_positions: np.ndarray
+    swarm_of_agent: np.ndarray
+    targets: np.ndarray
+    metrics: Metrics
+    registrations: list = field(default_factory=list)
+
+
+class Simulation:
+    """One trial: build the world from a config and a seed, then step it."""
+
+    def __init__(self, cfg: SimConfig, seed: int, world: World | None = None):
+        cfg.validate()
+        self.cfg = cfg
+        self.seed = seed
+        self.rngs = make_rngs(seed)
+        self.world = world or build_world(cfg.arena_size, cfg.n_agents, cfg.vehicle, cfg.timestep)
+        self.swarm_of_agent = np.repeat(np.arange(cfg.n_swarms), cfg.agents_per_swarm)
+        self.regions = swarm_regions(cfg)
+        sensor = cfg.sensor
+        self.targets = place_targets(self.rngs["targets"], cfg.n_targets, cfg.arena_size, sensor.target_margin)
+        self.field = TargetField(self.targets, sensor.peak, sensor.width, sensor.rs)
+        self.sensor = SensorModel(self.field, GaussianNoise(sensor.sigma), self.rngs["sensor_noise"])
+        self.filters = filter_params(cfg)
+        self.controller = SwarmController(
+            self.swarm_of_agent, self.regions, cfg.swarm, cfg.search, cfg.locating, self.filters,
+            sensor.peak, sensor.width, sensor.rs, cfg.control_dt, self.rngs["controller"])
+        self.adapter = ADAPTERS[self.world.vehicle.adapter]
+        pos0, vel0 = initial_swarm_state(cfg, self.regions, self.rngs["initial_state"])
+        self.world.set_planar_state(pos0, vel0)
+        self.controller.reset(0.0)
+        n = cfg.n_agents
+        self.positions = np.zeros((n, 2))
+        self.velocities = np.zeros((n, 2))
+        self.controls = np.zeros((n, self.world.n_controls))
+        self.time = 0.0
+        self.sim_steps = 0
+        self.n_control_steps = math.ceil(round(cfg.duration / cfg.control_dt, 9))
+
+    def step(self) -> StepRecord:
+        """One control step: read state, sense, decide, actuate, integrate."""
+        world, cfg = self.world, self.cfg
+        world.read_positions(self.positions)                       # MjData -> plain arrays
+        world.read_velocities(self.velocities)
+        readings = self.sensor.read(self.positions)                # Eq. 1 with noise
+        forces = self.controller.compute_action(self.time, self.positions, self.velocities, readings)
+        self.adapter(forces, self.controls)                        # desired force -> controls
+        world.write_controls(self.controls)
+        world.step(cfg.control_interval)                           # MuJoCo integrates
+        self.sim_steps += cfg.control_interval
+        record = StepRecord(self.time, self.positions, readings, self.sensor.true_signal)
+        self.time = self.sim_steps * cfg.timestep
+        return record
+
+    def all_found(self) -> bool:
+        """Every target has a true registration near it (the paper's early end)."""
+        if len(self.targets) == 0:
+            return False
+        regs = self.controller.registered
+        if len(regs) == 0:
+            return False
+        d = np.linalg.norm(self.targets[:, None, :] - regs[None, :, :], axis=2)
+        return bool(np.all(d.min(axis=1) < self.cfg.sensor.rs))
+
+    def run(self, on_step=None, progress=None) -> RunResult:
+        """Step until the duration is up or every target is registered."""
+        start = time.perf_counter()
+        n_registered = 0
+        for k in range(self.n_control_steps):
+            record = self.step()
+            if on_step is not None:
+                on_step(self, record)
+            if progress is not None:
+                progress(k + 1, self.n_control_steps)
+            if len(self.controller.registrations) != n_registered:
+                n_registered = len(self.controller.registrations)
+                if self.all_found():
+                    break
+        wall = time.perf_counter() - start
+        self.world.read_positions(self.positions)
+        return RunResult(
+            config=self.cfg, seed=self.seed, sim_steps=self.sim_steps, sim_time=self.time, wall_seconds=wall,
+            final_positions=self.positions.copy(), swarm_of_agent=self.swarm_of_agent, targets=self.targets,
+            metrics=compute_metrics(self.controller.registrations, self.targets, self.cfg.sensor.rs),
+            registrations=list(self.controller.registrations))
+
+
+def run_trial(cfg: SimConfig, seed: int) -> dict:
+    """One trial for the sweeps: the metrics and counts as plain numbers (picklable)."""
+    result = Simulation(cfg, seed).run()
+    m = result.metrics
+    return {"metrics": {"avg_time": m.avg_time, "avg_error": m.avg_error, "false_register_pct": m.false_register_pct,
+                        "registered": m.registered, "true_found": m.true_found, "false_registers": m.false_registers},
+            "sim_steps": result.sim_steps, "sim_time": result.sim_time, "wall_seconds": result.wall_seconds}
