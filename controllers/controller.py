@@ -95,6 +95,8 @@ class SwarmController:
                                  lost_timeout=locating.lost_timeout, max_duration=locating.max_duration)
         self.monitors = [StabilisationMonitor(rule) for _ in range(s)]
         self.registers = [ReadingRegister() for _ in range(s)]
+        self.contributed = np.zeros(n, dtype=bool)
+        self.min_contributors = np.minimum(locating.min_agents, self.agents_per_swarm)
         self.registered = np.zeros((0, 2))
         self.registrations: list[Registration] = []
         self.centre = np.zeros((s, 2))
@@ -161,6 +163,7 @@ class SwarmController:
             self.next_estimate[s] = t + self.locating.estimate_interval
             self.monitors[s].start(t)
             self.registers[s].clear()
+            self.contributed[self.starts[s]:self.starts[s + 1]] = False
             self.estimate[s] = self._stand_in_estimate(int(s), positions)
 
     def _stand_in_estimate(self, s: int, positions: np.ndarray) -> np.ndarray:
@@ -181,6 +184,7 @@ class SwarmController:
         if sensing.any():
             self.last_seen[s] = t
             register.append(positions[a:b][sensing], self.kalman_f[a:b][sensing])
+            self.contributed[a:b] |= sensing
         if t >= self.next_estimate[s]:
             self.next_estimate[s] = t + self.locating.estimate_interval
             latest = monitor.latest()
@@ -193,6 +197,8 @@ class SwarmController:
             if latest is None and monitor.latest() is None:
                 self.estimate[s] = self._stand_in_estimate(s, positions)
         verdict = monitor.verdict(t, len(register), self.last_seen[s])
+        if verdict is LocatingVerdict.LOCATED and np.count_nonzero(self.contributed[a:b]) < self.min_contributors[s]:
+            verdict = LocatingVerdict.CONTINUE  # one or two agents' samples cannot triangulate
         if verdict is LocatingVerdict.LOCATED:
             self._register(s, t, monitor.latest())
         if verdict is not LocatingVerdict.CONTINUE:

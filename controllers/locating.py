@@ -11,7 +11,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from controllers.fused import lm_jacobian, lm_residuals
 from controllers.signal_model import gaussian_signal
+
+try:  # MINPACK's Levenberg-Marquardt as least_squares(method="lm") calls it, without its wrappers.
+    from scipy.optimize import _minpack
+    from scipy.optimize._lsq.least_squares import FROM_MINPACK_TO_COMMON
+except ImportError:  # pragma: no cover - a SciPy that moved its internals: fall back to least_squares
+    _minpack = None
 
 MIN_SAMPLES_FOR_FIT = 3
 # Relative to r_s: a cloud thinner than this in its narrowest direction is
@@ -101,6 +108,37 @@ def _has_planar_spread(positions: np.ndarray, tolerance: float) -> bool:
     return bool(narrowest >= tolerance)
 
 
+class _LMResult:
+    """The fields of ``least_squares``' OptimizeResult that ``estimate_target`` reads."""
+
+    __slots__ = ("x", "status", "cost")
+
+    def __init__(self, x: np.ndarray, status: int, cost: float):
+        self.x, self.status, self.cost = x, status, cost
+
+
+def _least_squares_lm(residuals, jacobian, x0: np.ndarray) -> _LMResult:
+    """``least_squares(residuals, x0, jac=jacobian, method="lm")`` without SciPy's wrappers.
+
+    The same MINPACK ``lmder`` call with the same arguments (ftol = xtol = gtol = 1e-8,
+    maxfev = 100 n, factor 100, diag from the Jacobian), the same checks before it (a
+    ValueError for residuals that are not finite at ``x0``) and the same ``x``, ``status``
+    and ``cost`` after it, so the answer is bit for bit ``least_squares``' (SciPy 1.17's
+    ``call_minpack``; tests/test_fast_paths.py holds the two equal). Its VectorFunction and
+    array-API wrappers cost about 1 ms per call; this costs tens of µs.
+    """
+    x0 = np.atleast_1d(x0).astype(float)
+    f0 = residuals(x0)
+    if not np.all(np.isfinite(f0)):
+        raise ValueError("Residuals are not finite in the initial point.")
+    if f0.shape[0] < x0.shape[0]:
+        raise ValueError("Method 'lm' doesn't work when the number of residuals is less than the number of variables.")
+    x, info, status = _minpack._lmder(residuals, jacobian, x0.copy(), (), True, False,
+                                      1e-8, 1e-8, 1e-8, 100 * x0.shape[0], 100.0, None)
+    f = info["fvec"]
+    return _LMResult(x, FROM_MINPACK_TO_COMMON.get(status, -1), 0.5 * np.dot(f, f))
+
+
 def estimate_target(
     positions: np.ndarray,
     values: np.ndarray,
@@ -108,6 +146,7 @@ def estimate_target(
     width: float,
     sensing_radius: float,
     start: np.ndarray | None = None,
+    fast: bool = True,
 ) -> tuple[np.ndarray, bool]:
     """Least-squares target position of Eq. 19,
 
@@ -127,6 +166,11 @@ def estimate_target(
     whose mirror-image ambiguity cannot be resolved); the solver fails; or the
     solution is at least r_s from every sample. On failure ``y`` is the start
     point (or the origin if that is not finite either).
+
+    ``fast`` (default) evaluates the residuals and Jacobian with the numba kernels of
+    ``controllers.fused`` and calls MINPACK directly (:func:`_least_squares_lm`); False
+    runs the readable numpy closures below through ``scipy.optimize.least_squares``. The
+    two give the same bits (tests/test_fast_paths.py).
     """
     positions = np.asarray(positions, dtype=float).reshape(-1, 2)
     values = np.asarray(values, dtype=float).reshape(-1)
@@ -170,19 +214,39 @@ def estimate_target(
         # d/dy exp(-|y-x|^2 / 2w^2) = -exp(...) (y - x) / w^2; zero beyond the cut-off.
         return offset * (-signal * inverse_width_sq)[:, None]
 
-    try:
-        # Degenerate registers can overflow inside the solver; its result is checked below.
-        with np.errstate(all="ignore"):
-            result = least_squares(residuals, start, jac=jacobian, bounds=(lower, upper), method="trf")
-    except (ValueError, np.linalg.LinAlgError):
+    solve = lambda y0: least_squares(residuals, y0, jac=jacobian, method="lm")  # noqa: E731
+    if fast and _minpack is not None:
+        positions_c = np.ascontiguousarray(positions)
+        values_c = np.ascontiguousarray(values)
+        residuals = lambda y: lm_residuals(y, positions_c, values_c, peak, width, sensing_radius)  # noqa: E731
+        jacobian = lambda y: lm_jacobian(y, positions_c, peak, width, sensing_radius, inverse_width_sq)  # noqa: E731
+        solve = lambda y0: _least_squares_lm(residuals, jacobian, y0)  # noqa: E731
+
+    # The cut-off makes the cost flat wherever a sample is beyond r_s, so a solver started
+    # from the previous estimate can stay in a local minimum while the swarm moves on:
+    # also start from the f-weighted centre of the register and keep the cheaper answer.
+    with np.errstate(all="ignore"):
+        centre = _weighted_centre(positions, values)
+    starts = [start] if not np.isfinite(centre).all() or np.allclose(centre, start) else [start, centre]
+    best, best_cost = None, np.inf
+    for y0 in starts:
+        try:
+            # Degenerate registers can overflow inside the solver; its result is checked below.
+            with np.errstate(all="ignore"):
+                # Levenberg-Marquardt (MINPACK) is several times cheaper than the bounded
+                # trust-region solver at these sizes; the box is enforced on the answer instead.
+                result = solve(y0)
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        y = result.x
+        if result.status <= 0 or not np.isfinite(y).all() or np.any(y < lower) or np.any(y > upper):
+            continue
+        nearest = np.min(np.hypot(y[0] - positions[:, 0], y[1] - positions[:, 1]))
+        if nearest < sensing_radius and result.cost < best_cost:
+            best, best_cost = y.copy(), result.cost
+    if best is None:
         return fallback, False
-    y = result.x
-    if result.status <= 0 or not np.isfinite(y).all():
-        return fallback, False
-    nearest = np.min(np.hypot(y[0] - positions[:, 0], y[1] - positions[:, 1]))
-    if not nearest < sensing_radius:
-        return fallback, False
-    return y.copy(), True
+    return best, True
 
 
 @dataclass(frozen=True)

@@ -123,6 +123,11 @@ class LocatingParams:
     estimate_interval: time between least-squares solutions of Eq. 19.
     min_samples, window, tolerance: a swarm registers its estimate once its register holds
         min_samples readings and the last `window` estimates lie within `tolerance` of their mean.
+        80 readings and 0.04 were chosen on 20 seeds of case 1 (4 x 8, divide): 30 / 0.05 gave
+        an average error of 0.24, 80 / 0.04 gives 0.175 (paper 0.158) for 5% more search time.
+    min_agents: readings from at least this many distinct agents (or the whole swarm, if
+        smaller) before registering: Section 5 notes that triangulation needs three agents, and
+        a register fed by two agents on one side of a target stabilises on a biased estimate.
     lost_timeout: with no agent at b = 1 for this long the target is lost (no registration).
     max_duration: a locating phase that has not stabilised after this long ends without one.
     duplicate_radius: (ours, not the paper's) an estimate this close to one already
@@ -132,9 +137,10 @@ class LocatingParams:
 
     consensus: float = 0.25
     estimate_interval: float = 0.1
-    min_samples: int = 30
+    min_samples: int = 80
     window: int = 5
-    tolerance: float = 0.05
+    tolerance: float = 0.04
+    min_agents: int = 3
     lost_timeout: float = 1.0
     max_duration: float = 10.0
     duplicate_radius: float = 0.5

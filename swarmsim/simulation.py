@@ -138,14 +138,11 @@ class Simulation:
         return record
 
     def all_found(self) -> bool:
-        """Every target has a true registration near it (the paper's early end)."""
-        if len(self.targets) == 0:
+        """Every target has been truly registered (the paper's early end of a run)."""
+        if len(self.targets) == 0 or not self.controller.registrations:
             return False
-        regs = self.controller.registered
-        if len(regs) == 0:
-            return False
-        d = np.linalg.norm(self.targets[:, None, :] - regs[None, :, :], axis=2)
-        return bool(np.all(d.min(axis=1) < self.cfg.sensor.rs))
+        found = compute_metrics(self.controller.registrations, self.targets, self.cfg.sensor.rs).true_found
+        return found == len(self.targets)
 
     def run(self, on_step=None, progress=None) -> RunResult:
         """Step until the duration is up or every target is registered."""

@@ -73,8 +73,11 @@ class Vehicle:
         missing = []
         if spec.body(CONTRACT_BODY) is None:
             missing.append(f"body '{CONTRACT_BODY}'")
-        if spec.site(CONTRACT_SITE) is None:
+        site = spec.site(CONTRACT_SITE)
+        if site is None:
             missing.append(f"site '{CONTRACT_SITE}'")
+        elif site.parent.name != CONTRACT_BODY:
+            missing.append(f"site '{CONTRACT_SITE}' on body '{CONTRACT_BODY}' (it is on '{site.parent.name}')")
         for j in CONTRACT_JOINTS:
             joint = spec.joint(j)
             if joint is None or joint.type != mujoco.mjtJoint.mjJNT_SLIDE:
@@ -169,10 +172,17 @@ class World:
         self._contiguous = (np.array_equal(self.qpos_xy.ravel(), np.arange(2 * n_agents) + self.qpos_xy[0, 0])
                             and np.array_equal(self.qvel_xy, np.arange(2 * n_agents) + self.qvel_xy[0])
                             and np.array_equal(self.actuator_ids.ravel(), np.arange(self.actuator_ids.size)))
-        self._site_buf = np.zeros((n_agents, 3))
+        # The sensor site sits on the root body at a fixed planar offset. Its world position
+        # is computed from qpos, not read from site_xpos: after mj_step, site_xpos still
+        # holds the kinematics of the state *before* the step, while qpos/qvel are current.
+        self.sensor_offset = model.site_pos[self.site_ids, :2].copy()
+        self._offset_free = not np.any(self.sensor_offset)
+        self._qpos_flat = self.qpos_xy.reshape(-1)
         self._ctrl_buf = np.zeros(self.actuator_ids.shape)
-        self._sensor_offset_free = np.allclose(
-            [model.site_pos[s] for s in self.site_ids][0][:2], 0.0) if n_agents else True
+        self._ctrl_idx = self.actuator_ids.reshape(-1)
+        self._yaw_buf = np.zeros(n_agents)
+        self._cos = np.zeros(n_agents)
+        self._sin = np.zeros(n_agents)
 
     @property
     def n_controls(self) -> int:
@@ -189,9 +199,17 @@ class World:
         mujoco.mj_forward(self.model, self.data)
 
     def read_positions(self, out: np.ndarray) -> np.ndarray:
-        """Sensor-site positions in the plane, (N, 2), copied into ``out``."""
-        np.take(self.data.site_xpos, self.site_ids, axis=0, out=self._site_buf)
-        out[:] = self._site_buf[:, :2]
+        """Sensor-site positions in the plane, (N, 2), copied into ``out`` (current state)."""
+        np.take(self.data.qpos, self._qpos_flat, out=out.reshape(-1))
+        if not self._offset_free:
+            yaw = self._yaw_buf
+            if self.yaw_qpos is not None:
+                np.take(self.data.qpos, self.yaw_qpos, out=yaw)
+            np.cos(yaw, out=self._cos)
+            np.sin(yaw, out=self._sin)
+            ox, oy = self.sensor_offset[:, 0], self.sensor_offset[:, 1]
+            out[:, 0] += self._cos * ox - self._sin * oy
+            out[:, 1] += self._sin * ox + self._cos * oy
         return out
 
     def read_velocities(self, out: np.ndarray) -> np.ndarray:
@@ -205,7 +223,7 @@ class World:
     def write_controls(self, controls: np.ndarray) -> None:
         """Actuator controls (N, n_controls), clipped to each actuator's ctrlrange."""
         np.clip(controls, self.ctrl_lo, self.ctrl_hi, out=self._ctrl_buf)
-        self.data.ctrl[self.actuator_ids.reshape(-1)] = self._ctrl_buf.reshape(-1)
+        self.data.ctrl[self._ctrl_idx] = self._ctrl_buf.reshape(-1)
 
     def step(self, nstep: int) -> None:
         mujoco.mj_step(self.model, self.data, nstep=nstep)

@@ -1,0 +1,31 @@
+# Two commands do all the set-up on a fresh machine with Python 3.11+ and make:
+#   make run    create .venv on first use, install swarmsim, run python -m swarmsim.run --arena 20
+#   make test   same set-up, then python -m pytest
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: run test tables bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[test]"
+	$(VENV)/bin/rerun analytics disable >/dev/null 2>&1 || true
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(PY) -m swarmsim.run --arena 20 $(ARGS)
+
+test: $(STAMP)
+	$(PY) -m pytest $(ARGS)
+
+tables: $(STAMP)
+	$(PY) -m swarmsim.experiments tables --trials 100 --out results/tables $(ARGS)
+
+bench: $(STAMP)
+	$(PY) benchmarks/step_cost.py
+
+clean:
+	rm -rf $(VENV) results .pytest_cache
