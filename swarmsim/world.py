@@ -238,7 +238,12 @@ def build_world(arena_size: float, n_agents: int, vehicle: Vehicle | str = "poin
     spec = arena.spec
     for i in range(n_agents):
         frame = spec.worldbody.add_frame()
-        spec.attach(vehicle.spec(), prefix=f"agent{i}/", frame=frame)
+        child = vehicle.spec()
+        # A vehicle file carries MuJoCo's default options; the arena's options win, and
+        # matching them first keeps MuJoCo from logging an attach conflict for each agent.
+        child.option.timestep = spec.option.timestep
+        child.option.gravity = spec.option.gravity
+        spec.attach(child, prefix=f"agent{i}/", frame=frame)
     if not contacts:
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     model = spec.compile()
