@@ -105,9 +105,11 @@ class SwarmController:
         self._count = np.zeros(s, dtype=np.int64)
 
     # -- set-up -------------------------------------------------------------------------
-    def reset(self, t: float = 0.0) -> None:
-        """Start every swarm searching along a random heading with a fresh flight time."""
+    def reset(self, t: float = 0.0, heading_angle: float | None = None) -> None:
+        """Start every swarm searching along a random (or the given) heading with a fresh flight time."""
         self.heading[:] = random_headings(self.rng, self.n_swarms)
+        if heading_angle is not None:
+            self.heading[:] = [np.cos(heading_angle), np.sin(heading_angle)]
         self.next_turn[:] = t + levy_flight_times(self.rng, self.search.mu, self.search.min_flight, self.n_swarms)
 
     # -- the per-step entry point --------------------------------------------------------

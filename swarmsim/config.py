@@ -147,6 +147,23 @@ class LocatingParams:
 
 
 @dataclass(frozen=True)
+class StartParams:
+    """How a run starts and when it may stop early (defaults: the paper's Section 5 set-up).
+
+    at_centre: every swarm starts at the arena centre (Section 6.2's set-up) instead of a
+        random point of its region.
+    heading_deg: a fixed initial heading for every swarm (degrees from +x) instead of random ones.
+    targets: explicit target positions ((x, y), ...) replacing the n_targets random draws.
+    stop_at_detection: end the run at the first consensus switch (Section 6.2's time T).
+    """
+
+    at_centre: bool = False
+    heading_deg: float | None = None
+    targets: tuple = ()
+    stop_at_detection: bool = False
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """A whole run. Defaults are the paper's case 1 with 4 swarms of 8 under divide-and-conquer.
 
@@ -172,6 +189,7 @@ class SimConfig:
     sensor: SensorParams = field(default_factory=SensorParams)
     filters: FilterConfig = field(default_factory=FilterConfig)
     locating: LocatingParams = field(default_factory=LocatingParams)
+    start: StartParams = field(default_factory=StartParams)
 
     @property
     def agents_per_swarm(self) -> int:
@@ -202,6 +220,8 @@ class SimConfig:
             (0 <= self.sensor.target_margin < self.arena_size / 2, "target_margin", "a number in [0, arena_size/2)"),
             (0 < self.locating.consensus <= 1, "consensus", "a fraction in (0, 1] (percent in (0, 100] on the CLI)"),
             (self.swarm.alpha >= 0 and self.swarm.beta > 0, "alpha/beta", "alpha >= 0 and beta > 0"),
+            (all(len(p) == 2 and all(0 <= c <= self.arena_size for c in p) for p in self.start.targets),
+             "targets", "a list of [x, y] points inside the arena"),
         ]
         for ok, name, allowed in checks:
             if not ok:
@@ -221,7 +241,7 @@ class ConfigError(ValueError):
 
 
 def _field_value(cfg: SimConfig, name: str) -> Any:
-    for obj in (cfg, cfg.search, cfg.sensor, cfg.locating, cfg.swarm):
+    for obj in (cfg, cfg.search, cfg.sensor, cfg.locating, cfg.swarm, cfg.start):
         if hasattr(obj, name):
             return getattr(obj, name)
     if name == "policy":
@@ -254,6 +274,11 @@ def with_overrides(cfg: SimConfig, overrides: dict[str, Any]) -> SimConfig:
 
 
 def _coerce(key: str, current: Any, value: Any) -> Any:
+    if isinstance(current, tuple):
+        try:
+            return tuple(tuple(float(c) for c in point) for point in value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"config key {key!r} must be a list of [x, y] pairs (got {value!r})") from None
     if current is None or value is None:
         return value
     if isinstance(current, bool):

@@ -58,6 +58,8 @@ def initial_swarm_state(cfg: SimConfig, regions: np.ndarray, rng: np.random.Gene
     for xmin, ymin, xmax, ymax in regions:
         margin = min(spread + cfg.search.wall_margin, 0.3 * (xmax - xmin), 0.3 * (ymax - ymin))
         centre = rng.uniform([xmin + margin, ymin + margin], [xmax - margin, ymax - margin])
+        if cfg.start.at_centre:
+            centre = np.full(2, cfg.arena_size / 2)
         radius = spread * np.sqrt(rng.random(n))
         angle = rng.uniform(-np.pi, np.pi, n)
         positions.append(centre + np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1))
@@ -89,6 +91,7 @@ class RunResult:
     targets: np.ndarray
     metrics: Metrics
     registrations: list = field(default_factory=list)
+    detection_time: float = float("nan")
 
 
 class Simulation:
@@ -103,7 +106,10 @@ class Simulation:
         self.swarm_of_agent = np.repeat(np.arange(cfg.n_swarms), cfg.agents_per_swarm)
         self.regions = swarm_regions(cfg)
         sensor = cfg.sensor
-        self.targets = place_targets(self.rngs["targets"], cfg.n_targets, cfg.arena_size, sensor.target_margin)
+        if cfg.start.targets:
+            self.targets = np.array(cfg.start.targets, dtype=float).reshape(-1, 2)
+        else:
+            self.targets = place_targets(self.rngs["targets"], cfg.n_targets, cfg.arena_size, sensor.target_margin)
         self.field = TargetField(self.targets, sensor.peak, sensor.width, sensor.rs)
         self.sensor = SensorModel(self.field, GaussianNoise(sensor.sigma), self.rngs["sensor_noise"])
         self.filters = filter_params(cfg)
@@ -113,7 +119,8 @@ class Simulation:
         self.adapter = ADAPTERS[self.world.vehicle.adapter]
         pos0, vel0 = initial_swarm_state(cfg, self.regions, self.rngs["initial_state"])
         self.world.set_planar_state(pos0, vel0)
-        self.controller.reset(0.0)
+        heading = cfg.start.heading_deg
+        self.controller.reset(0.0, None if heading is None else math.radians(heading))
         n = cfg.n_agents
         self.positions = np.zeros((n, 2))
         self.velocities = np.zeros((n, 2))
@@ -145,15 +152,21 @@ class Simulation:
         return found == len(self.targets)
 
     def run(self, on_step=None, progress=None) -> RunResult:
-        """Step until the duration is up or every target is registered."""
+        """Step until the duration is up or every target is registered (or, with
+        ``start.stop_at_detection``, until the first consensus switch)."""
         start = time.perf_counter()
         n_registered = 0
+        detection_time = float("nan")
+        stop_at_detection = self.cfg.start.stop_at_detection
         for k in range(self.n_control_steps):
             record = self.step()
             if on_step is not None:
                 on_step(self, record)
             if progress is not None:
                 progress(k + 1, self.n_control_steps)
+            if stop_at_detection and self.controller.phase.any():
+                detection_time = record.time
+                break
             if len(self.controller.registrations) != n_registered:
                 n_registered = len(self.controller.registrations)
                 if self.all_found():
@@ -164,7 +177,7 @@ class Simulation:
             config=self.cfg, seed=self.seed, sim_steps=self.sim_steps, sim_time=self.time, wall_seconds=wall,
             final_positions=self.positions.copy(), swarm_of_agent=self.swarm_of_agent, targets=self.targets,
             metrics=compute_metrics(self.controller.registrations, self.targets, self.cfg.sensor.rs),
-            registrations=list(self.controller.registrations))
+            registrations=list(self.controller.registrations), detection_time=detection_time)
 
 
 def run_trial(cfg: SimConfig, seed: int) -> dict:
