@@ -152,12 +152,14 @@ class StartParams:
 
     at_centre: every swarm starts at the arena centre (Section 6.2's set-up) instead of a
         random point of its region.
+    centres: explicit start centres ((x, y), ...), one per swarm, overriding both of the above.
     heading_deg: a fixed initial heading for every swarm (degrees from +x) instead of random ones.
     targets: explicit target positions ((x, y), ...) replacing the n_targets random draws.
     stop_at_detection: end the run at the first consensus switch (Section 6.2's time T).
     """
 
     at_centre: bool = False
+    centres: tuple = ()
     heading_deg: float | None = None
     targets: tuple = ()
     stop_at_detection: bool = False
@@ -222,6 +224,8 @@ class SimConfig:
             (self.swarm.alpha >= 0 and self.swarm.beta > 0, "alpha/beta", "alpha >= 0 and beta > 0"),
             (all(len(p) == 2 and all(0 <= c <= self.arena_size for c in p) for p in self.start.targets),
              "targets", "a list of [x, y] points inside the arena"),
+            (not self.start.centres or len(self.start.centres) == self.n_swarms, "centres",
+             f"a list of n_swarms={self.n_swarms} [x, y] points"),
         ]
         for ok, name, allowed in checks:
             if not ok:

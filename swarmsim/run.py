@@ -46,35 +46,42 @@ def _number(kind, test, allowed):
     return parse
 
 
+# (flag, destination in SimConfig, parser, help); every flag defaults to the scenario's value.
 def build_parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0],
-                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    from swarmsim.scenarios import SCENARIOS
+
+    p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0])
     d = SimConfig()
-    p.add_argument("--arena", type=_number(float, lambda v: v > 0, "a number > 0"), default=d.arena_size, help="arena side L")
-    p.add_argument("--agents", type=_number(int, lambda v: v >= 1, "an integer >= 1"), default=d.n_agents, help="number of agents N")
-    p.add_argument("--swarms", type=_number(int, lambda v: v >= 1, "an integer >= 1 dividing --agents"), default=d.n_swarms, help="number of swarms")
-    p.add_argument("--policy", choices=POLICIES, default=d.search.policy, help="divide-and-conquer regions or roam the whole arena")
-    p.add_argument("--duration", type=_number(float, lambda v: v > 0, "a number > 0"), default=d.duration, help="time limit")
-    p.add_argument("--seed", type=_number(int, lambda v: v >= 0, "an integer >= 0"), default=0, help="seed of every random draw")
-    p.add_argument("--vehicle", default=d.vehicle, help="built-in vehicle name or path to a vehicle .xml")
-    p.add_argument("--targets", type=_number(int, lambda v: v >= 0, "an integer >= 0"), default=d.n_targets, help="number of targets M")
-    p.add_argument("--rs", type=_number(float, lambda v: v > 0, "a number > 0"), default=d.sensor.rs, help="sensing radius r_s")
-    p.add_argument("--consensus", type=_number(float, lambda v: 0 < v <= 100, "a percentage in (0, 100]"),
-                   default=100 * d.locating.consensus, help="percent of a swarm at b = 1 that starts locating")
-    p.add_argument("--psnr", type=_number(float, lambda v: True, "a number (dB)"), default=d.sensor.psnr_db, help="peak signal-to-noise ratio in dB")
-    p.add_argument("--mu", type=_number(float, lambda v: 1 < v < 3, "a number in the open interval (1, 3)"), default=d.search.mu, help="Lévy exponent of Eq. 13")
+    num = _number
+    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="case1",
+                   help="base set-up: " + "; ".join(f"{k}: {f.__doc__.splitlines()[0]}" for k, f in sorted(SCENARIOS.items())))
+    p.add_argument("--arena", type=num(float, lambda v: v > 0, "a number > 0"), help=f"arena side L (default {d.arena_size:g})")
+    p.add_argument("--agents", type=num(int, lambda v: v >= 1, "an integer >= 1"), help=f"number of agents N (default {d.n_agents})")
+    p.add_argument("--swarms", type=num(int, lambda v: v >= 1, "an integer >= 1 dividing --agents"), help=f"number of swarms (default {d.n_swarms})")
+    p.add_argument("--policy", choices=POLICIES, help=f"divide-and-conquer regions or roam the whole arena (default {d.search.policy})")
+    p.add_argument("--duration", type=num(float, lambda v: v > 0, "a number > 0"), help=f"time limit (default {d.duration:g})")
+    p.add_argument("--seed", type=num(int, lambda v: v >= 0, "an integer >= 0"), default=0, help="seed of every random draw (default 0)")
+    p.add_argument("--vehicle", help=f"built-in vehicle name or path to a vehicle .xml (default {d.vehicle})")
+    p.add_argument("--targets", type=num(int, lambda v: v >= 0, "an integer >= 0"), help=f"number of targets M (default {d.n_targets})")
+    p.add_argument("--rs", type=num(float, lambda v: v > 0, "a number > 0"), help=f"sensing radius r_s (default {d.sensor.rs:g})")
+    p.add_argument("--consensus", type=num(float, lambda v: 0 < v <= 100, "a percentage in (0, 100]"),
+                   help=f"percent of a swarm at b = 1 that starts locating (default {100 * d.locating.consensus:g})")
+    p.add_argument("--psnr", type=num(float, lambda v: True, "a number (dB)"), help=f"peak signal-to-noise ratio in dB (default {d.sensor.psnr_db:g})")
+    p.add_argument("--mu", type=num(float, lambda v: 1 < v < 3, "a number in the open interval (1, 3)"), help=f"Lévy exponent of Eq. 13 (default {d.search.mu:g})")
     p.add_argument("--config", type=Path, help="TOML file overriding any model parameter (sections = SimConfig sub-configs)")
     p.add_argument("--summary", type=Path, help="write a JSON summary here")
     p.add_argument("--rrd", type=Path, help="Rerun recording path (default results/run_seed<SEED>.rrd)")
     p.add_argument("--no-rrd", action="store_true", help="do not record")
-    p.add_argument("--spawn", action="store_true", help="also stream to a Rerun viewer it starts")
+    p.add_argument("--spawn", action="store_true", help="open the recording in a Rerun viewer when the run ends")
     p.add_argument("--list-vehicles", action="store_true", help="list the built-in vehicles and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
 def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> SimConfig:
-    cfg = SimConfig()
+    from swarmsim.scenarios import SCENARIOS
+
+    cfg = SCENARIOS[args.scenario]()
     if args.config is not None:
         try:
             cfg = with_overrides(cfg, tomllib.loads(args.config.read_text()))
@@ -84,14 +91,20 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
             parser.error(f"argument --config: {args.config} is not valid TOML ({exc})")
         except ConfigError as exc:
             parser.error(f"argument --config: {exc}")
-    if args.agents % args.swarms:
-        parser.error(f"argument --swarms: {args.swarms} does not divide --agents {args.agents}; allowed: a divisor of {args.agents}")
+    pick = lambda flag, current: current if flag is None else flag
+    n_agents, n_swarms = pick(args.agents, cfg.n_agents), pick(args.swarms, cfg.n_swarms)
+    if n_agents % n_swarms:
+        parser.error(f"argument --swarms: {n_swarms} does not divide --agents {n_agents}; allowed: a divisor of {n_agents}")
+    start = cfg.start
+    if start.centres and len(start.centres) != n_swarms:
+        start = dataclasses.replace(start, centres=())
     cfg = dataclasses.replace(
-        cfg, arena_size=args.arena, n_agents=args.agents, n_swarms=args.swarms, duration=args.duration,
-        n_targets=args.targets, vehicle=args.vehicle,
-        search=dataclasses.replace(cfg.search, policy=args.policy, mu=args.mu),
-        sensor=dataclasses.replace(cfg.sensor, rs=args.rs, psnr_db=args.psnr),
-        locating=dataclasses.replace(cfg.locating, consensus=args.consensus / 100.0))
+        cfg, arena_size=pick(args.arena, cfg.arena_size), n_agents=n_agents, n_swarms=n_swarms,
+        duration=pick(args.duration, cfg.duration), n_targets=pick(args.targets, cfg.n_targets),
+        vehicle=pick(args.vehicle, cfg.vehicle), start=start,
+        search=dataclasses.replace(cfg.search, policy=pick(args.policy, cfg.search.policy), mu=pick(args.mu, cfg.search.mu)),
+        sensor=dataclasses.replace(cfg.sensor, rs=pick(args.rs, cfg.sensor.rs), psnr_db=pick(args.psnr, cfg.sensor.psnr_db)),
+        locating=dataclasses.replace(cfg.locating, consensus=cfg.locating.consensus if args.consensus is None else args.consensus / 100.0))
     try:
         cfg.validate()
         Vehicle.load(cfg.vehicle)

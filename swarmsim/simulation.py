@@ -55,11 +55,13 @@ def initial_swarm_state(cfg: SimConfig, regions: np.ndarray, rng: np.random.Gene
     n = cfg.agents_per_swarm
     spread = 0.5 * math.sqrt(n) * 0.7
     positions, velocities = [], []
-    for xmin, ymin, xmax, ymax in regions:
+    for s, (xmin, ymin, xmax, ymax) in enumerate(regions):
         margin = min(spread + cfg.search.wall_margin, 0.3 * (xmax - xmin), 0.3 * (ymax - ymin))
         centre = rng.uniform([xmin + margin, ymin + margin], [xmax - margin, ymax - margin])
         if cfg.start.at_centre:
             centre = np.full(2, cfg.arena_size / 2)
+        if cfg.start.centres:
+            centre = np.array(cfg.start.centres[s], dtype=float)
         radius = spread * np.sqrt(rng.random(n))
         angle = rng.uniform(-np.pi, np.pi, n)
         positions.append(centre + np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1))
