@@ -1,0 +1,509 @@
+"""Experiments of the paper: ``python -m swarmsim.experiments tables --trials 100 --out results/``.
+
+``tables`` reproduces Section 5 (Tables 1-2, Figures 4-5): case 1 (20 targets, time limit
+50) and case 2 (5 targets, time limit 200) in a 20 x 20 arena with r_s = 1 and 32 agents,
+for 1, 2, 4, 8 and 16 swarms, ``roam`` for all and ``divide`` (the paper's asterisk) for
+2-16 swarms: the 9 rows of each table, N trials each. Into ``--out`` it writes
+
+* ``trials.csv``   one line per trial attempt, appended and fsync'ed as each finishes;
+* ``summary.csv``  per row: mean, 95% CI half-width and n of each metric, trials, failed;
+* ``tables.md``    Tables 1 and 2 laid out as the paper's, ours (mean +- CI) beside theirs;
+* ``figure4.png``, ``figure5.png``  average time and error vs agents per swarm (case 1, 2).
+
+Rows (``--rows``): comma-separated labels ``1, 2*, 2, 4*, 4, 8*, 8, 16*, 16``, the swarm
+count with ``*`` for divide-and-conquer (no ``*``: roam), as in the paper's tables; e.g.
+``--rows 4*,4,16``. Default: all nine.
+
+Seeds (``--seed BASE``, default 0): trial k of row R in case C uses
+``swarmsim.sweep.derive_seed(BASE, C, R, k)`` (numpy SeedSequence, see there), whatever the
+worker count, the executor or ``--trials``: raising ``--trials`` later only adds trials.
+
+Resuming: a trial is identified by (config digest, seed). Rerunning the same command skips
+the trials already in trials.csv (status ok, or failed twice), redoes a torn last line, and
+rewrites summary.csv, tables.md and the figures (atomically) from trials.csv, so a killed
+and resumed sweep gives the same summary as an uninterrupted one. The summaries cover the
+trials this command asks for; trials.csv keeps any others (e.g. from other --rows).
+
+Exit status: 0 done (failed trials are recorded and counted, see the summary), 2 bad
+input (one line on stderr, nothing written), 130 Ctrl-C (143 SIGTERM): pending trials are
+cancelled, trials.csv stays complete; rerun to resume.
+
+``run_sweep`` (in :mod:`swarmsim.sweep`) is the reusable engine; another experiment builds
+its ``Task`` list, calls :func:`run_cli_sweep` with the shared flags of
+:func:`add_sweep_arguments`, and writes its own outputs from the records.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import importlib.resources
+import json
+import math
+import os
+import re
+import signal
+import sys
+import tomllib
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from swarmsim.config import ConfigError, SimConfig, with_overrides
+from swarmsim.sweep import (
+    DEFAULT_TRIAL_FN,
+    SweepError,
+    SweepInterrupted,
+    SweepResult,
+    Task,
+    atomic_savefig,
+    atomic_write_csv,
+    atomic_write_text,
+    check_cluster_address,
+    default_workers,
+    derive_seed,
+    read_trials,
+    resolve_trial_fn,
+    run_sweep,
+    summarize,
+    trial_columns,
+)
+
+__all__ = [
+    "CASES",
+    "ROW_LABELS",
+    "paper_rows",
+    "parse_rows",
+    "row_label",
+    "table_config",
+    "table_seed",
+    "table_tasks",
+    "write_table_outputs",
+    "add_sweep_arguments",
+    "run_cli_sweep",
+    "build_parser",
+    "main",
+]
+
+PROG = "python -m swarmsim.experiments"
+
+#: case -> (targets, time limit), Section 5.
+CASES = {1: (20, 50.0), 2: (5, 200.0)}
+#: The paper's table rows in its order: swarm count, "*" for divide-and-conquer.
+ROW_LABELS = ("1", "2*", "2", "4*", "4", "8*", "8", "16*", "16")
+#: The paper's setup shared by both cases.
+PAPER_SETUP = {"arena_size": 20.0, "n_agents": 32, "sensor": {"rs": 1.0}}
+#: Keys each table row sets; a --config file may not override them.
+ROW_KEYS = ("n_swarms", "n_targets", "duration", "search.policy")
+FIGURES = {1: "figure4.png", 2: "figure5.png"}
+COMMANDS = ("tables",)  # subcommands of build_parser (the lead adds "scaling")
+TABLE_META = ("case", "row", "swarms", "agents_per_swarm", "policy", "targets", "duration", "trial")
+TABLE_GROUP = TABLE_META[:-1]
+METRIC_FORMATS = {"avg_time": ("Average time", 2, ""), "avg_error": ("Average error", 3, ""),
+                  "false_register_pct": ("False reg.", 2, "%")}
+
+
+class UsageError(ValueError):
+    """Bad command-line input: reported as one line, exit status 2."""
+
+
+# --------------------------------------------------------------------------
+# the tables experiment
+# --------------------------------------------------------------------------
+def row_label(swarms: int, policy: str) -> str:
+    """The paper's row label: the swarm count, with ``*`` for divide-and-conquer."""
+    return f"{swarms}*" if policy == "divide" else str(swarms)
+
+
+def _label_parts(label: str) -> tuple[int, str]:
+    return int(label.rstrip("*")), "divide" if label.endswith("*") else "roam"
+
+
+def parse_rows(text: str) -> list[str]:
+    """``"16,4*,4"`` -> ``["4*", "4", "16"]``: the labels in the paper's order, duplicates dropped."""
+    labels = [p.strip() for p in text.split(",")]
+    bad = [p for p in labels if p not in ROW_LABELS]
+    if not labels or bad:
+        raise ValueError(f"unknown row {', '.join(repr(b) for b in bad) or repr(text)}; "
+                         f"allowed: comma-separated labels from {','.join(ROW_LABELS)} "
+                         "(swarm count, * = divide-and-conquer)")
+    return [label for label in ROW_LABELS if label in labels]
+
+
+def paper_rows() -> list[dict]:
+    """The paper's Tables 1-2 (package data ``swarmsim/data/paper_tables.csv``), typed."""
+    text = importlib.resources.files("swarmsim").joinpath("data/paper_tables.csv").read_text()
+    rows = []
+    for r in csv.DictReader(text.splitlines()):
+        rows.append({"case": int(r["case"]), "targets": int(r["targets"]),
+                     "time_limit": float(r["time_limit"]), "swarms": int(r["swarms"]),
+                     "agents_per_swarm": int(r["agents_per_swarm"]), "policy": r["policy"],
+                     "row": row_label(int(r["swarms"]), r["policy"]),
+                     "avg_time": float(r["avg_time"]), "avg_error": float(r["avg_error"]),
+                     "false_register_pct": float(r["false_register_pct"])})
+    return rows
+
+
+def table_config(base: SimConfig, case: int, label: str) -> SimConfig:
+    """``base`` with row ``label`` of ``case`` applied (swarms, policy, targets, time limit)."""
+    swarms, policy = _label_parts(label)
+    targets, duration = CASES[case]
+    return dataclasses.replace(base, n_swarms=swarms, n_targets=targets, duration=duration,
+                               search=dataclasses.replace(base.search, policy=policy))
+
+
+def table_seed(base_seed: int, case: int, label: str, k: int) -> int:
+    """Seed of trial ``k`` of row ``label`` in ``case``: ``derive_seed(base_seed, case, label, k)``."""
+    return derive_seed(base_seed, case, label, k)
+
+
+def table_tasks(base: SimConfig, cases: Sequence[int], rows: Sequence[str], trials: int,
+                base_seed: int = 0) -> list[Task]:
+    """The tasks of the tables sweep, trial-major (trial 0 of every row first, ...)."""
+    configs = {(c, r): table_config(base, c, r) for c in cases for r in rows}
+    tasks = []
+    for k in range(trials):
+        for c in cases:
+            for r in rows:
+                cfg = configs[(c, r)]
+                meta = {"case": c, "row": r, "swarms": cfg.n_swarms, "agents_per_swarm": cfg.agents_per_swarm,
+                        "policy": cfg.search.policy, "targets": cfg.n_targets, "duration": cfg.duration,
+                        "trial": k}
+                tasks.append(Task(cfg, table_seed(base_seed, c, r, k), meta))
+    return tasks
+
+
+def _fmt(value: float, decimals: int, unit: str = "") -> str:
+    return "n/a" if value is None or not math.isfinite(value) else f"{value:.{decimals}f}{unit}"
+
+
+def _ours(row: dict, metric: str) -> str:
+    _, dec, unit = METRIC_FORMATS[metric]
+    mean, half = row[f"{metric}_mean"], row[f"{metric}_ci95"]
+    if not math.isfinite(mean):
+        return "n/a"
+    return _fmt(mean, dec, unit) + (f" ± {_fmt(half, dec, unit)}" if math.isfinite(half) else "")
+
+
+def _tables_markdown(summary: list[dict], cases: Sequence[int], trials: int, base_seed: int,
+                     overrides: dict | None) -> str:
+    lines = ["# Tables 1 and 2 of the paper, reproduced", "",
+             f"{trials} trials per row, base seed {base_seed}. *Ours*: mean ± 95% confidence "
+             "half-width (Student t) over trials; a trial with no registration has no average "
+             "time (and one with no true registration no average error) and is left out of that "
+             "column, the n used is in summary.csv. *Paper*: Tables 1-2 of the paper. "
+             "`*` = divide-and-conquer, otherwise the swarms roam the whole arena."]
+    if overrides:
+        lines += ["", f"Model parameters overridden for every row (--config): `{json.dumps(overrides, sort_keys=True)}`"]
+    for case in cases:
+        targets, limit = CASES[case]
+        lines += ["", f"## Table {case}: Case {case}: {targets} targets, time limit {limit}. "
+                      "Asterisks denote the use of the divide-and-conquer tactic.", "",
+                  "| Swarms | Agents/swarm | Average time | (paper) | Average error | (paper) "
+                  "| False reg. | (paper) | Trials | Failed |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for row in (r for r in summary if r["case"] == case):
+            cells = [row["row"], str(row["agents_per_swarm"])]
+            for metric, (_, dec, unit) in METRIC_FORMATS.items():
+                cells += [_ours(row, metric), _fmt(row.get(f"paper_{metric}"), dec, unit)]
+            cells += [str(row["trials"]), str(row["failed"])]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _figure(summary: list[dict], paper: list[dict], case: int):
+    from matplotlib.figure import Figure
+
+    targets, limit = CASES[case]
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    axes = fig.subplots(1, 2)
+    styles = {"divide": ("C0", "-", "o", "divide-and-conquer (*)"), "roam": ("C1", "--", "s", "roam")}
+    for ax, metric, ylabel in ((axes[0], "avg_time", "average time"), (axes[1], "avg_error", "average error")):
+        for policy, (color, ls, marker, name) in styles.items():
+            ours = sorted((r for r in summary if r["case"] == case and r["policy"] == policy),
+                          key=lambda r: r["agents_per_swarm"])
+            if ours:
+                x = [r["agents_per_swarm"] for r in ours]
+                y = [r[f"{metric}_mean"] for r in ours]
+                e = [r[f"{metric}_ci95"] if math.isfinite(r[f"{metric}_ci95"]) else 0.0 for r in ours]
+                ax.errorbar(x, y, yerr=e, color=color, linestyle=ls, marker=".", capsize=3,
+                            label=f"ours, {name} (95% CI)")
+            theirs = sorted((r for r in paper if r["case"] == case and r["policy"] == policy),
+                            key=lambda r: r["agents_per_swarm"])
+            if theirs:
+                ax.plot([r["agents_per_swarm"] for r in theirs], [r[metric] for r in theirs],
+                        color=color, linestyle="none", marker=marker, fillstyle="none",
+                        markersize=7, label=f"paper, {name}")
+        ax.set_xscale("log", base=2)
+        ax.set_xticks([2, 4, 8, 16, 32], labels=["2", "4", "8", "16", "32"])
+        ax.set_xlabel("agents per swarm")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"Case {case}: {targets} targets, time limit {limit} (Figure {case + 3} of the paper)")
+    return fig
+
+
+def write_table_outputs(out_dir: str | os.PathLike, records: Sequence[dict | None], cases: Sequence[int],
+                        trials: int, base_seed: int = 0, overrides: dict | None = None) -> list[Path]:
+    """Write summary.csv, tables.md and figure4/5.png (atomically) from the sweep's records."""
+    out_dir = Path(out_dir)
+    paper = paper_rows()
+    by_row = {(p["case"], p["row"]): p for p in paper}
+    summary = summarize(records, TABLE_GROUP)
+    for row in summary:
+        ref = by_row.get((row["case"], row["row"]), {})
+        for metric in METRIC_FORMATS:
+            row[f"paper_{metric}"] = ref.get(metric, float("nan"))
+    columns = list(summary[0]) if summary else list(TABLE_GROUP)
+    written = [out_dir / "summary.csv", out_dir / "tables.md"]
+    atomic_write_csv(written[0], columns, summary)
+    atomic_write_text(written[1], _tables_markdown(summary, cases, trials, base_seed, overrides))
+    for case in cases:
+        path = out_dir / FIGURES[case]
+        atomic_savefig(_figure(summary, paper, case), path, dpi=120)
+        written.append(path)
+    return written
+
+
+# --------------------------------------------------------------------------
+# command line
+# --------------------------------------------------------------------------
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors are one stderr line naming the flag (no usage block), exit 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        message = re.sub(r"^argument (\S+?)(/\S+)?: ", r"\1: ", message)
+        if message.endswith("required: COMMAND"):
+            message += f"; allowed: {', '.join(COMMANDS)}"
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _int_arg(minimum: int, allowed: str) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer; allowed: {allowed}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {allowed}")
+        return value
+    return parse
+
+
+def _cases_arg(text: str) -> list[int]:
+    allowed = "comma-separated case numbers from 1,2"
+    parts = [p.strip() for p in text.split(",")]
+    if not parts or any(p not in ("1", "2") for p in parts):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {allowed}")
+    return sorted(set(int(p) for p in parts))
+
+
+def _rows_arg(text: str) -> list[str]:
+    try:
+        return parse_rows(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _cluster_arg(text: str) -> str:
+    try:
+        return check_cluster_address(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"{e}; allowed: tcp://HOST:PORT of a Dask scheduler") from None
+
+
+def add_sweep_arguments(p: argparse.ArgumentParser, default_out: str = "results") -> None:
+    """The flags every sweep experiment shares (--trials is the experiment's own)."""
+    p.add_argument("--out", default=default_out, metavar="DIR",
+                   help="output folder; nothing is written outside it (default: %(default)s)")
+    p.add_argument("--config", metavar="FILE",
+                   help="TOML file overriding model parameters for the whole sweep "
+                        "(top-level keys and [swarm], [search], [sensor], [filters], [locating] tables)")
+    p.add_argument("--workers", type=_int_arg(0, "an integer >= 0 (0: run trials in this process)"),
+                   metavar="N", help=f"worker processes (default: the CPUs available, here {default_workers()}; "
+                                     "0: run in this process, for debugging)")
+    p.add_argument("--cluster", type=_cluster_arg, metavar="tcp://HOST:PORT",
+                   help="run the trials on this Dask scheduler instead of local processes "
+                        "(its workers need swarmsim installed)")
+    p.add_argument("--seed", type=_int_arg(0, "an integer >= 0"), default=0, metavar="BASE",
+                   help="base seed; trial k of a row always gets the same seed derived from it (default: 0)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="give trials recorded as failed two fresh attempts")
+    p.add_argument("--trial-fn", default=DEFAULT_TRIAL_FN, metavar="MODULE:FUNCTION",
+                   help="the trial function fn(config, seed) -> dict, importable on every worker "
+                        "(default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no closing message")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _OneLineParser(prog=PROG, description="Sweeps that reproduce the paper's experiments.",
+                            allow_abbrev=False)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_OneLineParser)
+    t = sub.add_parser("tables", allow_abbrev=False, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       help="Tables 1-2 and Figures 4-5 (Section 5)",
+                       description=__doc__.split("\n\n``run_sweep``")[0])
+    t.add_argument("--trials", type=_int_arg(1, "an integer >= 1"), default=100, metavar="N",
+                   help="trials per row (default: %(default)s, as in the paper)")
+    t.add_argument("--cases", type=_cases_arg, default=[1, 2], metavar="1,2",
+                   help="cases to run: 1 (20 targets, time limit 50), 2 (5 targets, time limit 200); default both")
+    t.add_argument("--rows", type=_rows_arg, default=list(ROW_LABELS), metavar="LABELS",
+                   help=f"rows to run, comma-separated from {','.join(ROW_LABELS)}: the swarm count, "
+                        "* for divide-and-conquer, e.g. 4*,4,16 (quote it in a shell); default all")
+    add_sweep_arguments(t)
+    t.set_defaults(handler=_tables_command)
+    return parser
+
+
+def load_overrides(path: str | None) -> dict:
+    """The TOML file's contents (``{}`` for None); UsageError naming --config otherwise."""
+    if path is None:
+        return {}
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise UsageError(f"--config: no such file {path!r}; allowed: a readable TOML file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise UsageError(f"--config: cannot read {path!r} ({e}); allowed: a readable TOML file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise UsageError(f"--config: {path!r} is not valid TOML ({e})") from None
+
+
+def base_config(overrides: dict, reserved: Sequence[str] = ()) -> SimConfig:
+    """The paper's setup with ``overrides`` applied; ``reserved`` dotted keys may not be set."""
+    for key in reserved:
+        section, _, name = key.rpartition(".")
+        table = overrides.get(section, {}) if section else overrides
+        if isinstance(table, dict) and name in table:
+            raise UsageError(f"--config: key {key!r} is set by each row of this experiment; "
+                             f"allowed: any key but {', '.join(reserved)}")
+    try:
+        cfg = with_overrides(with_overrides(SimConfig(), PAPER_SETUP), overrides)
+    except ConfigError as e:
+        raise UsageError(f"--config: {e}") from None
+    return cfg
+
+
+def _validate(tasks: Sequence[Task]) -> None:
+    seen = set()
+    for task in tasks:
+        if id(task.config) in seen:
+            continue
+        seen.add(id(task.config))
+        try:
+            task.config.validate()
+        except ConfigError as e:
+            raise UsageError(f"--config: {e}") from None
+
+
+def _check_trial_fn(spec: str) -> None:
+    try:
+        resolve_trial_fn(spec)
+    except Exception as e:  # noqa: BLE001 - any import failure is a usage error here
+        raise UsageError(f"--trial-fn: cannot use {spec!r} ({type(e).__name__}: {e}); "
+                         "allowed: an importable MODULE:FUNCTION") from None
+
+
+def _make_engine(args):
+    from swarmsim.sweep import DaskEngine, ProcessPoolEngine, SerialEngine
+
+    if args.cluster:
+        if args.workers is not None:
+            raise UsageError("--workers: not allowed with --cluster (the cluster's workers run the trials)")
+        try:
+            return DaskEngine(args.cluster)
+        except Exception as e:  # noqa: BLE001 - connection failures of any kind
+            raise UsageError(f"--cluster: cannot connect to {args.cluster} ({type(e).__name__}: {e}); "
+                             "allowed: the tcp://HOST:PORT of a running Dask scheduler") from None
+    if args.workers == 0:
+        return SerialEngine()
+    preload = [args.trial_fn.partition(":")[0]] if isinstance(args.trial_fn, str) else []
+    return ProcessPoolEngine(args.workers or default_workers(), preload=preload)
+
+
+class _Terminated(KeyboardInterrupt):
+    pass
+
+
+def _raise_terminated(signum, frame):
+    raise _Terminated()
+
+
+def run_cli_sweep(args, tasks: Sequence[Task], desc: str) -> SweepResult:
+    """Run ``tasks`` for a CLI command: checks, engine, progress bar, signals; raises UsageError.
+
+    Everything that can be wrong with the input is checked before ``args.out`` is created.
+    """
+    _validate(tasks)
+    _check_trial_fn(args.trial_fn)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {str(out)!r} exists and is not a folder; allowed: a folder path")
+    trials_csv = out / "trials.csv"
+    try:
+        read_trials(trials_csv, trial_columns(list(tasks[0].meta)))
+    except SweepError as e:
+        raise UsageError(f"--out: {e}") from None
+    engine = _make_engine(args)
+    try:  # SIGTERM stops the sweep as Ctrl-C does (only possible in the main thread)
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:
+        previous = None
+    try:
+        with engine:
+            out.mkdir(parents=True, exist_ok=True)
+            return run_sweep(tasks, trials_csv, trial_fn=args.trial_fn, executor=engine,
+                             progress=not args.quiet, retry_failed=args.retry_failed, desc=desc)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _tables_command(args) -> int:
+    overrides = load_overrides(args.config)
+    base = base_config(overrides, reserved=ROW_KEYS)
+    tasks = table_tasks(base, args.cases, args.rows, args.trials, args.seed)
+    result = run_cli_sweep(args, tasks, desc="tables")
+    written = write_table_outputs(args.out, result.records, args.cases, args.trials, args.seed, overrides)
+    if not args.quiet:
+        ran = f"{result.total - result.skipped} run now, {result.skipped} already done"
+        failed = f", {result.failed} FAILED (see trials.csv)" if result.failed else ""
+        print(f"{result.total} trials ({ran}){failed}; wrote "
+              + ", ".join(str(p) for p in [result.path, *written]), file=sys.stderr)
+        if result.foreign:
+            print(f"note: {result.path} also holds {result.foreign} trials of other rows or settings "
+                  "(kept, not summarised)", file=sys.stderr)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status (0, 2 bad input, 130 interrupted, 143 terminated)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # bad flags (one line already printed) or --help
+        return e.code if isinstance(e.code, int) else 2
+    try:
+        return args.handler(args)
+    except UsageError as e:
+        print(f"{PROG} {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except SweepInterrupted as e:
+        status = 143 if isinstance(e.cause, _Terminated) else 130
+        print(f"{PROG} {args.command}: {e}; rerun the same command to resume", file=sys.stderr)
+        return status
+    except _Terminated:
+        print(f"{PROG} {args.command}: terminated before the sweep started", file=sys.stderr)
+        return 143
+    except KeyboardInterrupt:
+        print(f"{PROG} {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except SweepError as e:
+        print(f"{PROG} {args.command}: error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
