@@ -31,9 +31,14 @@ class SwarmParams:
         (C = C_r/C_a = 2 > 1, l = l_r/l_a = 0.5 < 1, C*l^2 = 0.5 < 1: D'Orsogna's
         catastrophic regime VI, which flocks thanks to the alignment C_o, Section 6.1).
     C_o: velocity alignment of Eq. 11 (a sum over the swarm, so its effect grows with N).
+        0.2: with 0.05 a tightly packed swarm of 8 flies apart before alignment holds it
+        (tests/test_flocking.py), and on 20 seeds of case 1 the average error drops from
+        0.186 to 0.160.
     C_c: strength of the target potential of Eq. 14 in the locating phase.
     heading_gain: gain of the steering force k (v0 h - v) that imposes a swarm's commanded
         heading h during search (Section 3.2 says only that the swarm is "commanded to turn").
+        2 per time unit: a reversal then overshoots about v0 (1 - ln 2) / k = 0.3 length units,
+        so with wall_margin 0.8 no agent touches a wall (closest 0.36 over 12 runs).
     halt_gain, halt_time: the halt command of Section 3.3, a brake force -halt_gain * v applied
         for halt_time after the swarm enters the locating phase.
     """
@@ -44,9 +49,9 @@ class SwarmParams:
     l_r: float = 0.5
     C_a: float = 1.0
     l_a: float = 1.0
-    C_o: float = 0.05
+    C_o: float = 0.2
     C_c: float = 1.0
-    heading_gain: float = 1.0
+    heading_gain: float = 2.0
     halt_gain: float = 4.0
     halt_time: float = 0.5
 
@@ -70,7 +75,7 @@ class SearchParams:
     policy: str = "divide"
     mu: float = 1.5
     min_flight: float = 1.0
-    wall_margin: float = 1.0
+    wall_margin: float = 0.8
 
 
 @dataclass(frozen=True)

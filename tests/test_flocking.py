@@ -14,16 +14,14 @@ Checked after 80 time units, for 3 seeds each:
 
 Two cases per N: pure flocking (heading_gain = 0: only Eq. 11-12) and the searching phase
 as the simulation runs it (the default heading_gain steering onto a fixed heading).
-Measured (80 time units, seeds 0-2): speeds within 0.5% of 2, polarisation > 0.9999,
-D drift < 1.7%; D / (sqrt(N) l) = 0.91-0.94 for pure flocking N = 16 (D = 3.05-3.11),
-0.80-1.01 steered N = 8 (D = 2.35-2.80), 0.93-0.96 steered N = 16 (D = 3.08-3.14).
+Measured with the defaults (80 time units, seeds 0-2): speeds within 0.4% of 2,
+polarisation > 0.9999, D drift < 0.9%; D / (sqrt(N) l) = 0.81-0.95 pure N = 8
+(D = 2.38-2.69), 0.91-0.97 pure N = 16 (D = 3.06-3.17), 0.94-0.99 steered N = 8,
+0.95-0.98 steered N = 16.
 
-Pure flocking with N = 8 FAILS with the default coefficients: in D'Orsogna's catastrophic
-regime VI the close-packed start explodes before the alignment (C_o (N - 1) = 0.35) can
-hold the swarm, which then flies apart in fragments that share one velocity: D = 21-32
-against sqrt(N) l = 5-15 (ratio 2.2-5.2), while speed, polarisation and settling pass. It flocks with C_o = 0.2, or with the steering
-on. The case is kept, unweakened, as a strict xfail, so it turns into a failure the day
-the defaults make it pass.
+With the earlier C_o = 0.05, pure flocking with N = 8 failed (in D'Orsogna's catastrophic
+regime VI the close-packed start exploded before the alignment could hold the swarm:
+D = 21-32 against sqrt(N) l = 5-15); that is why the default is C_o = 0.2.
 """
 
 from __future__ import annotations
@@ -96,12 +94,7 @@ def _check_flock(n: int, params: SwarmParams) -> None:
         assert abs(r["D"] - r["sqrtN_l"]) <= 0.30 * r["sqrtN_l"], label
 
 
-@pytest.mark.parametrize("n", [
-    pytest.param(8, marks=pytest.mark.xfail(strict=True, reason=(
-        "default C_o = 0.05 is too weak to hold 8 agents together in regime VI without steering: "
-        "D = 21-32 vs sqrt(N) l = 5-15 (see module docstring)"))),
-    16,
-])
+@pytest.mark.parametrize("n", [8, 16])
 def test_pure_flocking(n):
     _check_flock(n, dataclasses.replace(SwarmParams(), heading_gain=0.0))
 
