@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.filters import FilterParams, cusum_step, kalman_step
+from controllers.fused import filter_step, steer_step
 from controllers.locating import (LocatingVerdict, ReadingRegister, StabilisationMonitor, StabilisationRule,
                                   estimate_target)
 from controllers.search import levy_flight_times, random_headings, rotate_headings, turn_back_inward
@@ -51,7 +52,10 @@ class SwarmController:
 
     def __init__(self, swarm_of_agent: np.ndarray, regions: np.ndarray, swarm, search, locating,
                  filters: FilterParams, signal_peak: float, signal_width: float, sensing_radius: float,
-                 control_dt: float, rng: np.random.Generator):
+                 control_dt: float, rng: np.random.Generator, fast: bool = True):
+        # fast: the fused numba kernels of controllers.fused; False: the readable numpy
+        # functions (the reference; tests/test_fast_paths.py holds the two to the same bits).
+        self.fast = fast
         self.swarm_of_agent = np.asarray(swarm_of_agent, dtype=np.int64)
         self.starts = swarm_starts(self.swarm_of_agent)
         self.n_agents = len(self.swarm_of_agent)
@@ -103,6 +107,8 @@ class SwarmController:
         self.radius = np.zeros(s)
         self.forces = np.zeros((n, 2))
         self._count = np.zeros(s, dtype=np.int64)
+        self._all_valid = np.ones(n, dtype=bool)
+        self._scratch = np.zeros(64)  # per-agent distances to the registered targets (fast path)
 
     # -- set-up -------------------------------------------------------------------------
     def reset(self, t: float = 0.0, heading_angle: float | None = None) -> None:
@@ -116,6 +122,8 @@ class SwarmController:
     def compute_action(self, t: float, positions: np.ndarray, velocities: np.ndarray, readings: np.ndarray,
                        valid: np.ndarray | None = None) -> np.ndarray:
         """Desired planar force (N, 2) for every agent; new registrations go to ``self.registrations``."""
+        if self.fast:
+            return self._compute_action_fast(t, positions, velocities, readings, valid)
         self.subtract_registered(positions, readings, out=self.corrected)
         f = self.filters
         kalman_step(self.kalman_f, self.kalman_P, self.corrected, f.Q, f.R, valid)
@@ -154,19 +162,23 @@ class SwarmController:
         self._count[:] = np.add.reduceat(self.status_b, self.starts[:-1])
         entering = np.flatnonzero((self.phase == SEARCHING) & (self._count >= self.consensus_count))
         for s in entering:
-            self.phase[s] = LOCATING
-            self.alpha[s] = 0.0
-            self.C_o[s] = 0.0
-            self.steer_gain[s] = 0.0
-            self.C_c[s] = self.swarm_params.C_c
-            self.brake_gain[s] = self.swarm_params.halt_gain
-            self.phase_start[s] = t
-            self.last_seen[s] = t
-            self.next_estimate[s] = t + self.locating.estimate_interval
-            self.monitors[s].start(t)
-            self.registers[s].clear()
-            self.contributed[self.starts[s]:self.starts[s + 1]] = False
-            self.estimate[s] = self._stand_in_estimate(int(s), positions)
+            self._start_locating(int(s), t, positions)
+
+    def _start_locating(self, s: int, t: float, positions: np.ndarray) -> None:
+        """Swarm s halts and enters the locating phase (Eq. 15-16 coefficients)."""
+        self.phase[s] = LOCATING
+        self.alpha[s] = 0.0
+        self.C_o[s] = 0.0
+        self.steer_gain[s] = 0.0
+        self.C_c[s] = self.swarm_params.C_c
+        self.brake_gain[s] = self.swarm_params.halt_gain
+        self.phase_start[s] = t
+        self.last_seen[s] = t
+        self.next_estimate[s] = t + self.locating.estimate_interval
+        self.monitors[s].start(t)
+        self.registers[s].clear()
+        self.contributed[self.starts[s]:self.starts[s + 1]] = False
+        self.estimate[s] = self._stand_in_estimate(s, positions)
 
     def _stand_in_estimate(self, s: int, positions: np.ndarray) -> np.ndarray:
         """Before Eq. 19 has a solution: the mean position of the swarm's agents at b = 1."""
@@ -181,18 +193,22 @@ class SwarmController:
         a, b = self.starts[s], self.starts[s + 1]
         if t - self.phase_start[s] >= self.swarm_params.halt_time:
             self.brake_gain[s] = 0.0
-        sensing = self.status_b[a:b] == 1
         register, monitor = self.registers[s], self.monitors[s]
-        if sensing.any():
-            self.last_seen[s] = t
-            register.append(positions[a:b][sensing], self.kalman_f[a:b][sensing])
-            self.contributed[a:b] |= sensing
+        if self.fast:  # the three lines below in one kernel
+            if register.append_sensing(self.status_b, int(a), int(b), positions, self.kalman_f, self.contributed):
+                self.last_seen[s] = t
+        else:
+            sensing = self.status_b[a:b] == 1
+            if sensing.any():
+                self.last_seen[s] = t
+                register.append(positions[a:b][sensing], self.kalman_f[a:b][sensing])
+                self.contributed[a:b] |= sensing
         if t >= self.next_estimate[s]:
             self.next_estimate[s] = t + self.locating.estimate_interval
             latest = monitor.latest()
             if len(register) >= 3:
                 y, ok = estimate_target(register.positions, register.values, self.peak, self.width, self.rs,
-                                        start=latest)
+                                        start=latest, fast=self.fast)
                 monitor.record(y, ok)
                 if ok:
                     self.estimate[s] = y
@@ -236,16 +252,52 @@ class SwarmController:
 
     def _steer_searching(self, t: float) -> None:
         """Lévy turns when a flight ends (Eq. 13), and turns back inward near region edges."""
+        self._levy_turns(t)
         searching = self.phase == SEARCHING
-        due = np.flatnonzero(searching & (t >= self.next_turn))
-        if len(due):
-            angles = self.rng.uniform(-np.pi, np.pi, len(due))
-            self.heading[due] = rotate_headings(self.heading[due], angles)
-            self.next_turn[due] = t + levy_flight_times(self.rng, self.search.mu, self.search.min_flight, len(due))
         extent = np.minimum(self.regions[:, 2] - self.regions[:, 0], self.regions[:, 3] - self.regions[:, 1])
         margin = np.minimum(self.search.wall_margin + self.radius, 0.3 * extent)
         margin = np.where(searching, margin, 0.0)
         turn_back_inward(self.heading, self.centre, self.regions, margin)
+
+    def _levy_turns(self, t: float) -> None:
+        """Eq. 13: every searching swarm whose flight is over turns by a random angle and draws the next flight."""
+        due = np.flatnonzero((self.phase == SEARCHING) & (t >= self.next_turn))
+        if len(due):
+            angles = self.rng.uniform(-np.pi, np.pi, len(due))
+            self.heading[due] = rotate_headings(self.heading[due], angles)
+            self.next_turn[due] = t + levy_flight_times(self.rng, self.search.mu, self.search.min_flight, len(due))
+
+    # -- the fast path: the same steps through the fused kernels of controllers.fused ------------
+    def _compute_action_fast(self, t: float, positions: np.ndarray, velocities: np.ndarray, readings: np.ndarray,
+                             valid: np.ndarray | None) -> np.ndarray:
+        """:meth:`compute_action` with steps 1-3, 5 and 6 in numba kernels (the same bits)."""
+        f = self.filters
+        valid = self._all_valid if valid is None else np.asarray(valid, dtype=bool)
+        if self._scratch.shape[0] < len(self.registered):
+            self._scratch = np.zeros(2 * len(self.registered))
+        # Eq. 20, Kalman, CUSUM, swarm centres and radii, counts of agents at b = 1.
+        entering, busy = filter_step(positions, readings, self.registered, self.peak, self.width, self.rs,
+                                     self.kalman_f, self.kalman_P, self.cusum_U, self.cusum_L, self.status_b,
+                                     f.Q, f.R, f.B, f.U_bar, f.L_bar, valid, self.starts, self.phase,
+                                     self.consensus_count, self._scratch, self.corrected, self.centre,
+                                     self.radius, self._count)
+        if entering:
+            for s in np.flatnonzero((self.phase == SEARCHING) & (self._count >= self.consensus_count)):
+                self._start_locating(int(s), t, positions)
+        if entering or busy:
+            for s in np.flatnonzero(self.phase == LOCATING):
+                self._locate(int(s), t, positions)
+        # Lévy turns (drawn here, in the reference order), then the turn back inward and the
+        # NaN-free estimates; the kernel changes nothing while a turn is due.
+        if steer_step(t, self.phase, self.next_turn, self.heading, self.centre, self.radius, self.regions,
+                      self.search.wall_margin, self.estimate, self._estimate_for_force):
+            self._levy_turns(t)
+            steer_step(t, self.phase, self.next_turn, self.heading, self.centre, self.radius, self.regions,
+                       self.search.wall_margin, self.estimate, self._estimate_for_force)
+        sp = self.swarm_params
+        return swarm_forces(positions, velocities, self.starts, self.alpha, self.C_o, self.C_c,
+                            self._estimate_for_force, self.heading, self.steer_gain, self.brake_gain,
+                            sp.beta, sp.C_r, sp.l_r, sp.C_a, sp.l_a, self.speed, self.forces)
 
     # -- views for logging ------------------------------------------------------------------
     @property

@@ -99,7 +99,8 @@ class RunResult:
 class Simulation:
     """One trial: build the world from a config and a seed, then step it."""
 
-    def __init__(self, cfg: SimConfig, seed: int, world: World | None = None):
+    def __init__(self, cfg: SimConfig, seed: int, world: World | None = None, fast: bool = True):
+        """``fast=False`` runs the readable numpy reference of every fused kernel (same results)."""
         cfg.validate()
         self.cfg = cfg
         self.seed = seed
@@ -113,14 +114,16 @@ class Simulation:
         else:
             self.targets = place_targets(self.rngs["targets"], cfg.n_targets, cfg.arena_size, sensor.target_margin)
         self.field = TargetField(self.targets, sensor.peak, sensor.width, sensor.rs)
-        self.sensor = SensorModel(self.field, GaussianNoise(sensor.sigma), self.rngs["sensor_noise"])
+        self.sensor = SensorModel(self.field, GaussianNoise(sensor.sigma), self.rngs["sensor_noise"], fast=fast)
         self.filters = filter_params(cfg)
         self.controller = SwarmController(
             self.swarm_of_agent, self.regions, cfg.swarm, cfg.search, cfg.locating, self.filters,
-            sensor.peak, sensor.width, sensor.rs, cfg.control_dt, self.rngs["controller"])
-        self.adapter = ADAPTERS[self.world.vehicle.adapter]
+            sensor.peak, sensor.width, sensor.rs, cfg.control_dt, self.rngs["controller"], fast=fast)
+        self.adapter = ADAPTERS[self.world.vehicle.adapter](cfg.n_agents, self.world.adapter_params())
         pos0, vel0 = initial_swarm_state(cfg, self.regions, self.rngs["initial_state"])
-        self.world.set_planar_state(pos0, vel0)
+        # A vehicle with a heading starts facing along its initial velocity (a car cannot move sideways).
+        yaw0 = np.arctan2(vel0[:, 1], vel0[:, 0]) if self.world.vehicle.has_yaw else None
+        self.world.set_planar_state(pos0, vel0, yaw0)
         heading = cfg.start.heading_deg
         self.controller.reset(0.0, None if heading is None else math.radians(heading))
         n = cfg.n_agents
@@ -138,7 +141,7 @@ class Simulation:
         world.read_velocities(self.velocities)
         readings = self.sensor.read(self.positions)                # Eq. 1 with noise
         forces = self.controller.compute_action(self.time, self.positions, self.velocities, readings)
-        self.adapter(forces, self.controls)                        # desired force -> controls
+        self.adapter(forces, self.velocities, world.read_yaw(), world.read_yaw_rate(), self.controls)  # force -> controls
         world.write_controls(self.controls)
         world.step(cfg.control_interval)                           # MuJoCo integrates
         self.sim_steps += cfg.control_interval

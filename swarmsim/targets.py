@@ -12,6 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
+from controllers.fused import sense
 from controllers.signal_model import gaussian_signal
 
 
@@ -55,10 +56,35 @@ class TargetField:
 class SensorModel:
     """Raw readings s_i(t_k) of Eq. 1: true field plus noise."""
 
-    def __init__(self, field: TargetField, noise: Noise, rng: np.random.Generator):
+    #: Sensing steps of Gaussian noise drawn at once on the fast path.
+    NOISE_BLOCK = 256
+
+    def __init__(self, field: TargetField, noise: Noise, rng: np.random.Generator, fast: bool = True):
         self.field, self.noise, self.rng = field, noise, rng
         self.true_signal = np.zeros(0)
+        # Fast path (Gaussian noise only): one numba kernel for the field and the noise, with
+        # the standard normals drawn NOISE_BLOCK steps at a time. A Generator fills a (K, N)
+        # block with the same numbers as K draws of (N,), so the readings are the same bits.
+        self.fast = fast and type(noise) is GaussianNoise
+        self._z = np.zeros((0, 0))
+        self._z_row = 0
+        self._scratch = np.zeros(max(1, len(field.targets)))
 
     def read(self, positions: np.ndarray) -> np.ndarray:
+        if self.fast:
+            return self._read_fast(positions)
         self.true_signal = self.field.signal(positions)
         return self.noise.corrupt(self.true_signal.copy(), self.rng)
+
+    def _read_fast(self, positions: np.ndarray) -> np.ndarray:
+        n = positions.shape[0]
+        if self._z_row >= self._z.shape[0] or self._z.shape[1] != n:
+            self._z = self.rng.standard_normal((self.NOISE_BLOCK, n))
+            self._z_row = 0
+        z = self._z[self._z_row]
+        self._z_row += 1
+        f = self.field
+        self.true_signal = np.empty(n)
+        readings = np.empty(n)
+        sense(positions, f.targets, f.peak, f.width, f.rs, self.noise.sigma, z, self._scratch, self.true_signal, readings)
+        return readings

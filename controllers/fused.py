@@ -1,0 +1,398 @@
+"""Fused numba kernels of the per-step controller and sensor work (the fast path).
+
+Each kernel does, in one compiled call, what a group of the readable numpy functions does
+in many small numpy calls (numpy's per-call overhead dominates at N = 32):
+
+- :func:`field_signal` — the signal field sum_j g(|x_i - y_j|) of Eq. 1 (the sensor's true
+  field, ``swarmsim.targets.TargetField.signal``) and of Eq. 20 (the model signal of the
+  registered targets, ``SwarmController.subtract_registered``);
+- :func:`sense` — Eq. 1 with the noise: true field plus ``sigma * z``;
+- :func:`filter_step` — Eq. 20, the Kalman filter (Eq. 2-3, ``filters.kalman_step``), the
+  CUSUM (Eq. 7-9, ``filters.cusum_step``), each swarm's centre and radius and its count of
+  agents at b = 1 (``SwarmController._update_swarm_geometry`` / ``_switch_to_locating``);
+- :func:`steer_step` — the Lévy-turn due check, the turn back inward at region edges
+  (``search.turn_back_inward``) and the NaN-free estimates for the force law;
+- :func:`lm_residuals` / :func:`lm_jacobian` — the residuals and Jacobian of Eq. 19 that
+  MINPACK calls back (``locating.estimate_target``).
+
+They are written to give the *same bits* as the numpy references, not merely close
+numbers: same operations in the same order, and numpy's own summation orders emulated —
+a row sum ``a.sum(axis=-1)`` is numpy's pairwise summation (:func:`_pairwise`), and
+``np.add.reduceat`` over rows is the first row plus the pairwise sum of the rest. Exact
+agreement also needs numpy's float64 ``exp`` to be the C library's (true where numpy has no
+AVX-512 ``exp`` kernel; see tests/test_fast_paths.py). The tests hold every kernel to its
+reference.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# numpy's pairwise summation unrolls by 8 and recurses above this many elements.
+_PW_BLOCKSIZE = 128
+
+
+@njit(cache=True)
+def _pairwise_block(a, lo, n):
+    """numpy's ``pairwise_sum`` of a[lo : lo + n] for n <= 128: eight running sums, then a tree."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    stop = n - (n % 8)
+    while i < stop:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True)
+def _pairwise(a, lo, n):
+    """numpy's ``pairwise_sum`` of a[lo : lo + n] (1-D), bit for bit (initial value 0).
+
+    Above 128 elements numpy recurses on halves (the first a multiple of 8 long); this walks
+    the same tree with an explicit stack (numba's cache cannot hold a self-recursive function).
+    """
+    if n <= _PW_BLOCKSIZE:
+        return _pairwise_block(a, lo, n)
+    node_lo = np.empty(192, np.int64)
+    node_n = np.empty(192, np.int64)
+    node_done = np.zeros(192, np.bool_)
+    values = np.empty(96)
+    top = 0
+    nv = 0
+    node_lo[0] = lo
+    node_n[0] = n
+    node_done[0] = False
+    while top >= 0:
+        l = node_lo[top]
+        m = node_n[top]
+        done = node_done[top]
+        top -= 1
+        if m <= _PW_BLOCKSIZE:
+            values[nv] = _pairwise_block(a, l, m)
+            nv += 1
+        elif done:
+            values[nv - 2] = values[nv - 2] + values[nv - 1]
+            nv -= 1
+        else:
+            m2 = m // 2
+            m2 -= m2 % 8
+            top += 1
+            node_lo[top], node_n[top], node_done[top] = l, m, True
+            top += 1
+            node_lo[top], node_n[top], node_done[top] = l + m2, m - m2, False
+            top += 1
+            node_lo[top], node_n[top], node_done[top] = l, m2, False
+    return values[0]
+
+
+@njit(cache=True)
+def _reduceat_sum(col, lo, n):
+    """``np.add.reduceat`` of one segment col[lo : lo + n]: the first element plus the pairwise rest."""
+    if n == 1:
+        return col[lo]
+    return col[lo] + _pairwise(col, lo + 1, n - 1)
+
+
+@njit(cache=True)
+def _g(r, peak, width, rs):
+    """g(r) of Eq. 1 exactly as ``signal_model.gaussian_signal`` evaluates it."""
+    if r < rs:
+        q = r / width
+        return peak * np.exp(-0.5 * (q * q))
+    return 0.0
+
+
+@njit(cache=True)
+def field_signal(positions, points, n_points, peak, width, rs, scratch, out):
+    """out[i] = sum_j g(|positions[i] - points[j]|) over the first ``n_points`` points.
+
+    ``scratch`` is a float buffer of at least ``n_points``. Equals
+    ``gaussian_signal(r, ...).sum(axis=1)`` of the (N, M) distance matrix, bit for bit.
+    """
+    for i in range(positions.shape[0]):
+        px = positions[i, 0]
+        py = positions[i, 1]
+        for j in range(n_points):
+            dx = px - points[j, 0]
+            dy = py - points[j, 1]
+            scratch[j] = _g(np.sqrt(dx * dx + dy * dy), peak, width, rs)
+        out[i] = _pairwise(scratch, 0, n_points)
+    return out
+
+
+@njit(cache=True)
+def sense(positions, targets, peak, width, rs, sigma, z, scratch, true_out, readings_out):
+    """Eq. 1: the true field at every agent into ``true_out``, plus ``sigma * z`` into ``readings_out``."""
+    field_signal(positions, targets, targets.shape[0], peak, width, rs, scratch, true_out)
+    for i in range(positions.shape[0]):
+        readings_out[i] = true_out[i] + sigma * z[i]
+
+
+@njit(cache=True)
+def filter_step(positions, readings, registered, peak, width, rs,
+                kalman_f, kalman_P, cusum_U, cusum_L, status_b, Q, R, B, U_bar, L_bar, valid,
+                starts, phase, consensus_count, scratch, corrected, centre, radius, count):
+    """One sensing step of every agent's filters and every swarm's geometry, in place.
+
+    Eq. 20 (readings minus the model signal of ``registered``) into ``corrected``; Eq. 2-3
+    on ``kalman_f`` / ``kalman_P``; Eq. 7-9 on ``cusum_U`` / ``cusum_L`` / ``status_b`` (a
+    reading is missing where ``valid`` is False or it is not finite); each swarm's centre,
+    radius (largest distance of an agent from the centre) and count of agents at b = 1.
+    Returns (entering, busy): the number of searching swarms (``phase == 0``) whose count
+    has reached ``consensus_count`` (they enter the locating phase this step) and the number
+    of swarms not searching.
+    """
+    n_reg = registered.shape[0]
+    for i in range(positions.shape[0]):
+        if n_reg > 0:
+            field_signal(positions[i:i + 1], registered, n_reg, peak, width, rs, scratch, corrected[i:i + 1])
+            s = readings[i] - corrected[i]
+        else:
+            s = readings[i]
+        corrected[i] = s
+        usable = valid[i] and np.isfinite(s)
+        # Kalman, Eq. 2-3 (lazy posterior; a missing reading only predicts).
+        p = kalman_P[i]
+        post = p * R / (p + R) if usable else p
+        p = post + Q
+        kalman_P[i] = p
+        if usable:
+            f = kalman_f[i]
+            kalman_f[i] = f + (s - f) * (p / (p + R))
+        # CUSUM, Eq. 7-9.
+        u = cusum_U[i]
+        lo = cusum_L[i]
+        if usable:
+            excess = s - B
+            u = u + excess
+            lo = lo + excess
+        if not (u >= 0.0 or np.isnan(u)):
+            u = 0.0
+        if not (lo <= 0.0 or np.isnan(lo)):
+            lo = 0.0
+        if usable:
+            if status_b[i] == 0:
+                if u > U_bar:
+                    status_b[i] = 1
+                    u = 0.0
+                    lo = 0.0
+            elif lo < L_bar:
+                status_b[i] = 0
+                u = 0.0
+                lo = 0.0
+        cusum_U[i] = u
+        cusum_L[i] = lo
+    entering = 0
+    busy = 0
+    for s in range(starts.shape[0] - 1):
+        a = starts[s]
+        n = starts[s + 1] - a
+        cx = _reduceat_sum(positions[:, 0], a, n) / n
+        cy = _reduceat_sum(positions[:, 1], a, n) / n
+        centre[s, 0] = cx
+        centre[s, 1] = cy
+        m = 0.0
+        c = 0
+        for i in range(a, a + n):
+            ox = positions[i, 0] - cx
+            oy = positions[i, 1] - cy
+            d2 = ox * ox + oy * oy
+            if i == a:
+                m = d2
+            elif not (m >= d2 or np.isnan(m)):  # np.maximum, NaN-propagating
+                m = d2
+            c += status_b[i]
+        radius[s] = np.sqrt(m)
+        count[s] = c
+        if phase[s] != 0:
+            busy += 1
+        elif c >= consensus_count[s]:
+            entering += 1
+    return entering, busy
+
+
+@njit(cache=True)
+def steer_step(t, phase, next_turn, heading, centre, radius, regions, wall_margin, estimate, estimate_for_force):
+    """The searching swarms' steering of one step, after the phase changes of that step.
+
+    If any searching swarm's flight is over (``t >= next_turn``) returns how many, changing
+    nothing: the caller draws their turns (Eq. 13) and calls again. Otherwise reflects the
+    outward heading components of searching swarms near their region's edges (margin
+    min(wall_margin + radius, 0.3 extent)), fills ``estimate_for_force`` with ``estimate``
+    with NaN -> 0 (``np.nan_to_num``) and returns 0.
+    """
+    n_swarms = phase.shape[0]
+    due = 0
+    for s in range(n_swarms):
+        if phase[s] == 0 and t >= next_turn[s]:
+            due += 1
+    if due:
+        return due
+    big = np.finfo(np.float64).max
+    for s in range(n_swarms):
+        if phase[s] == 0:
+            extent = min(regions[s, 2] - regions[s, 0], regions[s, 3] - regions[s, 1])
+            a = wall_margin + radius[s]
+            b = 0.3 * extent
+            margin = a if (a <= b or np.isnan(a)) else b
+        else:
+            margin = 0.0
+        for k in range(2):
+            h = heading[s, k]
+            low = centre[s, k] < regions[s, k] + margin
+            high = centre[s, k] > regions[s, k + 2] - margin
+            if (low and h < 0.0) or (high and h > 0.0):
+                heading[s, k] = -h
+            e = estimate[s, k]
+            if np.isnan(e):
+                e = 0.0
+            elif e == np.inf:
+                e = big
+            elif e == -np.inf:
+                e = -big
+            estimate_for_force[s, k] = e
+    return 0
+
+
+# -- Eq. 19: the least-squares fit of locating.estimate_target ---------------------------------
+# MINPACK calls the residuals and the Jacobian back with the same extra arguments. Each
+# returns a new array: SciPy's wrapper keeps the residual array it was given last as the
+# ``fvec`` it reports, so a reused output buffer would report the last trial point's residuals.
+
+@njit(cache=True)
+def lm_residuals(y, positions, values, peak, width, rs):
+    """Residuals g(|y - x_k|) - f_k of Eq. 19 (``estimate_target``'s ``residuals``)."""
+    f_out = np.empty(values.shape[0])
+    for k in range(values.shape[0]):
+        d = math.hypot(y[0] - positions[k, 0], y[1] - positions[k, 1])
+        f_out[k] = _g(d, peak, width, rs) - values[k]
+    return f_out
+
+
+@njit(cache=True)
+def lm_jacobian(y, positions, values, peak, width, rs):
+    """Jacobian (n, 2) of :func:`lm_residuals` (``estimate_target``'s ``jacobian``)."""
+    jac_out = np.empty((positions.shape[0], 2))
+    inverse_width_sq = 1.0 / (width * width)
+    for k in range(positions.shape[0]):
+        ox = y[0] - positions[k, 0]
+        oy = y[1] - positions[k, 1]
+        c = -_g(math.hypot(ox, oy), peak, width, rs) * inverse_width_sq
+        jac_out[k, 0] = ox * c
+        jac_out[k, 1] = oy * c
+    return jac_out
+
+
+@njit(cache=True)
+def register_box(positions, values, rs):
+    """(all finite, lower x, lower y, upper x, upper y): the finiteness check of a register and
+    its bounding box grown by ``rs`` (``positions.min(axis=0) - rs``, ``positions.max(axis=0) + rs``)."""
+    n = positions.shape[0]
+    for k in range(n):
+        if not (np.isfinite(values[k]) and np.isfinite(positions[k, 0]) and np.isfinite(positions[k, 1])):
+            return False, 0.0, 0.0, 0.0, 0.0
+    lx = ux = positions[0, 0]
+    ly = uy = positions[0, 1]
+    for k in range(1, n):
+        lx = min(lx, positions[k, 0])
+        ux = max(ux, positions[k, 0])
+        ly = min(ly, positions[k, 1])
+        uy = max(uy, positions[k, 1])
+    return True, lx - rs, ly - rs, ux + rs, uy + rs
+
+
+@njit(cache=True)
+def planar_spread_decision(positions, tolerance):
+    """``_has_planar_spread`` from the 2 x 2 scatter matrix where that is unambiguous.
+
+    Returns 1 (planar) or 0 (not planar) when the smallest eigenvalue of the centred scatter
+    matrix is farther from n tolerance^2 than a generous bound on the rounding error of
+    both this closed form and LAPACK's SVD (64 (n + 10) eps trace); -1 otherwise, and then
+    the caller asks the SVD itself. The decision is therefore the SVD's, without its cost
+    for every cloud that is not within rounding of the threshold.
+    """
+    n = positions.shape[0]
+    mx = 0.0
+    my = 0.0
+    for k in range(n):
+        mx += positions[k, 0]
+        my += positions[k, 1]
+    mx /= n
+    my /= n
+    sxx = 0.0
+    syy = 0.0
+    sxy = 0.0
+    for k in range(n):
+        dx = positions[k, 0] - mx
+        dy = positions[k, 1] - my
+        sxx += dx * dx
+        syy += dy * dy
+        sxy += dx * dy
+    trace = sxx + syy
+    half = 0.5 * (sxx - syy)
+    smallest = 0.5 * trace - math.sqrt(half * half + sxy * sxy)
+    threshold = n * tolerance * tolerance
+    bound = 64.0 * (n + 10) * 2.220446049250313e-16 * trace
+    if not (np.isfinite(smallest) and np.isfinite(bound)):
+        return -1
+    if smallest - threshold > bound:
+        return 1
+    if threshold - smallest > bound:
+        return 0
+    return -1
+
+
+@njit(cache=True)
+def nearest_distance(y, positions):
+    """min_k |y - x_k| as ``np.min(np.hypot(y[0] - x[:, 0], y[1] - x[:, 1]))``."""
+    best = math.hypot(y[0] - positions[0, 0], y[1] - positions[0, 1])
+    for k in range(1, positions.shape[0]):
+        d = math.hypot(y[0] - positions[k, 0], y[1] - positions[k, 1])
+        if d < best or np.isnan(d):
+            best = d
+    return best
+
+
+@njit(cache=True)
+def append_sensing(status_b, a, b, positions, values, reg_positions, reg_values, size, contributed):
+    """A locating swarm's step of its common register (``SwarmController._locate``).
+
+    Agents a..b-1 with b = 1 (``status_b == 1``) are marked in ``contributed`` and their rows
+    (position, Kalman output) with all entries finite are written to ``reg_positions`` /
+    ``reg_values`` from row ``size`` on (the caller ensures room for b - a rows). Returns
+    (number of agents at b = 1, new size): ``ReadingRegister.append`` of the masked rows.
+    """
+    n_sensing = 0
+    for i in range(a, b):
+        if status_b[i] == 1:
+            n_sensing += 1
+            contributed[i] = True
+            x = positions[i, 0]
+            y = positions[i, 1]
+            v = values[i]
+            if np.isfinite(v) and np.isfinite(x) and np.isfinite(y):
+                reg_positions[size, 0] = x
+                reg_positions[size, 1] = y
+                reg_values[size] = v
+                size += 1
+    return n_sensing, size
