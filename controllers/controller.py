@@ -208,7 +208,7 @@ class SwarmController:
             latest = monitor.latest()
             if len(register) >= 3:
                 y, ok = estimate_target(register.positions, register.values, self.peak, self.width, self.rs,
-                                        start=latest, fast=self.fast)
+                                        start=None, fast=self.fast)
                 monitor.record(y, ok)
                 if ok:
                     self.estimate[s] = y

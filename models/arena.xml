@@ -3,7 +3,7 @@
      Each wall is its own static body: MuJoCo's broadphase then prunes wall-agent pairs
      far cheaper than with all walls on the world body (see README, "Performance"). -->
 <mujoco model="arena">
-  <option timestep="0.01" gravity="0 0 0"/>
+  <option timestep="0.025" gravity="0 0 0"/>
   <visual>
     <global offwidth="1280" offheight="960"/>
   </visual>

@@ -174,8 +174,12 @@ class StartParams:
 class SimConfig:
     """A whole run. Defaults are the paper's case 1 with 4 swarms of 8 under divide-and-conquer.
 
-    timestep: MuJoCo's physics step. 0.01 resolves the fastest dynamics of the force law
-        (repulsion stiffness C_r / l_r^2 = 8 with unit mass: period about 2.2) a hundred-fold.
+    timestep: MuJoCo's physics step. 0.025 resolves the fastest dynamics of the force law
+        (repulsion stiffness C_r / l_r^2 = 8 with unit mass: period about 2.2) ninety-fold and
+        the steering (gain 2) twenty-fold; on 20 seeds of case 1 it gives the same metrics as
+        0.01 within their confidence intervals, for 23% less CPU per simulated time unit
+        (benchmarks/timestep_eval.py). Contacts are softened to MuJoCo's safe minimum time
+        constant 2 * timestep, which matters only when agents of different swarms bump.
     control_interval: physics steps per sensing/control step. The paper senses "once per time
         step"; we read, filter and command every 0.05 time units (20 Hz), holding the
         actuator controls in between, as a real vehicle's control loop does.
@@ -187,8 +191,8 @@ class SimConfig:
     n_swarms: int = 4
     n_targets: int = 20
     duration: float = 50.0
-    timestep: float = 0.01
-    control_interval: int = 5
+    timestep: float = 0.025
+    control_interval: int = 2
     vehicle: str = "point_mass"
     log_interval: float = 0.1
     swarm: SwarmParams = field(default_factory=SwarmParams)
