@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test tables bench clean
+.PHONY: run test tables scaling bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,9 @@ test: $(STAMP)
 
 tables: $(STAMP)
 	$(PY) -m swarmsim.experiments tables --trials 100 --out results/tables $(ARGS)
+
+scaling: $(STAMP)
+	$(PY) -m swarmsim.experiments scaling --rs 3 --agents 16 --trials 200 --out results/scaling $(ARGS)
 
 bench: $(STAMP)
 	$(PY) benchmarks/step_cost.py

@@ -52,6 +52,7 @@ from pathlib import Path
 from swarmsim.config import ConfigError, SimConfig, with_overrides
 from swarmsim.sweep import (
     DEFAULT_TRIAL_FN,
+    RESULT_COLUMNS,
     SweepError,
     SweepInterrupted,
     SweepResult,
@@ -96,7 +97,7 @@ PAPER_SETUP = {"arena_size": 20.0, "n_agents": 32, "sensor": {"rs": 1.0}}
 #: Keys each table row sets; a --config file may not override them.
 ROW_KEYS = ("n_swarms", "n_targets", "duration", "search.policy")
 FIGURES = {1: "figure4.png", 2: "figure5.png"}
-COMMANDS = ("tables",)  # subcommands of build_parser (the lead adds "scaling")
+COMMANDS = ("tables", "scaling")  # subcommands of build_parser
 TABLE_META = ("case", "row", "swarms", "agents_per_swarm", "policy", "targets", "duration", "trial")
 TABLE_GROUP = TABLE_META[:-1]
 METRIC_FORMATS = {"avg_time": ("Average time", 2, ""), "avg_error": ("Average error", 3, ""),
@@ -177,8 +178,8 @@ def _fmt(value: float, decimals: int, unit: str = "") -> str:
     return "n/a" if value is None or not math.isfinite(value) else f"{value:.{decimals}f}{unit}"
 
 
-def _ours(row: dict, metric: str) -> str:
-    _, dec, unit = METRIC_FORMATS[metric]
+def _ours(row: dict, metric: str, fmt: tuple[int, str] | None = None) -> str:
+    dec, unit = fmt if fmt is not None else METRIC_FORMATS[metric][1:]
     mean, half = row[f"{metric}_mean"], row[f"{metric}_ci95"]
     if not math.isfinite(mean):
         return "n/a"
@@ -191,7 +192,9 @@ def _tables_markdown(summary: list[dict], cases: Sequence[int], trials: int, bas
              f"{trials} trials per row, base seed {base_seed}. *Ours*: mean ± 95% confidence "
              "half-width (Student t) over trials; a trial with no registration has no average "
              "time (and one with no true registration no average error) and is left out of that "
-             "column, the n used is in summary.csv. *Paper*: Tables 1-2 of the paper. "
+             "column, the n used is in summary.csv. *Time / registration*: the run's duration over its "
+             "registrations, the other reading of the paper's average time (README, Metrics). "
+             "*Paper*: Tables 1-2 of the paper. "
              "`*` = divide-and-conquer, otherwise the swarms roam the whole arena."]
     if overrides:
         lines += ["", f"Model parameters overridden for every row (--config): `{json.dumps(overrides, sort_keys=True)}`"]
@@ -199,13 +202,15 @@ def _tables_markdown(summary: list[dict], cases: Sequence[int], trials: int, bas
         targets, limit = CASES[case]
         lines += ["", f"## Table {case}: Case {case}: {targets} targets, time limit {limit}. "
                       "Asterisks denote the use of the divide-and-conquer tactic.", "",
-                  "| Swarms | Agents/swarm | Average time | (paper) | Average error | (paper) "
+                  "| Swarms | Agents/swarm | Average time | (paper) | Time / registration | Average error | (paper) "
                   "| False reg. | (paper) | Trials | Failed |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for row in (r for r in summary if r["case"] == case):
             cells = [row["row"], str(row["agents_per_swarm"])]
             for metric, (_, dec, unit) in METRIC_FORMATS.items():
                 cells += [_ours(row, metric), _fmt(row.get(f"paper_{metric}"), dec, unit)]
+                if metric == "avg_time":
+                    cells.append(_ours(row, "time_per_registration", (2, "")))
             cells += [str(row["trials"]), str(row["failed"])]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -353,6 +358,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "* for divide-and-conquer, e.g. 4*,4,16 (quote it in a shell); default all")
     add_sweep_arguments(t)
     t.set_defaults(handler=_tables_command)
+    from swarmsim.scaling_experiment import add_scaling_parser  # here: it imports this module
+
+    add_scaling_parser(sub)
     return parser
 
 
@@ -431,19 +439,23 @@ def _raise_terminated(signum, frame):
     raise _Terminated()
 
 
-def run_cli_sweep(args, tasks: Sequence[Task], desc: str) -> SweepResult:
+def run_cli_sweep(args, tasks: Sequence[Task], desc: str, *, trial_fn: str | None = None,
+                  result_columns: dict[str, type] = RESULT_COLUMNS, csv_name: str = "trials.csv") -> SweepResult:
     """Run ``tasks`` for a CLI command: checks, engine, progress bar, signals; raises UsageError.
 
     Everything that can be wrong with the input is checked before ``args.out`` is created.
+    ``trial_fn`` (default ``args.trial_fn``), ``result_columns`` and ``csv_name`` (the log in
+    ``args.out``) let one command run several sweeps (e.g. ``scaling``: diameters.csv, trials.csv).
     """
+    trial_fn = trial_fn or args.trial_fn
     _validate(tasks)
-    _check_trial_fn(args.trial_fn)
+    _check_trial_fn(trial_fn)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out: {str(out)!r} exists and is not a folder; allowed: a folder path")
-    trials_csv = out / "trials.csv"
+    trials_csv = out / csv_name
     try:
-        read_trials(trials_csv, trial_columns(list(tasks[0].meta)))
+        read_trials(trials_csv, trial_columns(list(tasks[0].meta), result_columns))
     except SweepError as e:
         raise UsageError(f"--out: {e}") from None
     engine = _make_engine(args)
@@ -454,8 +466,9 @@ def run_cli_sweep(args, tasks: Sequence[Task], desc: str) -> SweepResult:
     try:
         with engine:
             out.mkdir(parents=True, exist_ok=True)
-            return run_sweep(tasks, trials_csv, trial_fn=args.trial_fn, executor=engine,
-                             progress=not args.quiet, retry_failed=args.retry_failed, desc=desc)
+            return run_sweep(tasks, trials_csv, trial_fn=trial_fn, executor=engine,
+                             progress=not args.quiet, retry_failed=args.retry_failed, desc=desc,
+                             result_columns=result_columns)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
@@ -506,4 +519,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # Run the imported module's main, not this __main__ copy: subcommands defined in other
+    # modules (scaling) raise swarmsim.experiments.UsageError, which must be the class caught.
+    from swarmsim.experiments import main as _main
+
+    raise SystemExit(_main())

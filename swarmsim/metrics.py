@@ -4,6 +4,11 @@
   previous registration (or the start of the run).
 - Average error: distance from each non-false registration to the nearest true target.
 - False-register percentage: registrations not within r_s of any true target, over all.
+
+The paper's wording ("the average time needed for a swarm to detect and locate a target")
+also reads as the whole fleet's time per registration; its Tables 1-2 fall with the number
+of swarms as that reading does, so we report it too, as ``time_per_registration``: the
+run's duration (up to its end, early if every target was found) over its registrations.
 """
 
 from __future__ import annotations
@@ -21,11 +26,12 @@ class Metrics:
     registered: int
     true_found: int
     false_registers: int
+    time_per_registration: float = float("nan")
     registrations: list[dict] = field(default_factory=list)
 
 
-def compute_metrics(registrations, targets: np.ndarray, sensing_radius: float) -> Metrics:
-    """Metrics of one run from its registrations (objects with time, swarm, x, y)."""
+def compute_metrics(registrations, targets: np.ndarray, sensing_radius: float, elapsed: float | None = None) -> Metrics:
+    """Metrics of one run from its registrations (objects with time, swarm, x, y) and its duration."""
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
     rows, intervals, errors, found = [], [], [], set()
     last_time: dict[int, float] = {}
@@ -48,4 +54,5 @@ def compute_metrics(registrations, targets: np.ndarray, sensing_radius: float) -
         avg_time=float(np.mean(intervals)) if intervals else float("nan"),
         avg_error=float(np.mean(errors)) if errors else float("nan"),
         false_register_pct=100.0 * n_false / n if n else float("nan"),
-        registered=n, true_found=len(found), false_registers=n_false, registrations=rows)
+        registered=n, true_found=len(found), false_registers=n_false,
+        time_per_registration=elapsed / n if n and elapsed is not None else float("nan"), registrations=rows)

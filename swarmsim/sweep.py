@@ -100,6 +100,7 @@ RESULT_COLUMNS: dict[str, type] = {
     "registered": int,
     "true_found": int,
     "false_registers": int,
+    "time_per_registration": float,
     "sim_steps": int,
     "sim_time": float,
     "wall_seconds": float,
@@ -107,7 +108,7 @@ RESULT_COLUMNS: dict[str, type] = {
 
 #: Result columns summarised by :func:`summarize` (wall_seconds is not: it differs between runs).
 SUMMARY_METRICS = ("avg_time", "avg_error", "false_register_pct", "registered", "true_found",
-                   "false_registers", "sim_time")
+                   "false_registers", "time_per_registration", "sim_time")
 
 ID_COLUMNS = ("digest", "seed", "attempt")
 STATUS_COLUMNS = ("status", "error")

@@ -27,6 +27,7 @@ def fake_trial(cfg, seed):
             "registered": registered,
             "true_found": true,
             "false_registers": false,
+            "time_per_registration": float(cfg.duration) / registered if registered else float("nan"),
         },
         "sim_steps": int(cfg.duration / cfg.timestep),
         "sim_time": float(cfg.duration),

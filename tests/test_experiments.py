@@ -55,7 +55,7 @@ from swarmsim.sweep import (  # noqa: E402
 
 FAKE = "sweep_fakes:fake_trial"
 METRIC_COLUMNS = ["avg_time", "avg_error", "false_register_pct", "registered", "true_found",
-                  "false_registers", "sim_steps", "sim_time"]
+                  "false_registers", "time_per_registration", "sim_steps", "sim_time"]
 
 
 def _rows(path: Path) -> list[dict]:
@@ -161,7 +161,8 @@ def test_outputs_of_a_two_trial_sweep_of_two_rows(tmp_path):
     md = (out / "tables.md").read_text()
     assert "## Table 1: Case 1: 20 targets, time limit 50.0" in md
     assert "## Table 2: Case 2: 5 targets, time limit 200.0" in md
-    assert "| Swarms | Agents/swarm | Average time | (paper) | Average error | (paper) | False reg. | (paper)" in md
+    assert ("| Swarms | Agents/swarm | Average time | (paper) | Time / registration | Average error | (paper) "
+            "| False reg. | (paper)") in md
     assert "| 4* | 8 |" in md and "| 16 | 2 |" in md and "| 3.15 |" in md and "8.68%" in md
 
     import matplotlib.image

@@ -1,0 +1,607 @@
+"""Section 6's experiment: ``python -m swarmsim.experiments scaling --rs 3 --agents 16 --trials 200``.
+
+Figure 7 of the paper: the mean time to detection T of one swarm against its diameter D,
+with the Eq. 26 curve (tau fitted by least squares), and Figure 10: d_max against D
+(Eq. 25). Set-up (Section 6.2): one swarm of --agents agents starts at the arena centre,
+one target is placed uniformly at random in the arena (``n_targets = 1``), the swarm
+roams (Lévy flights over the whole arena) and a trial ends at its first consensus switch
+(``StartParams(at_centre=True, stop_at_detection=True)``): T is that time. Arena side
+--arena (default 20, so A_field = 400 as in Sections 5-6), sensing radius --rs,
+consensus --consensus percent of the swarm (default 25, the paper's p).
+
+D is varied as in the paper by the repulsion of Eq. 12 (C_a = l_a = 1):
+
+* ``--grid diagonal`` (default): --points configurations evenly along the diagonal
+  C_r = 2 -> 12, l_r = 0.2 -> 0.7 together (default 11 points: C_r = 2, 3, ..., 12 with
+  l_r = 0.2, 0.25, ..., 0.7), which gives steady D from about 1.2 to 13 for N = 16;
+* ``--grid full``: the --points x --points product (default 6 x 6) of C_r in [2, 12] and
+  l_r in [0.2, 0.7].
+
+D is *measured*, not assumed (Section 6.1's D = max |x_i - x_j|): for every grid point
+--calibration-trials runs (default 4) of the same swarm with no target for
+--calibration-time time units (default 60) average D over their second half, after the
+transient (``diameters.csv``, through the same sweep runner); that steady D is the x axis
+of Figure 7. Each detection trial also records its own D averaged over the trial (the D
+the swarm actually had while searching, ``diameter_search``) as a cross-check.
+
+Trials (--trials N): N detection trials *per grid point* (the paper: "averaging was
+carried out over 200 simulated trials" per plotted point). A trial that does not detect
+within --cap time units (default 300) is recorded with ``detection_time`` NaN and
+``detected`` 0: it is counted (``undetected``) and left out of the mean T, which is the
+mean over detecting trials; ``T_capped_mean`` (undetected trials counted as the cap, a
+lower bound on the true mean) is reported beside it. The Eq. 26 fit uses the points with
+D below the bound 2 r_s / sqrt(p) (Eq. 22) that have a mean T.
+
+Outputs in --out: ``trials.csv`` (one line per detection trial attempt), ``diameters.csv``
+(calibration runs), ``summary.json`` (theory: D_upper, D_opt, d_max at D_opt; fit: tau;
+simulation: D_opt_sim = the D of the smallest mean T and its parabola refinement, T_min;
+one row per grid point), ``figure7.png`` and ``figure10.png``. Seeds, resuming and exit
+statuses are those of ``tables``: detection trial k of point (C_r, l_r) uses
+``derive_seed(BASE, "scaling", "detect", "C_r/l_r", k)`` and calibration run k
+``derive_seed(BASE, "scaling", "diameter", "C_r/l_r", k)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import json
+import math
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from swarmsim.config import SimConfig, SwarmParams
+from swarmsim.scaling import diameter_upper_bound, fit_tau, max_detection_distance, optimal_diameter
+from swarmsim.sweep import (
+    SweepError,
+    Task,
+    atomic_savefig,
+    atomic_write_text,
+    derive_seed,
+    mean_ci,
+    read_trials,
+    trial_columns,
+)
+
+__all__ = [
+    "DETECTION_COLUMNS",
+    "DIAMETER_COLUMNS",
+    "grid_points",
+    "scaling_base",
+    "point_config",
+    "detection_tasks",
+    "calibration_tasks",
+    "detection_trial",
+    "diameter_trial",
+    "fit_below_bound",
+    "simulated_optimum",
+    "scaling_summary",
+    "write_scaling_outputs",
+    "add_scaling_parser",
+]
+
+DETECTION_TRIAL_FN = "swarmsim.scaling_experiment:detection_trial"
+DIAMETER_TRIAL_FN = "swarmsim.scaling_experiment:diameter_trial"
+
+#: The paper's range of the repulsion (Figure 7's caption), C_a = l_a = 1.
+C_R_RANGE = (2.0, 12.0)
+L_R_RANGE = (0.2, 0.7)
+GRIDS = ("diagonal", "full")
+DEFAULT_POINTS = {"diagonal": 11, "full": 6}
+DEFAULT_CAP = 300.0
+DEFAULT_CALIBRATION_TIME = 60.0
+DEFAULT_CALIBRATION_TRIALS = 4
+
+#: Columns of trials.csv taken from :func:`detection_trial`'s result.
+DETECTION_COLUMNS: dict[str, type] = {
+    "detection_time": float,   # time of the first consensus switch; NaN: none before the cap
+    "detected": int,           # 1 if it switched
+    "diameter_search": float,  # D averaged over every control step of the trial
+    "diameter_end": float,     # D at the last step (the switch, or the cap)
+    "nn_distance": float,      # mean nearest-neighbour distance l over the trial
+    "centre_distance": float,  # |swarm centre - target| at the last step
+    "inside_frac": float,      # fraction of the agents within r_s of the target at the last step
+    "theory_hit_time": float,  # first time the centre came within d_max(D(t)) (Eq. 25); NaN: never
+    "sim_steps": int,
+    "sim_time": float,
+    "wall_seconds": float,
+}
+
+#: Columns of diameters.csv taken from :func:`diameter_trial`'s result.
+DIAMETER_COLUMNS: dict[str, type] = {
+    "diameter": float,     # mean D over the second half of the run
+    "diameter_sd": float,  # its standard deviation over those steps
+    "nn_distance": float,  # mean nearest-neighbour distance l over the second half
+    "false_alarm": int,    # 1 if the swarm switched to locating although there is no target
+    "sim_steps": int,
+    "sim_time": float,
+    "wall_seconds": float,
+}
+
+DETECTION_META = ("point", "C_r", "l_r", "agents", "rs", "consensus", "cap", "trial")
+DIAMETER_META = ("point", "C_r", "l_r", "agents", "duration", "trial")
+#: Keys the experiment sets; a --config file may not override them.
+RESERVED_KEYS = ("arena_size", "n_agents", "n_swarms", "n_targets", "duration", "search.policy",
+                 "sensor.rs", "locating.consensus", "swarm.C_r", "swarm.l_r", "swarm.C_a", "swarm.l_a",
+                 "start.at_centre", "start.centres", "start.targets", "start.stop_at_detection")
+
+
+# --------------------------------------------------------------------------
+# configurations and tasks
+# --------------------------------------------------------------------------
+def grid_points(grid: str = "diagonal", points: int | None = None) -> list[tuple[float, float]]:
+    """The (C_r, l_r) configurations of the sweep, rounded to 6 decimals.
+
+    ``diagonal``: ``points`` evenly spaced on the segment (2, 0.2) -> (12, 0.7);
+    ``full``: the ``points`` x ``points`` product of the two ranges (C_r-major).
+    """
+    if grid not in GRIDS:
+        raise ValueError(f"unknown grid {grid!r}; allowed: {', '.join(GRIDS)}")
+    n = DEFAULT_POINTS[grid] if points is None else int(points)
+    if n < 2:
+        raise ValueError(f"points must be >= 2 (got {n})")
+    crs = [round(float(x), 6) for x in np.linspace(*C_R_RANGE, n)]
+    lrs = [round(float(x), 6) for x in np.linspace(*L_R_RANGE, n)]
+    if grid == "diagonal":
+        return list(zip(crs, lrs))
+    return [(c, l) for c in crs for l in lrs]
+
+
+def point_label(C_r: float, l_r: float) -> str:
+    return f"{C_r:g}/{l_r:g}"
+
+
+def scaling_base(base: SimConfig, rs: float, agents: int, consensus: float, cap: float,
+                 arena: float = 20.0) -> SimConfig:
+    """``base`` set up for Section 6.2: one roaming swarm from the centre, one random target."""
+    return dataclasses.replace(
+        base, arena_size=float(arena), n_agents=int(agents), n_swarms=1, n_targets=1, duration=float(cap),
+        search=dataclasses.replace(base.search, policy="roam"),
+        sensor=dataclasses.replace(base.sensor, rs=float(rs)),
+        locating=dataclasses.replace(base.locating, consensus=float(consensus)),
+        start=dataclasses.replace(base.start, at_centre=True, centres=(), targets=(), stop_at_detection=True))
+
+
+def point_config(base: SimConfig, C_r: float, l_r: float) -> SimConfig:
+    """``base`` with the repulsion of Eq. 12 set to (C_r, l_r) and C_a = l_a = 1."""
+    swarm: SwarmParams = dataclasses.replace(base.swarm, C_r=float(C_r), l_r=float(l_r), C_a=1.0, l_a=1.0)
+    return dataclasses.replace(base, swarm=swarm)
+
+
+def calibration_config(cfg: SimConfig, duration: float) -> SimConfig:
+    """The same swarm with no target, run for ``duration`` without stopping early."""
+    return dataclasses.replace(cfg, n_targets=0, duration=float(duration),
+                               start=dataclasses.replace(cfg.start, stop_at_detection=False))
+
+
+def detection_tasks(base: SimConfig, points: Sequence[tuple[float, float]], trials: int,
+                    base_seed: int = 0) -> list[Task]:
+    """``trials`` detection trials per point, trial-major; ``base`` from :func:`scaling_base`."""
+    configs = [point_config(base, c, l) for c, l in points]
+    tasks = []
+    for k in range(trials):
+        for i, ((c, l), cfg) in enumerate(zip(points, configs)):
+            meta = {"point": i, "C_r": c, "l_r": l, "agents": cfg.n_agents, "rs": cfg.sensor.rs,
+                    "consensus": cfg.locating.consensus, "cap": cfg.duration, "trial": k}
+            tasks.append(Task(cfg, derive_seed(base_seed, "scaling", "detect", point_label(c, l), k), meta))
+    return tasks
+
+
+def calibration_tasks(base: SimConfig, points: Sequence[tuple[float, float]], trials: int,
+                      duration: float = DEFAULT_CALIBRATION_TIME, base_seed: int = 0) -> list[Task]:
+    """``trials`` target-free runs per point measuring the steady swarm diameter."""
+    configs = [calibration_config(point_config(base, c, l), duration) for c, l in points]
+    tasks = []
+    for k in range(trials):
+        for i, ((c, l), cfg) in enumerate(zip(points, configs)):
+            meta = {"point": i, "C_r": c, "l_r": l, "agents": cfg.n_agents, "duration": cfg.duration, "trial": k}
+            tasks.append(Task(cfg, derive_seed(base_seed, "scaling", "diameter", point_label(c, l), k), meta))
+    return tasks
+
+
+# --------------------------------------------------------------------------
+# trial functions (run in the workers)
+# --------------------------------------------------------------------------
+@functools.lru_cache(maxsize=16)
+def _d_max_table(rs: float, p: float) -> tuple[np.ndarray, np.ndarray, float]:
+    bound = diameter_upper_bound(rs, p)
+    grid = np.linspace(0.0, bound, 401)
+    return grid, np.asarray(max_detection_distance(rs, grid, p), dtype=float), bound
+
+
+def _d_max_at(D: float, table) -> float:
+    grid, values, bound = table
+    return float(np.interp(D, grid, values)) if D <= bound else math.nan
+
+
+def detection_trial(cfg: SimConfig, seed: int) -> dict:
+    """One detection trial: time of the first consensus switch, and what the swarm looked like.
+
+    Steps :meth:`Simulation.run` (``cfg.start.stop_at_detection`` ends it at the switch)
+    and measures, every control step, D (Section 6.1), l, the swarm centre's distance to
+    the target and whether the centre is within d_max(D) of Eq. 25 (the theory's moment
+    of detection, ``theory_hit_time``).
+    """
+    from controllers.swarming import nearest_neighbour_distance, swarm_diameter
+    from swarmsim.simulation import Simulation
+
+    if cfg.n_swarms != 1 or (cfg.n_targets != 1 and len(cfg.start.targets) != 1):
+        raise ValueError("the detection trial needs one swarm and one target")
+    sim = Simulation(cfg, seed)
+    target = np.asarray(sim.targets[0], dtype=float)
+    rs = cfg.sensor.rs
+    table = _d_max_table(rs, cfg.locating.consensus)
+    acc = {"D": 0.0, "l": 0.0, "n": 0, "hit": math.nan, "last": None}
+
+    def on_step(sim, record) -> None:
+        pos = record.positions
+        D = swarm_diameter(pos)
+        acc["D"] += D
+        acc["l"] += nearest_neighbour_distance(pos)
+        acc["n"] += 1
+        dist = float(np.hypot(*(pos.mean(axis=0) - target)))
+        if math.isnan(acc["hit"]) and dist <= _d_max_at(D, table):
+            acc["hit"] = record.time
+        acc["last"] = (D, dist, float(np.mean(np.hypot(*(pos - target).T) < rs)))
+
+    result = sim.run(on_step=on_step)
+    n = max(acc["n"], 1)
+    D_end, dist_end, inside = acc["last"] if acc["last"] is not None else (math.nan,) * 3
+    detected = math.isfinite(result.detection_time)
+    return {"detection_time": result.detection_time, "detected": int(detected),
+            "diameter_search": acc["D"] / n, "diameter_end": D_end, "nn_distance": acc["l"] / n,
+            "centre_distance": dist_end, "inside_frac": inside, "theory_hit_time": acc["hit"],
+            "sim_steps": result.sim_steps, "sim_time": result.sim_time, "wall_seconds": result.wall_seconds}
+
+
+def diameter_trial(cfg: SimConfig, seed: int) -> dict:
+    """One calibration run: D and l averaged over the second half of ``cfg.duration``."""
+    from controllers.swarming import nearest_neighbour_distance, swarm_diameter
+    from swarmsim.simulation import Simulation
+
+    sim = Simulation(cfg, seed)
+    half = 0.5 * cfg.duration
+    Ds, ls = [], []
+    state = {"alarm": False}
+
+    def on_step(sim, record) -> None:
+        state["alarm"] = state["alarm"] or bool(sim.controller.phase.any())
+        if record.time >= half:
+            Ds.append(swarm_diameter(record.positions))
+            ls.append(nearest_neighbour_distance(record.positions))
+
+    result = sim.run(on_step=on_step)
+    return {"diameter": float(np.mean(Ds)) if Ds else math.nan,
+            "diameter_sd": float(np.std(Ds)) if Ds else math.nan,
+            "nn_distance": float(np.mean(ls)) if ls else math.nan, "false_alarm": int(state["alarm"]),
+            "sim_steps": result.sim_steps, "sim_time": result.sim_time, "wall_seconds": result.wall_seconds}
+
+
+# --------------------------------------------------------------------------
+# analysis
+# --------------------------------------------------------------------------
+def fit_below_bound(D: Sequence[float], T: Sequence[float], rs: float, field_area: float,
+                    p: float = 0.25) -> tuple[float, np.ndarray]:
+    """``(tau, used)``: Eq. 26's least-squares tau over the points with 0 < D < 2 r_s/sqrt(p)
+    and a finite T (``used`` is that boolean mask); tau is NaN when no point qualifies."""
+    D = np.asarray(D, dtype=float).ravel()
+    T = np.asarray(T, dtype=float).ravel()
+    if D.shape != T.shape:
+        raise ValueError("D and T must have the same length")
+    used = np.isfinite(D) & np.isfinite(T) & (D > 0) & (D < diameter_upper_bound(rs, p))
+    if not used.any():
+        return math.nan, used
+    return fit_tau(D[used], T[used], rs, field_area, p), used
+
+
+def simulated_optimum(D: Sequence[float], T: Sequence[float]) -> dict:
+    """The simulated D_opt: the D of the smallest finite mean T, and a parabola refinement.
+
+    ``D_opt_sim``: D at the minimum; ``D_opt_sim_parabola``: the vertex of the parabola
+    through the minimum and its neighbours in D (None when the minimum is at an end of the
+    D range, or the parabola is not convex or its vertex falls outside the neighbours).
+    """
+    D = np.asarray(D, dtype=float)
+    T = np.asarray(T, dtype=float)
+    ok = np.isfinite(D) & np.isfinite(T)
+    if not ok.any():
+        return {"D_opt_sim": None, "D_opt_sim_parabola": None, "T_min": None}
+    order = np.argsort(D[ok], kind="stable")
+    x, y = D[ok][order], T[ok][order]
+    k = int(np.argmin(y))
+    out = {"D_opt_sim": float(x[k]), "D_opt_sim_parabola": None, "T_min": float(y[k])}
+    if 0 < k < len(x) - 1 and len(set(x[k - 1:k + 2])) == 3:
+        a, b, _ = np.polyfit(x[k - 1:k + 2], y[k - 1:k + 2], 2)
+        if a > 0:
+            vertex = -b / (2 * a)
+            if x[k - 1] <= vertex <= x[k + 1]:
+                out["D_opt_sim_parabola"] = float(vertex)
+    return out
+
+
+def _finite(x) -> float | None:
+    return None if x is None or not math.isfinite(float(x)) else float(x)
+
+
+def _ok(records: Sequence[Mapping | None]) -> list[Mapping]:
+    return [r for r in records if r is not None and r["status"] == "ok"]
+
+
+def scaling_summary(calibration: Sequence[Mapping | None], detection: Sequence[Mapping | None],
+                    points: Sequence[tuple[float, float]], *, rs: float, p: float, arena: float,
+                    cap: float, agents: int, trials: int, calibration_trials: int,
+                    calibration_time: float, grid: str, base_seed: int = 0,
+                    overrides: Mapping | None = None) -> dict:
+    """The summary.json of the experiment (floats; NaN as None) from the sweeps' records."""
+    field_area = float(arena) ** 2
+    rows = []
+    for i, (c, l) in enumerate(points):
+        cal = [r for r in calibration if r is not None and r["point"] == i]
+        cal_ok = _ok(cal)
+        clean = [r for r in cal_ok if not r["false_alarm"]] or cal_ok
+        D, D_ci, D_n = mean_ci(r["diameter"] for r in clean)
+        det = [r for r in detection if r is not None and r["point"] == i]
+        det_ok = _ok(det)
+        hits = [r for r in det_ok if r["detected"]]
+        T, T_ci, T_n = mean_ci(r["detection_time"] for r in hits)
+        Tc, Tc_ci, _ = mean_ci(r["detection_time"] if r["detected"] else cap for r in det_ok)
+        lag, _, _ = mean_ci(r["detection_time"] - r["theory_hit_time"] for r in hits)
+        d_max = float(max_detection_distance(rs, D, p)) if math.isfinite(D) else math.nan
+        rows.append({
+            "point": i, "C_r": c, "l_r": l,
+            "D": D, "D_ci95": D_ci, "D_runs": D_n,
+            "D_sd_within": mean_ci(r["diameter_sd"] for r in clean)[0],
+            "l": mean_ci(r["nn_distance"] for r in clean)[0],
+            "D_search": mean_ci(r["diameter_search"] for r in det_ok)[0],
+            "calibration_false_alarms": sum(int(r["false_alarm"]) for r in cal_ok),
+            "trials": len(det), "ok": len(det_ok), "failed": len(det) - len(det_ok),
+            "detected": len(hits), "undetected": len(det_ok) - len(hits),
+            "T_mean": T, "T_ci95": T_ci, "T_n": T_n, "T_capped_mean": Tc, "T_capped_ci95": Tc_ci,
+            "inside_frac_at_detection": mean_ci(r["inside_frac"] for r in hits)[0],
+            "centre_distance_at_detection": mean_ci(r["centre_distance"] for r in hits)[0],
+            "theory_hit_frac": (sum(1 for r in det_ok if math.isfinite(r["theory_hit_time"])) / len(det_ok)
+                                if det_ok else math.nan),
+            "lag_after_theory_hit": lag,
+            "d_max": d_max, "below_bound": bool(math.isfinite(D) and D < diameter_upper_bound(rs, p)),
+        })
+    tau, used = fit_below_bound([r["D"] for r in rows], [r["T_mean"] for r in rows], rs, field_area, p)
+    for r, u in zip(rows, used):
+        r["in_fit"] = bool(u)
+        r["T_theory"] = (tau * (field_area / (math.pi * r["d_max"] ** 2) - 1.0)
+                         if math.isfinite(tau) and math.isfinite(r["d_max"]) and r["d_max"] > 0 else math.nan)
+    D_opt, d_opt = optimal_diameter(rs, p)
+    opt = simulated_optimum([r["D"] for r in rows], [r["T_mean"] for r in rows])
+    opt_capped = simulated_optimum([r["D"] for r in rows], [r["T_capped_mean"] for r in rows])
+    all_det = [r for r in detection if r is not None]
+    all_ok = _ok(all_det)
+    summary = {
+        "experiment": "scaling (Section 6, Figures 7 and 10)",
+        "rs": rs, "p": p, "agents": agents, "arena": arena, "field_area": field_area, "cap": cap,
+        "trials_per_point": trials, "grid": grid, "points": len(points), "seed": base_seed,
+        "calibration": {"runs_per_point": calibration_trials, "duration": calibration_time,
+                        "averaged_over": [0.5 * calibration_time, calibration_time]},
+        "D_upper": diameter_upper_bound(rs, p), "D_opt_theory": D_opt, "d_max_at_opt_theory": d_opt,
+        "tau": tau, "tau_fit_points": int(np.sum(used)),
+        **opt, "D_opt_sim_capped": opt_capped["D_opt_sim"],
+        "totals": {"trials": len(all_det), "ok": len(all_ok), "failed": len(all_det) - len(all_ok),
+                   "detected": sum(1 for r in all_ok if r["detected"]),
+                   "undetected": sum(1 for r in all_ok if not r["detected"])},
+        "overrides": dict(overrides or {}),
+        "rows": rows,
+    }
+    return _json_clean(summary)
+
+
+def _json_clean(obj):
+    if isinstance(obj, dict):
+        return {k: _json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_clean(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return _finite(obj)
+    return obj
+
+
+def _nan(x) -> float:
+    return math.nan if x is None else float(x)
+
+
+def figure7(summary: Mapping):
+    """Mean T (95% CI) against measured D, the Eq. 26 curve, and the undetected fraction."""
+    from matplotlib.figure import Figure
+
+    rs, p, area = summary["rs"], summary["p"], summary["field_area"]
+    rows = sorted(summary["rows"], key=lambda r: _nan(r["D"]))
+    fig = Figure(figsize=(7.5, 6.5), layout="constrained")
+    ax, ax2 = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1))
+    D = np.array([_nan(r["D"]) for r in rows])
+    T = np.array([_nan(r["T_mean"]) for r in rows])
+    E = np.array([_nan(r["T_ci95"]) for r in rows])
+    fit = np.array([r["in_fit"] for r in rows], dtype=bool)
+    E = np.where(np.isfinite(E), E, 0.0)
+    if fit.any():
+        ax.errorbar(D[fit], T[fit], yerr=E[fit], fmt="o", color="C0", capsize=3,
+                    label="simulation, mean T (95% CI), used in the fit")
+    if (~fit).any():
+        ax.errorbar(D[~fit], T[~fit], yerr=E[~fit], fmt="o", mfc="none", color="C0", capsize=3,
+                    label="simulation, D above the bound (not fitted)")
+    Ds = np.array([_nan(r["D_search"]) for r in rows])
+    if np.isfinite(Ds).any():
+        ax.plot(Ds, T, "d", color="0.55", ms=4, label="same mean T at the D averaged over the trials")
+    Tc = np.array([_nan(r["T_capped_mean"]) for r in rows])
+    cens = np.array([r["undetected"] > 0 for r in rows], dtype=bool)
+    if cens.any():
+        ax.plot(D[cens], Tc[cens], "x", color="C3",
+                label=f"undetected trials counted as the cap {summary['cap']:g}")
+    bound, D_opt = summary["D_upper"], summary["D_opt_theory"]
+    tau = _nan(summary["tau"])
+    if math.isfinite(tau):
+        x = np.linspace(max(1e-3, 0.02 * bound), bound, 300)
+        y = tau * (area / (np.pi * np.asarray(max_detection_distance(rs, x, p)) ** 2) - 1.0)
+        ax.plot(x, y, "-", color="C1", label=f"Eq. 26, τ = {tau:.3g} (least squares)")
+    ax.axvline(bound, color="k", ls=":", lw=1, label=f"bound 2 r_s/√p = {bound:.3g} (Eq. 22)")
+    ax.axvline(D_opt, color="C1", ls="--", lw=1, label=f"theory D_opt = {D_opt:.3g}")
+    if summary.get("D_opt_sim") is not None:
+        ax.axvline(summary["D_opt_sim"], color="C0", ls="--", lw=1,
+                   label=f"simulated D_opt = {summary['D_opt_sim']:.3g} (min mean T)")
+    tops = np.concatenate([(T + E)[np.isfinite(T)], Tc[cens & np.isfinite(Tc)]])
+    if tops.size:
+        ax.set_ylim(0, 1.45 * float(np.max(tops)))
+    ax.set_ylabel("mean time to detection T̄")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7.5, loc="upper left")
+    ax.set_title(f"Figure 7: N = {summary['agents']}, r_s = {rs:g}, p = {100 * p:g}%, "
+                 f"A_field = {area:g} ({summary['arena']:g} x {summary['arena']:g}), "
+                 f"{summary['trials_per_point']} trials per point", fontsize=9)
+    frac = np.array([r["undetected"] / r["ok"] if r["ok"] else math.nan for r in rows])
+    ax2.plot(D, frac, "s-", color="C3", ms=4)
+    ax2.axvline(bound, color="k", ls=":", lw=1)
+    ax2.set_ylim(-0.03, max(0.1, float(np.nanmax(frac)) * 1.15) if np.isfinite(frac).any() else 1)
+    ax2.set_ylabel(f"undetected\nwithin {summary['cap']:g}", fontsize=8)
+    ax2.set_xlabel("swarm diameter D (measured, Section 6.1)")
+    ax2.grid(True, alpha=0.3)
+    return fig
+
+
+def figure10(summary: Mapping):
+    """d_max (Eq. 25) against D for this r_s and p, with D_opt and the bound marked."""
+    from matplotlib.figure import Figure
+
+    rs, p = summary["rs"], summary["p"]
+    bound, D_opt, d_opt = summary["D_upper"], summary["D_opt_theory"], summary["d_max_at_opt_theory"]
+    x = np.linspace(0.0, bound, 400)
+    fig = Figure(figsize=(6.5, 4.2), layout="constrained")
+    ax = fig.subplots()
+    ax.plot(x, max_detection_distance(rs, x, p), color="C1", label="d_max(D), Eq. 25")
+    ax.plot([D_opt], [d_opt], "o", color="C1")
+    ax.axvline(D_opt, color="C1", ls="--", lw=1, label=f"D_opt = {D_opt:.3g}, d_max = {d_opt:.3g}")
+    ax.axvline(bound, color="k", ls=":", lw=1, label=f"bound 2 r_s/√p = {bound:.3g} (Eq. 22)")
+    measured = [r["D"] for r in summary["rows"] if r["D"] is not None]
+    if measured:
+        ax.plot(measured, np.zeros(len(measured)), "|", color="C0", ms=12, label="measured D of the sweep")
+    ax.set_xlim(0, max([bound * 1.1, *(1.04 * m for m in measured)]))
+    ax.set_ylim(bottom=0)
+    ax.set_xlabel("swarm diameter D")
+    ax.set_ylabel("largest detecting distance d_max")
+    ax.set_title(f"Figure 10: r_s = {rs:g}, p = {100 * p:g}%", fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 0.06))
+    return fig
+
+
+def write_scaling_outputs(out_dir, summary: Mapping) -> list[Path]:
+    """Write summary.json, figure7.png and figure10.png (atomically)."""
+    out_dir = Path(out_dir)
+    paths = [out_dir / "summary.json", out_dir / "figure7.png", out_dir / "figure10.png"]
+    atomic_write_text(paths[0], json.dumps(summary, indent=1) + "\n")
+    atomic_savefig(figure7(summary), paths[1], dpi=120)
+    atomic_savefig(figure10(summary), paths[2], dpi=120)
+    return paths
+
+
+# --------------------------------------------------------------------------
+# command line (a subcommand of python -m swarmsim.experiments)
+# --------------------------------------------------------------------------
+def _float_arg(test, allowed: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number; allowed: {allowed}") from None
+        if not math.isfinite(value) or not test(value):
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {allowed}")
+        return value
+    return parse
+
+
+def add_scaling_parser(sub) -> argparse.ArgumentParser:
+    """Add the ``scaling`` subcommand to ``sub`` (the experiments' subparsers)."""
+    from swarmsim.experiments import _int_arg, add_sweep_arguments
+
+    s = sub.add_parser("scaling", allow_abbrev=False, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       help="Figures 7 and 10: time to detection against swarm diameter (Section 6)",
+                       description=__doc__)
+    s.add_argument("--rs", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=3.0, metavar="R",
+                   help="target sensing radius r_s (default: %(default)s, as in Figure 7)")
+    s.add_argument("--agents", type=_int_arg(2, "an integer >= 2"), default=16, metavar="N",
+                   help="agents in the swarm (default: %(default)s, as in Figure 7)")
+    s.add_argument("--trials", type=_int_arg(1, "an integer >= 1"), default=200, metavar="N",
+                   help="detection trials per grid point (default: %(default)s)")
+    s.add_argument("--consensus", type=_float_arg(lambda v: 0 < v <= 100, "a percentage in (0, 100]"),
+                   default=25.0, metavar="PCT", help="percent of the swarm at b = 1 that switches (default: 25)")
+    s.add_argument("--grid", choices=GRIDS, default="diagonal",
+                   help="diagonal: C_r and l_r together along 2-12 x 0.2-0.7; full: their product (default: diagonal)")
+    s.add_argument("--points", type=_int_arg(2, "an integer >= 2"), metavar="K",
+                   help="points on the diagonal (default 11), or per side of the full grid (default 6)")
+    s.add_argument("--cap", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=DEFAULT_CAP,
+                   metavar="T", help="time cap of a detection trial (default: %(default)s)")
+    s.add_argument("--arena", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=20.0, metavar="L",
+                   help="arena side; A_field = L^2 (default: %(default)s, A_field = 400)")
+    s.add_argument("--calibration-trials", type=_int_arg(1, "an integer >= 1"),
+                   default=DEFAULT_CALIBRATION_TRIALS, metavar="N",
+                   help="target-free runs per grid point measuring D (default: %(default)s)")
+    s.add_argument("--calibration-time", type=_float_arg(lambda v: v > 0, "a finite number > 0"),
+                   default=DEFAULT_CALIBRATION_TIME, metavar="T",
+                   help="length of a calibration run; D is averaged over its second half (default: %(default)s)")
+    add_sweep_arguments(s, default_out="results/scaling")
+    s.set_defaults(handler=_scaling_command, trial_fn=DETECTION_TRIAL_FN)
+    return s
+
+
+def _precheck(out: Path, name: str, meta: Sequence[str], columns: Mapping[str, type]) -> None:
+    from swarmsim.experiments import UsageError
+
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {str(out)!r} exists and is not a folder; allowed: a folder path")
+    try:
+        read_trials(out / name, trial_columns(list(meta), columns))
+    except SweepError as e:
+        raise UsageError(f"--out: {e}") from None
+
+
+def _scaling_command(args) -> int:
+    from swarmsim.experiments import (_check_trial_fn, _validate, base_config, load_overrides,
+                                      run_cli_sweep)
+
+    started = time.perf_counter()
+    overrides = load_overrides(args.config)
+    base = scaling_base(base_config(overrides, reserved=RESERVED_KEYS), args.rs, args.agents,
+                        args.consensus / 100.0, args.cap, args.arena)
+    points = grid_points(args.grid, args.points)
+    det = detection_tasks(base, points, args.trials, args.seed)
+    cal = calibration_tasks(base, points, args.calibration_trials, args.calibration_time, args.seed)
+    _validate(det + cal)
+    _check_trial_fn(args.trial_fn)
+    out = Path(args.out)
+    _precheck(out, "diameters.csv", DIAMETER_META, DIAMETER_COLUMNS)
+    _precheck(out, "trials.csv", DETECTION_META, DETECTION_COLUMNS)
+    cal_result = run_cli_sweep(args, cal, desc="scaling: diameters", trial_fn=DIAMETER_TRIAL_FN,
+                               result_columns=DIAMETER_COLUMNS, csv_name="diameters.csv")
+    det_result = run_cli_sweep(args, det, desc="scaling: detection", result_columns=DETECTION_COLUMNS)
+    summary = scaling_summary(cal_result.records, det_result.records, points, rs=args.rs,
+                              p=args.consensus / 100.0, arena=args.arena, cap=args.cap, agents=args.agents,
+                              trials=args.trials, calibration_trials=args.calibration_trials,
+                              calibration_time=args.calibration_time, grid=args.grid, base_seed=args.seed,
+                              overrides=overrides)
+    written = write_scaling_outputs(out, summary)
+    if not args.quiet:
+        for result in (cal_result, det_result):
+            ran = f"{result.total - result.skipped} run now, {result.skipped} already done"
+            failed = f", {result.failed} FAILED (see {result.path.name})" if result.failed else ""
+            print(f"{result.path}: {result.total} trials ({ran}){failed}", file=sys.stderr)
+        t = summary["totals"]
+        fmt = lambda x: "n/a" if x is None else f"{x:.3g}"
+        print(f"detected {t['detected']}/{t['ok']} within the cap {args.cap:g}; D_opt: simulated "
+              f"{fmt(summary['D_opt_sim'])}, theory {fmt(summary['D_opt_theory'])}; tau {fmt(summary['tau'])}; "
+              f"{time.perf_counter() - started:.0f} s; wrote " + ", ".join(str(p) for p in written),
+              file=sys.stderr)
+    return 0
