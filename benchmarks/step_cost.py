@@ -6,6 +6,7 @@
     python benchmarks/step_cost.py --compare-reference  # fast path, then the reference, same process
     python benchmarks/step_cost.py --numba-compile  # also numba's first-call compile vs cached
     python benchmarks/step_cost.py --timestep 0.025 --control-interval 2   # another time discretisation
+    python benchmarks/step_cost.py --no-guard     # without the numerical guard (its cost: the difference)
 
 Measures, for the default 32-agent world and one seed:
 
@@ -45,8 +46,12 @@ from swarmsim.config import SimConfig
 from swarmsim.simulation import Simulation, run_trial
 
 
+#: --no-guard: time the loop without the numerical guard (swarmsim.guards), to measure its cost.
+GUARD = True
+
+
 def _fresh(cfg: SimConfig, seed: int, reference: bool) -> Simulation:
-    return Simulation(cfg, seed, fast=not reference)
+    return Simulation(cfg, seed, fast=not reference, guard=GUARD)
 
 
 def floor_us(cfg: SimConfig, seed: int, n_steps: int, rounds: int, per_call: int | None = None) -> tuple[float, float]:
@@ -197,7 +202,10 @@ def main(argv=None) -> dict:
     p.add_argument("--compare-reference", action="store_true",
                    help="also time the numpy reference path (the code before the fused kernels) in this process")
     p.add_argument("--numba-compile", action="store_true", help="also time numba's cold compile vs cached load")
+    p.add_argument("--no-guard", action="store_true", help="without the per-step numerical guard (swarmsim.guards)")
     args = p.parse_args(argv)
+    global GUARD
+    GUARD = not args.no_guard
 
     cfg = SimConfig()
     if args.timestep is not None:

@@ -1,9 +1,19 @@
 """The whole on-board algorithm of the paper for a set of swarms (Figure 3's flowchart).
 
-``SwarmController.compute_action(t, positions, velocities, readings)`` is all a
+``SwarmController.compute_action(t, positions, velocities, readings, valid)`` is all a
 vehicle fleet needs: positions and velocities from any tracker (MuJoCo here, a
-camera system on a testbed), raw sensor readings, and out come the desired planar
-force per agent and the registrations decided this step. It never sees the targets.
+camera system on a testbed), raw sensor readings (``valid`` False where a reading was
+lost), and out come the desired planar force per agent and the registrations decided
+this step. It never sees the targets.
+
+Failed agents (:meth:`SwarmController.fail_agents`, issue 8) are excluded from
+everything: their force is zero, they give no readings, cast no vote in the consensus
+(whose threshold is then the fraction p of the swarm's *working* agents: the swarm
+counts the members it still hears from), and are left out of their swarm's centre,
+radius and force law (team-mates no longer receive a dead agent's broadcast state).
+A reading that is missing (lost, or of a failed agent) is never treated as zero: the
+filters skip it (Kalman: prediction only; CUSUM: unchanged) and it adds no sample to a
+locating swarm's register.
 
 Per call, in order:
  1. Eq. 20: subtract the model signal of every registered estimate from the readings;
@@ -108,6 +118,17 @@ class SwarmController:
         self.forces = np.zeros((n, 2))
         self._count = np.zeros(s, dtype=np.int64)
         self._all_valid = np.ones(n, dtype=bool)
+        # Failed agents (fail_agents): the working mask and the compacted views of the
+        # working agents the geometry and the force law use while any agent has failed.
+        self.working = np.ones(n, dtype=bool)
+        self.any_failed = False
+        self._work_idx = np.arange(n)
+        self._work_starts = self.starts
+        self._work_swarm = self.swarm_of_agent
+        self._work_count = self.agents_per_swarm
+        self._work_forces = np.zeros((n, 2))
+        # Kalman outputs as the register samples them: NaN where this step's reading is missing.
+        self._register_f = self.kalman_f
         self._scratch = np.zeros(64)  # per-agent distances to the registered targets (fast path)
 
     # -- set-up -------------------------------------------------------------------------
@@ -118,16 +139,62 @@ class SwarmController:
             self.heading[:] = [np.cos(heading_angle), np.sin(heading_angle)]
         self.next_turn[:] = t + levy_flight_times(self.rng, self.search.mu, self.search.min_flight, self.n_swarms)
 
+    def fail_agents(self, failed: np.ndarray) -> None:
+        """Agents where ``failed`` (N,) is True stop for good (see the module docstring).
+
+        Their filters' status drops to b = 0 (no vote); the consensus threshold and the
+        contributor minimum are recomputed from each swarm's working agents. Every swarm must
+        keep at least one working agent. Samples a failed agent added to a register before it
+        failed stay there (they were real readings).
+        """
+        failed = np.asarray(failed, dtype=bool)
+        working = self.working & ~failed
+        counts = np.add.reduceat(working.astype(np.int64), self.starts[:-1])
+        if np.any(counts < 1):
+            raise ValueError("every swarm must keep at least one working agent")
+        self.working = working
+        self.any_failed = not working.all()
+        self.status_b[~working] = 0
+        self.cusum_U[~working] = 0.0
+        self.cusum_L[~working] = 0.0
+        self._work_idx = np.flatnonzero(working)
+        self._work_count = counts
+        self._work_starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._work_swarm = self.swarm_of_agent[self._work_idx]
+        self._work_forces = np.zeros((len(self._work_idx), 2))
+        need = np.ceil(self.locating.consensus * counts - 1e-9)
+        self.consensus_count = np.maximum(need, 1).astype(np.int64)
+        self.min_contributors = np.minimum(self.locating.min_agents, counts)
+
+    def _usable(self, valid: np.ndarray | None) -> np.ndarray | None:
+        """This step's reading mask: ``valid`` and the working agents (None: every reading exists)."""
+        if self.any_failed:
+            return self.working.copy() if valid is None else np.asarray(valid, dtype=bool) & self.working
+        return None if valid is None else np.asarray(valid, dtype=bool)
+
+    def _set_register_values(self, valid: np.ndarray | None) -> None:
+        """The Kalman outputs a locating swarm's register samples: NaN where the reading is missing
+        (the register drops non-finite rows), so a lost reading adds no stale sample."""
+        if valid is None or valid.all():
+            self._register_f = self.kalman_f
+        else:
+            self._register_f = np.where(valid, self.kalman_f, np.nan)
+
     # -- the per-step entry point --------------------------------------------------------
     def compute_action(self, t: float, positions: np.ndarray, velocities: np.ndarray, readings: np.ndarray,
                        valid: np.ndarray | None = None) -> np.ndarray:
-        """Desired planar force (N, 2) for every agent; new registrations go to ``self.registrations``."""
+        """Desired planar force (N, 2) for every agent; new registrations go to ``self.registrations``.
+
+        ``valid`` (N,) bool: False where an agent's reading is missing (None: all present).
+        """
+        valid = self._usable(valid)
         if self.fast:
             return self._compute_action_fast(t, positions, velocities, readings, valid)
         self.subtract_registered(positions, readings, out=self.corrected)
         f = self.filters
         kalman_step(self.kalman_f, self.kalman_P, self.corrected, f.Q, f.R, valid)
         cusum_step(self.cusum_U, self.cusum_L, self.status_b, self.corrected, f.B, f.U_bar, f.L_bar, valid)
+        self._set_register_values(valid)
         self._update_swarm_geometry(positions)
         self._switch_to_locating(t, positions)
         for s in np.flatnonzero(self.phase == LOCATING):
@@ -135,10 +202,23 @@ class SwarmController:
         self._steer_searching(t)
         np.copyto(self._estimate_for_force, self.estimate)
         np.nan_to_num(self._estimate_for_force, copy=False)
+        return self._forces(positions, velocities)
+
+    def _forces(self, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray:
+        """Eq. 11-12 / 15-16 for every swarm; with failed agents, among the working ones only
+        (zero force on a failed agent)."""
         sp = self.swarm_params
-        return swarm_forces(positions, velocities, self.starts, self.alpha, self.C_o, self.C_c,
-                            self._estimate_for_force, self.heading, self.steer_gain, self.brake_gain,
-                            sp.beta, sp.C_r, sp.l_r, sp.C_a, sp.l_a, self.speed, self.forces)
+        if not self.any_failed:
+            return swarm_forces(positions, velocities, self.starts, self.alpha, self.C_o, self.C_c,
+                                self._estimate_for_force, self.heading, self.steer_gain, self.brake_gain,
+                                sp.beta, sp.C_r, sp.l_r, sp.C_a, sp.l_a, self.speed, self.forces)
+        idx = self._work_idx
+        swarm_forces(np.ascontiguousarray(positions[idx]), np.ascontiguousarray(velocities[idx]), self._work_starts,
+                     self.alpha, self.C_o, self.C_c, self._estimate_for_force, self.heading, self.steer_gain,
+                     self.brake_gain, sp.beta, sp.C_r, sp.l_r, sp.C_a, sp.l_a, self.speed, self._work_forces)
+        self.forces.fill(0.0)
+        self.forces[idx] = self._work_forces
+        return self.forces
 
     # -- Eq. 20 ---------------------------------------------------------------------------
     def subtract_registered(self, positions: np.ndarray, readings: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -152,9 +232,14 @@ class SwarmController:
 
     # -- phases -------------------------------------------------------------------------
     def _update_swarm_geometry(self, positions: np.ndarray) -> None:
-        first = self.starts[:-1]
-        np.divide(np.add.reduceat(positions, first, axis=0), self.agents_per_swarm[:, None], out=self.centre)
-        offset = positions - self.centre[self.swarm_of_agent]
+        """Each swarm's centre and radius (largest distance of an agent from it), over its working agents."""
+        if self.any_failed:
+            positions, swarm, first, count = (positions[self._work_idx], self._work_swarm, self._work_starts[:-1],
+                                              self._work_count)
+        else:
+            swarm, first, count = self.swarm_of_agent, self.starts[:-1], self.agents_per_swarm
+        np.divide(np.add.reduceat(positions, first, axis=0), count[:, None], out=self.centre)
+        offset = positions - self.centre[swarm]
         self.radius[:] = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", offset, offset), first))
 
     def _switch_to_locating(self, t: float, positions: np.ndarray) -> None:
@@ -195,13 +280,13 @@ class SwarmController:
             self.brake_gain[s] = 0.0
         register, monitor = self.registers[s], self.monitors[s]
         if self.fast:  # the three lines below in one kernel
-            if register.append_sensing(self.status_b, int(a), int(b), positions, self.kalman_f, self.contributed):
+            if register.append_sensing(self.status_b, int(a), int(b), positions, self._register_f, self.contributed):
                 self.last_seen[s] = t
         else:
             sensing = self.status_b[a:b] == 1
             if sensing.any():
                 self.last_seen[s] = t
-                register.append(positions[a:b][sensing], self.kalman_f[a:b][sensing])
+                register.append(positions[a:b][sensing], self._register_f[a:b][sensing])
                 self.contributed[a:b] |= sensing
         if t >= self.next_estimate[s]:
             self.next_estimate[s] = t + self.locating.estimate_interval
@@ -272,7 +357,8 @@ class SwarmController:
                              valid: np.ndarray | None) -> np.ndarray:
         """:meth:`compute_action` with steps 1-3, 5 and 6 in numba kernels (the same bits)."""
         f = self.filters
-        valid = self._all_valid if valid is None else np.asarray(valid, dtype=bool)
+        mask = valid
+        valid = self._all_valid if valid is None else valid
         if self._scratch.shape[0] < len(self.registered):
             self._scratch = np.zeros(2 * len(self.registered))
         # Eq. 20, Kalman, CUSUM, swarm centres and radii, counts of agents at b = 1.
@@ -281,6 +367,9 @@ class SwarmController:
                                      f.Q, f.R, f.B, f.U_bar, f.L_bar, valid, self.starts, self.phase,
                                      self.consensus_count, self._scratch, self.corrected, self.centre,
                                      self.radius, self._count)
+        self._set_register_values(mask)
+        if self.any_failed:  # the kernel's centres and radii are over all agents: redo them over the working ones
+            self._update_swarm_geometry(positions)
         if entering:
             for s in np.flatnonzero((self.phase == SEARCHING) & (self._count >= self.consensus_count)):
                 self._start_locating(int(s), t, positions)
@@ -294,10 +383,7 @@ class SwarmController:
             self._levy_turns(t)
             steer_step(t, self.phase, self.next_turn, self.heading, self.centre, self.radius, self.regions,
                        self.search.wall_margin, self.estimate, self._estimate_for_force)
-        sp = self.swarm_params
-        return swarm_forces(positions, velocities, self.starts, self.alpha, self.C_o, self.C_c,
-                            self._estimate_for_force, self.heading, self.steer_gain, self.brake_gain,
-                            sp.beta, sp.C_r, sp.l_r, sp.C_a, sp.l_a, self.speed, self.forces)
+        return self._forces(positions, velocities)
 
     # -- views for logging ------------------------------------------------------------------
     @property

@@ -170,6 +170,54 @@ class StartParams:
     stop_at_detection: bool = False
 
 
+NOISE_FAMILIES = ("gaussian", "student-t", "laplace")
+
+
+@dataclass(frozen=True)
+class FaultParams:
+    """Fault injection (issue 8): agents that fail, readings that are lost, heavy-tailed noise.
+
+    None of this is the paper's; the defaults inject nothing, and a config at these defaults
+    has the same :meth:`SimConfig.digest` as before the section existed.
+
+    fail_agents, fail_time: at time fail_time, fail_agents agents of *every* swarm fail: the
+        last fail_agents of each swarm's contiguous block (agents are numbered within a swarm
+        in the order of their i.i.d. random start positions, so this is a random choice in
+        effect, made without drawing from any random stream: the other draws of the run are
+        those of the fault-free run). A failed agent gets zero actuation, gives no readings
+        (valid False), casts no vote in the consensus and is dropped from its swarm's centre,
+        radius and force law (its team-mates no longer receive its broadcast state, so they
+        neither avoid nor follow it); it stays in the arena as a passive MuJoCo body that
+        the others can bump into. Must be < agents per swarm (a swarm keeps one agent).
+    fail_damping: a failed vehicle's passive drag per unit mass (1/time) on its planar
+        joints (and per unit yaw inertia on a yaw hinge) from fail_time on: a dead vehicle's
+        motors and wheels brake it, so it comes to rest within about 1/fail_damping time
+        units and stays there as an obstacle, moved only when another agent bumps it (the
+        point mass has no physical drag at all: Eq. 11's drag is a term of the control law,
+        and with 0 it would coast across the arena at cruise speed). 0 = coast.
+    sensor_dropout: probability P in [0, 1) that a reading is lost, independently per agent
+        per sensing step. The draws come from a child Generator of the sensor's own stream
+        (``Generator.spawn``), so the noise values themselves are those of the run without
+        dropout. The filters treat a lost reading as missing (Kalman: predict only; CUSUM:
+        unchanged), never as zero.
+    noise, noise_nu: the family of the sensor noise n_i(t_k) of Eq. 1, always with the
+        variance sigma^2 that the PSNR prescribes: "gaussian" (the paper's), "student-t"
+        (nu = noise_nu > 2 degrees of freedom, scaled by sqrt((nu - 2)/nu)), "laplace"
+        (scale sigma/sqrt(2)).
+    """
+
+    fail_agents: int = 0
+    fail_time: float = 0.0
+    fail_damping: float = 5.0
+    sensor_dropout: float = 0.0
+    noise: str = "gaussian"
+    noise_nu: float = 3.0
+
+    @property
+    def active(self) -> bool:
+        return self.fail_agents > 0 or self.sensor_dropout > 0 or self.noise != "gaussian"
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """A whole run. Defaults are the paper's case 1 with 4 swarms of 8 under divide-and-conquer.
@@ -201,6 +249,7 @@ class SimConfig:
     filters: FilterConfig = field(default_factory=FilterConfig)
     locating: LocatingParams = field(default_factory=LocatingParams)
     start: StartParams = field(default_factory=StartParams)
+    faults: FaultParams = field(default_factory=FaultParams)
 
     @property
     def agents_per_swarm(self) -> int:
@@ -235,6 +284,15 @@ class SimConfig:
              "targets", "a list of [x, y] points inside the arena"),
             (not self.start.centres or len(self.start.centres) == self.n_swarms, "centres",
              f"a list of n_swarms={self.n_swarms} [x, y] points"),
+            (0 <= self.faults.fail_agents < max(1, self.agents_per_swarm), "fail_agents",
+             f"an integer in [0, agents per swarm = {self.agents_per_swarm})"),
+            (0 <= self.faults.fail_time and math.isfinite(self.faults.fail_time), "fail_time", "a finite number >= 0"),
+            (0 <= self.faults.fail_damping and math.isfinite(self.faults.fail_damping), "fail_damping",
+             "a finite number >= 0"),
+            (0 <= self.faults.sensor_dropout < 1, "sensor_dropout", "a probability in [0, 1)"),
+            (self.faults.noise in NOISE_FAMILIES, "noise", "one of " + ", ".join(NOISE_FAMILIES)),
+            (self.faults.noise != "student-t" or (self.faults.noise_nu > 2 and math.isfinite(self.faults.noise_nu)),
+             "noise_nu", "a finite number > 2 (Student-t degrees of freedom)"),
         ]
         for ok, name, allowed in checks:
             if not ok:
@@ -244,8 +302,15 @@ class SimConfig:
         return dataclasses.asdict(self)
 
     def digest(self) -> str:
-        """A stable hash of every parameter, identifying a configuration across runs."""
-        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        """A stable hash of every parameter, identifying a configuration across runs.
+
+        The ``faults`` section is left out while it is at its defaults (no fault), so configs
+        keep the digests they had before fault injection existed (recorded sweeps resume).
+        """
+        data = self.to_dict()
+        if self.faults == FaultParams():
+            del data["faults"]
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -254,7 +319,7 @@ class ConfigError(ValueError):
 
 
 def _field_value(cfg: SimConfig, name: str) -> Any:
-    for obj in (cfg, cfg.search, cfg.sensor, cfg.locating, cfg.swarm, cfg.start):
+    for obj in (cfg, cfg.search, cfg.sensor, cfg.locating, cfg.swarm, cfg.start, cfg.faults):
         if hasattr(obj, name):
             return getattr(obj, name)
     if name == "policy":

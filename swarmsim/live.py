@@ -15,7 +15,11 @@ from swarmsim.simulation import RunResult, Simulation
 
 
 def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool = False, progress: bool = False) -> RunResult:
-    """Run one simulation, logging to ``rrd`` (written to a temporary name, renamed when complete)."""
+    """Run one simulation, logging to ``rrd`` (written to a temporary name, renamed when complete).
+
+    If the run raises (e.g. :class:`swarmsim.guards.NumericalError`), the partial recording is
+    removed and the exception propagates: ``rrd`` is only ever a whole recording.
+    """
     sim = Simulation(cfg, seed)
     recorder = None
     tmp = None
@@ -55,13 +59,17 @@ def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool 
         if bar is not None and state["k"] % 20 == 0:
             bar.update(20)
 
+    finished = False
     try:
         result = sim.run(on_step=on_step)
+        finished = True
     finally:
         if bar is not None:
             bar.close()
         if recorder is not None:
             recorder.close()
+        if not finished and tmp is not None:  # a failed run (e.g. NumericalError) leaves no partial recording
+            tmp.unlink(missing_ok=True)
     if tmp is not None:
         os.replace(tmp, rrd)
         if spawn:

@@ -18,7 +18,8 @@ from controllers.filters import FilterParams
 from controllers.search import divide_regions, roam_regions
 from swarmsim.config import SimConfig
 from swarmsim.metrics import Metrics, compute_metrics
-from swarmsim.targets import GaussianNoise, SensorModel, TargetField, place_targets
+from swarmsim.guards import NumericalError, NumericsGuard  # noqa: F401  (NumericalError: re-exported)
+from swarmsim.targets import SensorModel, TargetField, make_noise, place_targets
 from swarmsim.world import World, build_world
 
 #: Subsystems that each get their own child of the run's SeedSequence, in this order.
@@ -99,8 +100,16 @@ class RunResult:
 class Simulation:
     """One trial: build the world from a config and a seed, then step it."""
 
-    def __init__(self, cfg: SimConfig, seed: int, world: World | None = None, fast: bool = True):
-        """``fast=False`` runs the readable numpy reference of every fused kernel (same results)."""
+    def __init__(self, cfg: SimConfig, seed: int, world: World | None = None, fast: bool = True,
+                 guard: bool = True):
+        """``fast=False`` runs the readable numpy reference of every fused kernel (same results).
+
+        ``guard`` (default): :class:`swarmsim.guards.NumericsGuard` checks MuJoCo's state, the
+        controls and MuJoCo's warnings every control step and raises
+        :class:`~swarmsim.guards.NumericalError` (one line: quantity, agent, time) on the first
+        bad number. Faults (``cfg.faults``): a failure modifies the world's model (the failed
+        agents' joint damping), so a ``world`` passed in is for this one simulation.
+        """
         cfg.validate()
         self.cfg = cfg
         self.seed = seed
@@ -114,7 +123,10 @@ class Simulation:
         else:
             self.targets = place_targets(self.rngs["targets"], cfg.n_targets, cfg.arena_size, sensor.target_margin)
         self.field = TargetField(self.targets, sensor.peak, sensor.width, sensor.rs)
-        self.sensor = SensorModel(self.field, GaussianNoise(sensor.sigma), self.rngs["sensor_noise"], fast=fast)
+        faults = cfg.faults
+        noise = make_noise(faults.noise, sensor.sigma, faults.noise_nu)
+        self.sensor = SensorModel(self.field, noise, self.rngs["sensor_noise"], fast=fast,
+                                  dropout=faults.sensor_dropout)
         self.filters = filter_params(cfg)
         self.controller = SwarmController(
             self.swarm_of_agent, self.regions, cfg.swarm, cfg.search, cfg.locating, self.filters,
@@ -130,6 +142,10 @@ class Simulation:
         self.positions = np.zeros((n, 2))
         self.velocities = np.zeros((n, 2))
         self.controls = np.zeros((n, self.world.n_controls))
+        self.guard = NumericsGuard(self.world.model, self.world.data, self.controls) if guard else None
+        # fail_agents: the last K agents of every swarm fail at fail_time (see config.FaultParams).
+        self.failed = np.zeros(n, dtype=bool)
+        self.failure_pending = faults.fail_agents > 0
         self.time = 0.0
         self.sim_steps = 0
         self.n_control_steps = math.ceil(round(cfg.duration / cfg.control_dt, 9))
@@ -137,17 +153,49 @@ class Simulation:
     def step(self) -> StepRecord:
         """One control step: read state, sense, decide, actuate, integrate."""
         world, cfg = self.world, self.cfg
+        if self.failure_pending and self.time >= cfg.faults.fail_time - 1e-9:
+            self.fail_agents()
         world.read_positions(self.positions)                       # MjData -> plain arrays
         world.read_velocities(self.velocities)
-        readings = self.sensor.read(self.positions)                # Eq. 1 with noise
-        forces = self.controller.compute_action(self.time, self.positions, self.velocities, readings)
+        readings = self.sensor.read(self.positions)                # Eq. 1 with noise; sensor.valid: not lost
+        forces = self.controller.compute_action(self.time, self.positions, self.velocities, readings,
+                                                self.sensor.valid)
         self.adapter(forces, self.velocities, world.read_yaw(), world.read_yaw_rate(), self.controls)  # force -> controls
+        if self.controller.any_failed:
+            self.controls[self.failed] = 0.0                       # a failed agent's actuators are dead
+        if self.guard is not None:
+            self.guard.check(self.time)                            # state, controls, MuJoCo warnings
         world.write_controls(self.controls)
         world.step(cfg.control_interval)                           # MuJoCo integrates
         self.sim_steps += cfg.control_interval
         record = StepRecord(self.time, self.positions, readings, self.sensor.true_signal)
         self.time = self.sim_steps * cfg.timestep
         return record
+
+    def fail_agents(self) -> None:
+        """The failure of ``cfg.faults``: the last ``fail_agents`` agents of every swarm stop for good.
+
+        Zero actuation from now on (``step``), no readings (the sensor's ``disabled``), and
+        the controller drops them (:meth:`SwarmController.fail_agents`). Their planar joints
+        get the passive drag ``fail_damping`` x mass (a yaw hinge ``fail_damping`` x its
+        inertia), so they come to rest; they keep their collision geometry, an obstacle for
+        the others.
+        """
+        faults, per = self.cfg.faults, self.cfg.agents_per_swarm
+        failed = (np.arange(self.cfg.n_agents) % per) >= per - faults.fail_agents
+        self.failed = failed
+        self.failure_pending = False
+        self.controller.fail_agents(failed)
+        self.sensor.disabled = failed.copy()
+        model = self.world.model
+        if faults.fail_damping > 0:
+            mass = float(model.body_subtreemass[model.body("agent0/base").id])
+            dofs = self.world.qvel_xy.reshape(-1, 2)[failed].ravel()
+            model.dof_damping[dofs] = np.maximum(model.dof_damping[dofs], faults.fail_damping * mass)
+            if self.world.yaw_qpos is not None:  # a dead car stops turning too
+                inertia = self.world.adapter_params()["yaw_inertia"]
+                yaw = self.world.yaw_dof[failed]
+                model.dof_damping[yaw] = np.maximum(model.dof_damping[yaw], faults.fail_damping * inertia)
 
     def all_found(self) -> bool:
         """Every target has been truly registered (the paper's early end of a run)."""
@@ -176,12 +224,14 @@ class Simulation:
                 n_registered = len(self.controller.registrations)
                 if self.all_found():
                     break
+        if self.guard is not None:
+            self.guard.check(self.time, controls=False)  # the state the last step left
         wall = time.perf_counter() - start
         self.world.read_positions(self.positions)
         return RunResult(
             config=self.cfg, seed=self.seed, sim_steps=self.sim_steps, sim_time=self.time, wall_seconds=wall,
             final_positions=self.positions.copy(), swarm_of_agent=self.swarm_of_agent, targets=self.targets,
-            metrics=compute_metrics(self.controller.registrations, self.targets, self.cfg.sensor.rs),
+            metrics=compute_metrics(self.controller.registrations, self.targets, self.cfg.sensor.rs, self.time),
             registrations=list(self.controller.registrations), detection_time=detection_time)
 
 
@@ -190,5 +240,6 @@ def run_trial(cfg: SimConfig, seed: int) -> dict:
     result = Simulation(cfg, seed).run()
     m = result.metrics
     return {"metrics": {"avg_time": m.avg_time, "avg_error": m.avg_error, "false_register_pct": m.false_register_pct,
-                        "registered": m.registered, "true_found": m.true_found, "false_registers": m.false_registers},
+                        "registered": m.registered, "true_found": m.true_found, "false_registers": m.false_registers,
+                        "time_per_registration": m.time_per_registration},
             "sim_steps": result.sim_steps, "sim_time": result.sim_time, "wall_seconds": result.wall_seconds}

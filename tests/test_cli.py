@@ -45,6 +45,18 @@ ERROR_CASES = [
     ("rs-0", ["--rs", "0"], "--rs"),
     ("consensus-0", ["--consensus", "0"], "--consensus"),
     ("consensus-150", ["--consensus", "150"], "--consensus"),
+    # Faults (issue 8): K < agents per swarm, T >= 0, P in [0, 1), NU > 2.
+    ("fail-agents-all", ["--fail-agents", "8@10"], "--fail-agents"),
+    ("fail-agents-all-of-4", ["--agents", "8", "--swarms", "2", "--fail-agents", "4@1"], "--fail-agents"),
+    ("fail-agents-no-time", ["--fail-agents", "2"], "--fail-agents"),
+    ("fail-agents-negative-time", ["--fail-agents", "2@-1"], "--fail-agents"),
+    ("fail-agents-negative-k", ["--fail-agents", "-1@3"], "--fail-agents"),
+    ("sensor-dropout-1", ["--sensor-dropout", "1"], "--sensor-dropout"),
+    ("sensor-dropout-negative", ["--sensor-dropout", "-0.2"], "--sensor-dropout"),
+    ("noise-cauchy", ["--noise", "cauchy"], "--noise"),
+    ("noise-student-t-no-nu", ["--noise", "student-t"], "--noise"),
+    ("noise-student-t-nu-2", ["--noise", "student-t:2"], "--noise"),
+    ("replay-missing", ["--replay", "no/such/summary.json"], "--replay"),
 ]
 
 
