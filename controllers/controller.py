@@ -37,8 +37,7 @@ import numpy as np
 
 from controllers.filters import FilterParams, cusum_step, kalman_step
 from controllers.fused import filter_step, steer_step
-from controllers.locating import (LocatingVerdict, ReadingRegister, StabilisationMonitor, StabilisationRule,
-                                  estimate_target)
+from controllers.locating import LocatingVerdict, ReadingRegister, StabilisationMonitor, estimate_target
 from controllers.search import levy_flight_times, random_headings, rotate_headings, turn_back_inward
 from controllers.signal_model import gaussian_signal
 from controllers.swarming import swarm_forces, swarm_starts
@@ -104,10 +103,8 @@ class SwarmController:
         self.phase_start = np.zeros(s)
         self.last_seen = np.zeros(s)
         self.next_estimate = np.zeros(s)
-        rule = StabilisationRule(min_samples=locating.min_samples, window=locating.window,
-                                 tolerance=locating.tolerance, estimate_interval=locating.estimate_interval,
-                                 lost_timeout=locating.lost_timeout, max_duration=locating.max_duration)
-        self.monitors = [StabilisationMonitor(rule) for _ in range(s)]
+        # ``locating`` has the fields of locating.StabilisationRule.
+        self.monitors = [StabilisationMonitor(locating) for _ in range(s)]
         self.registers = [ReadingRegister() for _ in range(s)]
         self.contributed = np.zeros(n, dtype=bool)
         self.min_contributors = np.minimum(locating.min_agents, self.agents_per_swarm)

@@ -303,29 +303,25 @@ def estimate_target(
 
 @dataclass(frozen=True)
 class StabilisationRule:
-    """When the locating phase ends (Section 4).
+    """When the locating phase ends (Section 4). The simulator's values, and why, are in
+    ``swarmsim.config.LocatingParams`` (which has these same fields and can be passed as is).
 
-    - ``min_samples``: register size below which no estimate counts (30 ~ one
-      agent's readings across a disc, or a few steps of a whole swarm).
+    - ``min_samples``: register size below which no estimate counts.
     - ``window``: number of consecutive successful estimates that must agree.
-    - ``tolerance``: all of them within this distance of their mean (0.05 r_s,
-      well under the paper's mean location error of ~0.12-0.25).
-    - ``estimate_interval``: time between estimates; 5 x 0.1 = the estimate
-      must hold for half a time unit.
+    - ``tolerance``: all of them within this distance of their mean.
+    - ``estimate_interval``: time between estimates.
     - ``lost_timeout``: time with no agent of the swarm at b = 1 after which the
-      target counts as lost. The CUSUM itself needs ~1 time unit (~19
-      readings) to declare an exit, so the swarm has in effect been outside
-      for ~2 time units when this fires.
+      target counts as lost (the CUSUM itself needs ~1 time unit to declare an exit).
     - ``max_duration``: cap on the locating phase, after which the swarm gives
       up and returns to searching without registering a target.
     """
 
-    min_samples: int = 30
-    window: int = 5
-    tolerance: float = 0.05
-    estimate_interval: float = 0.1
-    lost_timeout: float = 1.0
-    max_duration: float = 10.0
+    min_samples: int
+    window: int
+    tolerance: float
+    estimate_interval: float
+    lost_timeout: float
+    max_duration: float
 
 
 class LocatingVerdict(enum.Enum):
@@ -351,8 +347,8 @@ class StabilisationMonitor:
     successful estimates that agree.
     """
 
-    def __init__(self, rule: StabilisationRule | None = None):
-        self.rule = rule if rule is not None else StabilisationRule()
+    def __init__(self, rule: StabilisationRule):
+        self.rule = rule
         self._recent = np.zeros((self.rule.window, 2))
         self._count = 0
         self._next = 0

@@ -124,7 +124,8 @@ def test_estimate_on_arbitrary_bounded_registers_is_finite(positions, values):
 
 
 def test_stabilises_after_window_of_agreeing_estimates():
-    rule = StabilisationRule()
+    rule = StabilisationRule(min_samples=30, window=5, tolerance=0.05, estimate_interval=0.1,
+                             lost_timeout=1.0, max_duration=10.0)
     monitor = StabilisationMonitor(rule)
     monitor.start(0.0)
     rng = np.random.default_rng(0)
@@ -139,7 +140,8 @@ def test_stabilises_after_window_of_agreeing_estimates():
 
 
 def test_wandering_or_failed_estimates_do_not_stabilise():
-    rule = StabilisationRule()
+    rule = StabilisationRule(min_samples=30, window=5, tolerance=0.05, estimate_interval=0.1,
+                             lost_timeout=1.0, max_duration=10.0)
     monitor = StabilisationMonitor(rule)
     monitor.start(0.0)
     for i in range(2 * rule.window):
@@ -155,7 +157,8 @@ def test_wandering_or_failed_estimates_do_not_stabilise():
 
 
 def test_lost_and_timed_out():
-    rule = StabilisationRule()
+    rule = StabilisationRule(min_samples=30, window=5, tolerance=0.05, estimate_interval=0.1,
+                             lost_timeout=1.0, max_duration=10.0)
     monitor = StabilisationMonitor(rule)
     monitor.start(5.0)
     assert monitor.verdict(5.0 + rule.lost_timeout, 100, 5.0) is LocatingVerdict.LOST
