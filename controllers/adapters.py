@@ -1,19 +1,221 @@
 """Adapters: a desired planar force per agent -> one vehicle class's actuator controls.
 
-The swarm algorithm outputs forces (Eq. 11, 15); each vehicle class turns them into
-its own controls, so selecting a vehicle never changes the algorithm. The vehicle file
-names its adapter (``<custom><text name="swarmsim_adapter" data="..."/>``).
+The swarm algorithm outputs forces (Eq. 11, 15) for a unit-mass point; each vehicle class
+turns them into its own controls, so selecting a vehicle never changes the algorithm.
+The vehicle file names its adapter (``<custom><text name="swarmsim_adapter" data="..."/>``);
+the simulator passes the adapter plain numbers read from the model (``params``) and, each
+control step, the measured planar state.
+
+Interface of every adapter class::
+
+    adapter = Adapter(n_agents, params)        # params: dict of floats / arrays, see each class
+    adapter(force, vel, yaw, yaw_rate, out)    # (N, 2), (N, 2), (N,) or None, (N,) or None, (N, k)
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 
-def holonomic_controls(force: np.ndarray, out: np.ndarray, limit: np.ndarray | float = np.inf) -> np.ndarray:
-    """Point mass: one force motor per axis, so the controls are the force, saturated per axis."""
-    np.clip(force, -limit, limit, out=out)
+class HolonomicAdapter:
+    """One force motor per world axis (the point mass): controls = the force, saturated.
+
+    params: ``ctrl_lo``, ``ctrl_hi`` (N, 2) actuator limits; ``mass`` (scales the unit-mass
+    force law to the vehicle so it follows the paper's trajectories); ``damping``, the
+    vehicle's physical viscous drag per axis, which is compensated so the closed loop obeys
+    Eq. 11 exactly when the actuators do not saturate.
+    """
+
+    def __init__(self, n_agents: int, params: dict):
+        self.lo = np.asarray(params["ctrl_lo"], dtype=float)
+        self.hi = np.asarray(params["ctrl_hi"], dtype=float)
+        self.mass = float(params.get("mass", 1.0))
+        self.damping = float(params.get("damping", 0.0))
+
+    def __call__(self, force, vel, yaw, yaw_rate, out):
+        if self.mass == 1.0 and self.damping == 0.0:
+            np.maximum(force, self.lo, out=out)  # = np.clip(force, lo, hi), at a third of its call cost
+        else:
+            np.multiply(force, self.mass, out=out)
+            out += self.damping * vel
+            np.maximum(out, self.lo, out=out)
+        np.minimum(out, self.hi, out=out)
+        return out
+
+
+def _limits(params: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The tighter of ctrlrange and forcerange per control (gear-1 actuators: force = control)."""
+    lo = np.maximum(np.asarray(params["ctrl_lo"], dtype=float), np.asarray(params.get("force_lo", -np.inf), dtype=float))
+    hi = np.minimum(np.asarray(params["ctrl_hi"], dtype=float), np.asarray(params.get("force_hi", np.inf), dtype=float))
+    return lo, hi
+
+
+# The per-agent laws are compiled (numba): as numpy they took ~20 small calls, 40-90 µs a
+# control step at N = 32; compiled, about 1 µs.
+
+@njit(cache=True)
+def _joint_scale(u0, u1, lo0, hi0, lo1, hi1):
+    """Largest s in (0, 1] with lo <= s u <= hi for both components (limits straddle 0)."""
+    s = 1.0
+    if u0 > hi0:
+        s = min(s, hi0 / u0)
+    elif u0 < lo0:
+        s = min(s, lo0 / u0)
+    if u1 > hi1:
+        s = min(s, hi1 / u1)
+    elif u1 < lo1:
+        s = min(s, lo1 / u1)
+    return s
+
+
+@njit(cache=True)
+def _clamp(x, lo, hi):
+    return min(max(x, lo), hi)  # after scaling, only rounding is left to clamp (1 ulp)
+
+
+@njit(cache=True)
+def _differential_law(force, vel, yaw, rate, mass, inertia, damping, yaw_damping, d, track, lo, hi, out):
+    for i in range(force.shape[0]):
+        c, s, w = math.cos(yaw[i]), math.sin(yaw[i]), rate[i]
+        ah = force[i, 0] * c + force[i, 1] * s          # a.h
+        an = force[i, 1] * c - force[i, 0] * s          # a.n
+        v = vel[i, 0] * c + vel[i, 1] * s              # forward speed (the site's velocity differs along n only)
+        f = mass * (ah + d * w * w) + damping * v
+        tau = inertia * (an - v * w) / d + yaw_damping * w
+        left, right = 0.5 * f - tau / track, 0.5 * f + tau / track
+        k = _joint_scale(left, right, lo[i, 0], hi[i, 0], lo[i, 1], hi[i, 1])
+        out[i, 0] = _clamp(k * left, lo[i, 0], hi[i, 0])
+        out[i, 1] = _clamp(k * right, lo[i, 1], hi[i, 1])
     return out
 
 
-ADAPTERS = {"holonomic": holonomic_controls}
+@njit(cache=True)
+def _hovercraft_law(force, vel, yaw, rate, mass, inertia, damping, yaw_damping, kp, kd, hold_speed, lo, hi, out):
+    for i in range(force.shape[0]):
+        c, s, w = math.cos(yaw[i]), math.sin(yaw[i]), rate[i]
+        ux = mass * force[i, 0] + damping * vel[i, 0]
+        uy = mass * force[i, 1] + damping * vel[i, 1]
+        surge, sway = ux * c + uy * s, uy * c - ux * s
+        k = _joint_scale(surge, sway, lo[i, 0], hi[i, 0], lo[i, 1], hi[i, 1])
+        out[i, 0] = _clamp(k * surge, lo[i, 0], hi[i, 0])
+        out[i, 1] = _clamp(k * sway, lo[i, 1], hi[i, 1])
+        target = yaw[i]
+        if math.hypot(vel[i, 0], vel[i, 1]) > hold_speed:
+            target = math.atan2(vel[i, 1], vel[i, 0])
+        err = (target - yaw[i] + math.pi) % (2.0 * math.pi) - math.pi
+        tau = inertia * (kp * err - kd * w) + yaw_damping * w
+        out[i, 2] = _clamp(tau, lo[i, 2], hi[i, 2])
+    return out
+
+
+class DifferentialDriveAdapter:
+    """Two wheel forces (``left``, ``right``) of a nonholonomic car: feedback linearisation.
+
+    The car's axle centre p (the ``base`` origin, on the yaw axis) moves only along its
+    heading h = (cos t, sin t), at speed v; n = (-sin t, cos t); w is the yaw rate. A point
+    P = p + d h a distance d > 0 ahead of the axle (the car's ``sensor`` site, so P is the
+    point whose position and velocity the controller is given) has
+
+        P'' = (v' - d w^2) h + (v w + d w') n.
+
+    With the car's dynamics m v' = F - c v (F: the two wheel forces; c: the slide joints'
+    damping, rolling resistance) and I w' = tau - c_w w (tau = (F_right - F_left) b / 2; b:
+    the track; I: yaw inertia about the axle; c_w: yaw damping), asking P'' = a, the force law's
+    output for a unit-mass point, gives
+
+        F   = m (a.h + d w^2) + c v
+        tau = I (a.n - v w) / d + c_w w
+        F_right = F / 2 + tau / b,   F_left = F / 2 - tau / b,
+
+    so that P obeys Eq. 11 exactly while no wheel saturates; the heading then trails P's
+    velocity like a towed trailer (its zero dynamics are stable for d > 0). When a wheel
+    would exceed its limit (the tighter of ctrlrange and forcerange), both wheel forces are
+    scaled by the same factor: F and tau keep their ratio, so the car turns the same way.
+
+    params: ``ctrl_lo``/``ctrl_hi`` and ``force_lo``/``force_hi`` (N, 2); ``mass``; ``damping``;
+    ``yaw_inertia``; ``yaw_damping``; ``sensor_offset`` (d, 0): the sensor site on the car's
+    centre line, ahead of the axle; ``actuator_site_pos`` (2, 3): the wheel sites (the track b
+    is their y distance); ``actuator_gear`` (2, 6): both along the heading.
+    """
+
+    def __init__(self, n_agents: int, params: dict):
+        self.lo, self.hi = _limits(params)
+        if np.any(self.lo > 0) or np.any(self.hi < 0):
+            raise ValueError("differential adapter: wheel limits must allow zero force")
+        self.mass = float(params["mass"])
+        self.inertia = float(params["yaw_inertia"])
+        self.damping = float(params.get("damping", 0.0))
+        self.yaw_damping = float(params.get("yaw_damping", 0.0))
+        d, lateral = (float(x) for x in params["sensor_offset"])
+        if not d > 0 or abs(lateral) > 1e-9:
+            raise ValueError(f"differential adapter: the sensor site must lie on the car's centre line ahead of the "
+                             f"axle (offset (d, 0) with d > 0); got ({d:g}, {lateral:g})")
+        self.d = d
+        com = np.asarray(params.get("com_offset", (0.0, 0.0)), dtype=float)
+        if np.any(np.abs(com) > 1e-6):
+            raise ValueError(f"differential adapter: the centre of mass of 'base' must lie on the axle (its origin); "
+                             f"got ({com[0]:g}, {com[1]:g})")
+        sites = np.asarray(params["actuator_site_pos"], dtype=float)
+        gear = np.asarray(params["actuator_gear"], dtype=float)
+        if sites.shape[0] != 2 or np.any(np.isnan(sites)) or not np.allclose(gear[:, :3], [[1, 0, 0], [1, 0, 0]]) \
+                or np.any(gear[:, 3:]):
+            raise ValueError("differential adapter: 'left' and 'right' must be site actuators pushing along the heading "
+                             "(gear=\"1 0 0 0 0 0\")")
+        self.track = float(sites[0, 1] - sites[1, 1])
+        if not self.track > 0:
+            raise ValueError(f"differential adapter: the 'left' wheel site must be left of the 'right' one (track {self.track:g})")
+        self.lo = np.ascontiguousarray(np.broadcast_to(self.lo, (n_agents, 2)))
+        self.hi = np.ascontiguousarray(np.broadcast_to(self.hi, (n_agents, 2)))
+
+    def __call__(self, force, vel, yaw, yaw_rate, out):
+        return _differential_law(force, vel, yaw, yaw_rate, self.mass, self.inertia, self.damping, self.yaw_damping,
+                                 self.d, self.track, self.lo, self.hi, out)
+
+
+class HovercraftAdapter:
+    """Body-fixed thrusters (``surge``, ``sway``) and a yaw moment (``turn``) of a hovercraft.
+
+    Translation: the thrust that makes the craft (mass m, linear drag c per axis, both
+    physical in the model) follow the force law's unit-mass output a is u = m a + c v in the
+    world frame; it is rotated into the body frame (surge along the heading, sway across)
+    and, when either thruster would exceed its limit, both are scaled by the same factor, so
+    the thrust keeps its direction and only its magnitude saturates.
+
+    Heading: the strong rear fan (surge) should do most of the work, so the craft is turned
+    to face its velocity (weathervaning; below ``hold_speed`` the heading is held), with a
+    critically damped PD law on the yaw moment, the model's yaw damping compensated:
+    tau = I (kp e - kd w) + c_w w, clipped to the turn limit; e is the wrapped heading error.
+
+    params: ``ctrl_lo``/``ctrl_hi``, ``force_lo``/``force_hi`` (N, 3); ``mass``; ``damping``;
+    ``yaw_inertia``; ``yaw_damping``; ``actuator_gear`` (surge along body x, sway along body y).
+    """
+
+    #: Heading loop natural frequency (rad per time unit) and damping ratio 1: kp = wn^2, kd = 2 wn.
+    wn = 5.0
+    hold_speed = 0.2
+
+    def __init__(self, n_agents: int, params: dict):
+        self.lo, self.hi = _limits(params)
+        if np.any(self.lo > 0) or np.any(self.hi < 0):
+            raise ValueError("hovercraft adapter: thruster limits must allow zero thrust")
+        gear = np.asarray(params["actuator_gear"], dtype=float)
+        if not (np.allclose(gear[0], [1, 0, 0, 0, 0, 0]) and np.allclose(gear[1], [0, 1, 0, 0, 0, 0])):
+            raise ValueError("hovercraft adapter: 'surge' must push along the heading (gear=\"1 0 0 0 0 0\") and "
+                             "'sway' across it (gear=\"0 1 0 0 0 0\")")
+        self.mass = float(params["mass"])
+        self.damping = float(params.get("damping", 0.0))
+        self.inertia = float(params["yaw_inertia"])
+        self.yaw_damping = float(params.get("yaw_damping", 0.0))
+        self.kp, self.kd = self.wn ** 2, 2.0 * self.wn
+        self.lo = np.ascontiguousarray(np.broadcast_to(self.lo, (n_agents, 3)))
+        self.hi = np.ascontiguousarray(np.broadcast_to(self.hi, (n_agents, 3)))
+
+    def __call__(self, force, vel, yaw, yaw_rate, out):
+        return _hovercraft_law(force, vel, yaw, yaw_rate, self.mass, self.inertia, self.damping, self.yaw_damping,
+                               self.kp, self.kd, self.hold_speed, self.lo, self.hi, out)
+
+
+ADAPTERS = {"holonomic": HolonomicAdapter, "differential": DifferentialDriveAdapter, "hovercraft": HovercraftAdapter}

@@ -12,8 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import math
+
 import mujoco
 import numpy as np
+from numba import njit
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 VEHICLES_DIR = MODELS_DIR / "vehicles"
@@ -27,7 +30,39 @@ ADAPTER_TEXT = "swarmsim_adapter"
 #: Actuators each adapter class drives, in the order its controls are written.
 ADAPTER_ACTUATORS = {
     "holonomic": ("fx", "fy"),
+    "differential": ("left", "right"),
+    "hovercraft": ("surge", "sway", "turn"),
 }
+#: Adapters that steer a heading: their vehicles must have the hinge `yaw`.
+ADAPTER_NEEDS_YAW = frozenset({"differential", "hovercraft"})
+#: Optional one-line description of a vehicle (``--list-vehicles``); the model name otherwise.
+DESCRIPTION_TEXT = "swarmsim_description"
+
+
+@njit(cache=True)
+def _site_positions(qpos, qpos_xy, yaw_qpos, offset, out):
+    """World positions of sensor sites off the yaw axis: root (x, y) + R(yaw) offset, (N, 2).
+
+    One compiled call instead of ~12 numpy calls (~25 µs at N = 32; see World.read_positions).
+    """
+    for i in range(out.shape[0]):
+        c, s = math.cos(qpos[yaw_qpos[i]]), math.sin(qpos[yaw_qpos[i]])
+        ox, oy = offset[i, 0], offset[i, 1]
+        out[i, 0] = qpos[qpos_xy[i, 0]] + (c * ox - s * oy)
+        out[i, 1] = qpos[qpos_xy[i, 1]] + (s * ox + c * oy)
+    return out
+
+
+@njit(cache=True)
+def _site_velocities(qpos, qvel, qvel_xy, yaw_qpos, yaw_dof, offset, out):
+    """Planar velocities of sensor sites off the yaw axis: root (vx, vy) + w x R(yaw) offset, (N, 2)."""
+    for i in range(out.shape[0]):
+        c, s = math.cos(qpos[yaw_qpos[i]]), math.sin(qpos[yaw_qpos[i]])
+        ox, oy = offset[i, 0], offset[i, 1]
+        w = qvel[yaw_dof[i]]
+        out[i, 0] = qvel[qvel_xy[2 * i]] - w * (s * ox + c * oy)
+        out[i, 1] = qvel[qvel_xy[2 * i + 1]] + w * (c * ox - s * oy)
+    return out
 
 
 class VehicleError(ValueError):
@@ -93,12 +128,16 @@ class Vehicle:
             for act in ADAPTER_ACTUATORS[adapter]:
                 if spec.actuator(act) is None:
                     missing.append(f"actuator '{act}'")
+            yaw_joint = spec.joint("yaw")
+            if adapter in ADAPTER_NEEDS_YAW and (yaw_joint is None or yaw_joint.type != mujoco.mjtJoint.mjJNT_HINGE):
+                missing.append("hinge joint 'yaw'")
         if missing:
             raise VehicleError(f"vehicle file {path} does not meet the vehicle contract: missing {', '.join(missing)}")
         yaw = spec.joint("yaw")
+        description = next((t.data for t in spec.texts if t.name == DESCRIPTION_TEXT), spec.modelname)
         return cls(path=path, adapter=adapter, actuators=ADAPTER_ACTUATORS[adapter],
                    has_yaw=yaw is not None and yaw.type == mujoco.mjtJoint.mjJNT_HINGE,
-                   description=spec.modelname)
+                   description=description)
 
     def spec(self) -> mujoco.MjSpec:
         return mujoco.MjSpec.from_file(str(self.path))
@@ -159,6 +198,7 @@ class World:
         if vehicle.has_yaw:
             yaw_j = np.array([jid(f"agent{i}/yaw") for i in range(n_agents)])
             self.yaw_qpos = model.jnt_qposadr[yaw_j]
+            self.yaw_dof = model.jnt_dofadr[yaw_j]
         self.site_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"agent{i}/{CONTRACT_SITE}")
                                   for i in range(n_agents)])
         self.actuator_ids = np.array([[aid(f"agent{i}/{a}") for a in vehicle.actuators] for i in range(n_agents)])
@@ -181,18 +221,39 @@ class World:
         self._ctrl_buf = np.zeros(self.actuator_ids.shape)
         self._ctrl_idx = self.actuator_ids.reshape(-1)
         self._yaw_buf = np.zeros(n_agents)
+        self._yaw_rate_buf = np.zeros(n_agents)
         self._cos = np.zeros(n_agents)
         self._sin = np.zeros(n_agents)
+        # Contiguous agents: (N, 2) views into MjData (whose arrays never move) replace the
+        # gathers and the scatter of the loop.
+        self._qpos_view = self._qvel_view = self._ctrl_view = None
+        if n_agents and self._contiguous:
+            q0, v0, c0 = self.qpos_xy[0, 0], self.qvel_xy[0], self.actuator_ids[0, 0]
+            self._qpos_view = self.data.qpos[q0:q0 + 2 * n_agents].reshape(n_agents, 2)
+            self._qvel_view = self.data.qvel[v0:v0 + 2 * n_agents].reshape(n_agents, 2)
+            self._ctrl_view = self.data.ctrl[c0:c0 + self.actuator_ids.size].reshape(self.actuator_ids.shape)
 
     @property
     def n_controls(self) -> int:
         return self.actuator_ids.shape[1]
 
     def set_planar_state(self, positions: np.ndarray, velocities: np.ndarray, yaw: np.ndarray | None = None) -> None:
-        """Initial state (only at reset: the controller never writes MjData state)."""
+        """Initial state (only at reset: the controller never writes MjData state).
+
+        ``positions`` are sensor-site positions, as :meth:`read_positions` returns them: the
+        root body is placed at the position less the site's planar offset rotated by ``yaw``
+        (at rest in yaw, so the site's velocity is the root body's).
+        """
         mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[self.qpos_xy[:, 0]] = positions[:, 0]
-        self.data.qpos[self.qpos_xy[:, 1]] = positions[:, 1]
+        base = np.array(positions, dtype=float)
+        if not self._offset_free:
+            heading = np.zeros(self.n_agents) if yaw is None or self.yaw_qpos is None else np.asarray(yaw, dtype=float)
+            c, s = np.cos(heading), np.sin(heading)
+            ox, oy = self.sensor_offset[:, 0], self.sensor_offset[:, 1]
+            base[:, 0] -= c * ox - s * oy
+            base[:, 1] -= s * ox + c * oy
+        self.data.qpos[self.qpos_xy[:, 0]] = base[:, 0]
+        self.data.qpos[self.qpos_xy[:, 1]] = base[:, 1]
         self.data.qvel[self.qvel_xy] = velocities.ravel()
         if yaw is not None and self.yaw_qpos is not None:
             self.data.qpos[self.yaw_qpos] = yaw
@@ -200,7 +261,12 @@ class World:
 
     def read_positions(self, out: np.ndarray) -> np.ndarray:
         """Sensor-site positions in the plane, (N, 2), copied into ``out`` (current state)."""
-        np.take(self.data.qpos, self._qpos_flat, out=out.reshape(-1))
+        if not self._offset_free and self.yaw_qpos is not None:
+            return _site_positions(self.data.qpos, self.qpos_xy, self.yaw_qpos, self.sensor_offset, out)
+        if self._qpos_view is not None:
+            np.copyto(out, self._qpos_view)
+        else:
+            np.take(self.data.qpos, self._qpos_flat, out=out.reshape(-1))
         if not self._offset_free:
             yaw = self._yaw_buf
             if self.yaw_qpos is not None:
@@ -213,15 +279,71 @@ class World:
         return out
 
     def read_velocities(self, out: np.ndarray) -> np.ndarray:
-        """Planar velocities of the root bodies' slide joints, (N, 2), copied into ``out``."""
-        np.take(self.data.qvel, self.qvel_xy, out=out.reshape(-1))
+        """Sensor-site velocities in the plane, (N, 2), copied into ``out`` (current state).
+
+        The qvel of the slide joints ``x``, ``y``, plus yaw_rate x (the site's rotated planar
+        offset) for a vehicle whose sensor site is off its yaw axis, so that positions and
+        velocities the controller is given belong to the same point.
+        """
+        if not self._offset_free and self.yaw_qpos is not None:
+            return _site_velocities(self.data.qpos, self.data.qvel, self.qvel_xy, self.yaw_qpos, self.yaw_dof,
+                                    self.sensor_offset, out)
+        if self._qvel_view is not None:
+            np.copyto(out, self._qvel_view)
+        else:
+            np.take(self.data.qvel, self.qvel_xy, out=out.reshape(-1))
         return out
 
     def read_yaw(self) -> np.ndarray | None:
-        return None if self.yaw_qpos is None else self.data.qpos[self.yaw_qpos].copy()
+        """Headings (N,) of vehicles with a yaw hinge, else None."""
+        if self.yaw_qpos is None:
+            return None
+        return np.take(self.data.qpos, self.yaw_qpos, out=self._yaw_buf)
+
+    def read_yaw_rate(self) -> np.ndarray | None:
+        if self.yaw_qpos is None:
+            return None
+        return np.take(self.data.qvel, self.yaw_dof, out=self._yaw_rate_buf)
+
+    def adapter_params(self) -> dict:
+        """Plain numbers from the model for the vehicle's adapter (see controllers/adapters.py)."""
+        m = self.model
+        base = m.body("agent0/base")
+        subtree_mass = float(m.body_subtreemass[base.id])
+        x_dof = self.qvel_xy[0]
+        params = {"ctrl_lo": self.ctrl_lo, "ctrl_hi": self.ctrl_hi, "mass": subtree_mass,
+                  "damping": float(m.dof_damping[x_dof])}
+        if self.yaw_qpos is not None:
+            params["yaw_damping"] = float(m.dof_damping[self.yaw_dof[0]])
+            # yaw_inertia: the yaw entry of the joint-space inertia (parallel-axis term and armature included).
+            scratch = mujoco.MjData(m)
+            mujoco.mj_forward(m, scratch)
+            full = np.zeros((m.nv, m.nv))
+            mujoco.mj_fullM(m, scratch, full)
+            params["yaw_inertia"] = float(full[self.yaw_dof[0], self.yaw_dof[0]])
+        # The sensor site's planar offset on `base` (body frame), e.g. the point a car steers.
+        params["sensor_offset"] = self.sensor_offset[0].copy()
+        # The centre of mass of `base` in its own frame (planar part): off the yaw axis or not.
+        params["com_offset"] = m.body_ipos[base.id][:2].copy()
+        # Per actuator of the adapter, in its order: force limits (forcerange, +-inf when not
+        # force-limited), gear, and for site transmissions the site's position on `base`.
+        ids = self.actuator_ids
+        flim = m.actuator_forcelimited[ids].astype(bool)
+        params["force_lo"] = np.where(flim, m.actuator_forcerange[ids, 0], -np.inf)
+        params["force_hi"] = np.where(flim, m.actuator_forcerange[ids, 1], np.inf)
+        params["actuator_gear"] = m.actuator_gear[ids[0]].copy()
+        site_pos = np.full((ids.shape[1], 3), np.nan)
+        for k, a in enumerate(ids[0]):
+            if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_SITE:
+                site_pos[k] = m.site_pos[m.actuator_trnid[a, 0]]
+        params["actuator_site_pos"] = site_pos
+        return params
 
     def write_controls(self, controls: np.ndarray) -> None:
         """Actuator controls (N, n_controls), clipped to each actuator's ctrlrange."""
+        if self._ctrl_view is not None:  # np.clip's value, at a third of its call overhead
+            np.minimum(np.maximum(controls, self.ctrl_lo, out=self._ctrl_view), self.ctrl_hi, out=self._ctrl_view)
+            return
         np.clip(controls, self.ctrl_lo, self.ctrl_hi, out=self._ctrl_buf)
         self.data.ctrl[self._ctrl_idx] = self._ctrl_buf.reshape(-1)
 

@@ -14,6 +14,7 @@
   <custom>
     <!-- Names the controllers/ adapter that turns a desired planar force into this vehicle's controls. -->
     <text name="swarmsim_adapter" data="holonomic"/>
+    <text name="swarmsim_description" data="the paper's vehicle: a unit point mass, one force motor per world axis (holonomic, no drag)"/>
   </custom>
   <worldbody>
     <body name="base" pos="0 0 0.1" childclass="point_mass">

@@ -1,0 +1,133 @@
+"""Search performance and step cost of every built-in vehicle (issue 6).
+
+    python benchmarks/vehicle_cost.py                    # 20 seeds, 2 workers, 3 timing rounds
+    python benchmarks/vehicle_cost.py --seeds 5 --rounds 1 --vehicles microcar
+
+For each vehicle, on the paper's case 1 (``SimConfig()`` defaults: arena 20, 4 swarms of 8
+under divide-and-conquer, 20 targets, 50 time units) with only ``vehicle`` changed:
+
+(a) the three metrics of Section 5 (average time to register a target, average error of
+    true registrations, percentage of false registrations), mean and 95% Student-t CI over
+    seeds 0..N-1, run with ``swarmsim.simulation.run_trial`` on a
+    ``concurrent.futures.ProcessPoolExecutor`` (2 workers by default);
+(b) the step cost: wall time per physics step of the full loop (``Simulation.step``: sensing,
+    filters, controller, adapter, ``mj_step``) over the whole duration without early end,
+    divided by the bare ``mj_step`` cost of the same world with zero controls, from the same
+    initial state, for the same number of steps (one ``nstep`` call); medians of ``--rounds``
+    rounds, floor and loop measured back to back in each round (the ratio is the median of
+    the rounds' ratios), in this process, one vehicle after the other, after the sweep.
+
+The last line printed is JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import statistics
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import mujoco
+
+from swarmsim.config import SimConfig
+from swarmsim.simulation import Simulation, run_trial
+from swarmsim.sweep import mean_ci
+from swarmsim.world import builtin_vehicles
+
+METRICS = ("avg_time", "avg_error", "false_register_pct")
+
+
+def floor_us(cfg: SimConfig, seed: int) -> float:
+    """µs per physics step of bare mj_step with zero controls, from the trial's initial state."""
+    sim = Simulation(cfg, seed)
+    m, d = sim.world.model, sim.world.data
+    n_steps = sim.n_control_steps * cfg.control_interval
+    d.ctrl[:] = 0.0
+    mujoco.mj_forward(m, d)
+    t0 = time.perf_counter()
+    mujoco.mj_step(m, d, nstep=n_steps)
+    return (time.perf_counter() - t0) / n_steps * 1e6
+
+
+def loop_us(cfg: SimConfig, seed: int) -> float:
+    """µs per physics step of Simulation.step over the whole duration (no early end)."""
+    sim = Simulation(cfg, seed)
+    t0 = time.perf_counter()
+    for _ in range(sim.n_control_steps):
+        sim.step()
+    return (time.perf_counter() - t0) / sim.sim_steps * 1e6
+
+
+def step_cost(cfg: SimConfig, seed: int, rounds: int) -> dict:
+    """Floor and loop over ``rounds`` rounds, each round measuring both back to back: medians,
+    the median of the rounds' ratios, and the minima (least disturbed by other load) and
+    their ratio."""
+    floors, loops, ratios = [], [], []
+    for _ in range(rounds):
+        f, l = floor_us(cfg, seed), loop_us(cfg, seed)
+        floors.append(f)
+        loops.append(l)
+        ratios.append(l / f)
+    return {"floor_us_per_step": statistics.median(floors), "loop_us_per_step": statistics.median(loops),
+            "step_cost_ratio": statistics.median(ratios), "floor_us_min": min(floors), "loop_us_min": min(loops),
+            "step_cost_ratio_of_minima": min(loops) / min(floors)}
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per vehicle (default 20; 0: timing only)")
+    p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
+    p.add_argument("--rounds", type=int, default=3, help="timing rounds per measurement (default 3)")
+    p.add_argument("--vehicles", nargs="*", default=None, help="vehicles (default: every built-in)")
+    args = p.parse_args(argv)
+    vehicles = args.vehicles or list(builtin_vehicles())
+    base = SimConfig()
+    configs = {v: dataclasses.replace(base, vehicle=v) for v in vehicles}
+    seeds = list(range(args.seeds))
+
+    t0 = time.perf_counter()
+    trials = {}
+    if seeds:
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            futures = {(v, s): pool.submit(run_trial, configs[v], s) for v in vehicles for s in seeds}
+            trials = {key: f.result() for key, f in futures.items()}
+    sweep_seconds = time.perf_counter() - t0
+
+    report = {}
+    for v in vehicles:
+        rows = [trials[(v, s)]["metrics"] for s in seeds]
+        entry = {}
+        for metric in METRICS if rows else ():
+            mean, half, n = mean_ci(r[metric] for r in rows)
+            entry[metric] = {"mean": mean, "ci95": half, "n": n}
+        entry["true_found_mean"] = statistics.fmean(r["true_found"] for r in rows) if rows else float("nan")
+        entry["false_registers_total"] = sum(r["false_registers"] for r in rows)
+        entry.update(step_cost(configs[v], 0, args.rounds))
+        report[v] = entry
+
+    which = f"seeds 0-{args.seeds - 1}" if args.seeds else "timing only"
+    print(f"case 1 (arena {base.arena_size:g}, {base.n_swarms} x {base.agents_per_swarm}, {base.search.policy}, "
+          f"{base.n_targets} targets, T = {base.duration:g}, dt = {base.timestep:g}); {which}; "
+          f"{args.workers} workers, sweep {sweep_seconds:.0f} s")
+    print(f"{'vehicle':12s} {'avg time':>16s} {'avg error':>16s} {'false %':>14s} {'found/20':>9s} "
+          f"{'floor us':>9s} {'loop us':>8s} {'ratio':>6s} {'min ratio':>9s}")
+    for v, e in report.items():
+        cell = lambda m, f: f"{e[m]['mean']:{f}} +- {e[m]['ci95']:{f}}" if m in e else "-"
+        print(f"{v:12s} {cell('avg_time', '.3f'):>16s} {cell('avg_error', '.3f'):>16s} "
+              f"{cell('false_register_pct', '.2f'):>14s} {e['true_found_mean']:9.2f} "
+              f"{e['floor_us_per_step']:9.1f} {e['loop_us_per_step']:8.1f} {e['step_cost_ratio']:6.2f} "
+              f"{e['step_cost_ratio_of_minima']:9.2f}")
+    out = {"config": "case1 SimConfig() defaults", "seeds": args.seeds, "workers": args.workers, "rounds": args.rounds,
+           "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
+                       "mujoco": mujoco.__version__},
+           "sweep_seconds": sweep_seconds, "vehicles": report}
+    print(json.dumps(out))
+    return out
+
+
+if __name__ == "__main__":
+    main()
