@@ -38,7 +38,8 @@ import numpy as np
 from controllers.filters import FilterParams, cusum_step, kalman_step
 from controllers.fused import filter_step, steer_step
 from controllers.locating import LocatingVerdict, ReadingRegister, StabilisationMonitor, estimate_target
-from controllers.search import levy_flight_times, random_headings, rotate_headings, turn_back_inward
+from controllers.search import (edge_margins, levy_flight_times, outer_sides, random_headings, rotate_headings,
+                               turn_back_inward)
 from controllers.signal_model import gaussian_signal
 from controllers.swarming import swarm_forces, swarm_starts
 
@@ -71,6 +72,7 @@ class SwarmController:
         self.n_swarms = len(self.starts) - 1
         self.agents_per_swarm = np.diff(self.starts)
         self.regions = np.asarray(regions, dtype=float)
+        self.wall_side = outer_sides(self.regions)
         self.swarm_params = swarm
         self.search = search
         self.locating = locating
@@ -336,9 +338,9 @@ class SwarmController:
         """Lévy turns when a flight ends (Eq. 13), and turns back inward near region edges."""
         self._levy_turns(t)
         searching = self.phase == SEARCHING
-        extent = np.minimum(self.regions[:, 2] - self.regions[:, 0], self.regions[:, 3] - self.regions[:, 1])
-        margin = np.minimum(self.search.wall_margin + self.radius, 0.3 * extent)
-        margin = np.where(searching, margin, 0.0)
+        margin = edge_margins(self.regions, self.wall_side, self.radius, self.search.wall_margin,
+                              self.search.region_margin)
+        margin[~searching] = 0.0
         turn_back_inward(self.heading, self.centre, self.regions, margin)
 
     def _levy_turns(self, t: float) -> None:
@@ -375,11 +377,12 @@ class SwarmController:
                 self._locate(int(s), t, positions)
         # Lévy turns (drawn here, in the reference order), then the turn back inward and the
         # NaN-free estimates; the kernel changes nothing while a turn is due.
-        if steer_step(t, self.phase, self.next_turn, self.heading, self.centre, self.radius, self.regions,
-                      self.search.wall_margin, self.estimate, self._estimate_for_force):
+        steer = (t, self.phase, self.next_turn, self.heading, self.centre, self.radius, self.regions,
+                 self.wall_side, self.search.wall_margin, self.search.region_margin, self.estimate,
+                 self._estimate_for_force)
+        if steer_step(*steer):
             self._levy_turns(t)
-            steer_step(t, self.phase, self.next_turn, self.heading, self.centre, self.radius, self.regions,
-                       self.search.wall_margin, self.estimate, self._estimate_for_force)
+            steer_step(*steer)
         return self._forces(positions, velocities)
 
     # -- views for logging ------------------------------------------------------------------

@@ -232,13 +232,15 @@ def filter_step(positions, readings, registered, peak, width, rs,
 
 
 @njit(cache=True)
-def steer_step(t, phase, next_turn, heading, centre, radius, regions, wall_margin, estimate, estimate_for_force):
+def steer_step(t, phase, next_turn, heading, centre, radius, regions, wall_side, wall_margin, region_margin,
+               estimate, estimate_for_force):
     """The searching swarms' steering of one step, after the phase changes of that step.
 
     If any searching swarm's flight is over (``t >= next_turn``) returns how many, changing
     nothing: the caller draws their turns (Eq. 13) and calls again. Otherwise reflects the
-    outward heading components of searching swarms near their region's edges (margin
-    min(wall_margin + radius, 0.3 extent)), fills ``estimate_for_force`` with ``estimate``
+    outward heading components of searching swarms near their region's edges (the margins
+    of ``search.edge_margins``: wall sides min(wall_margin + radius, 0.3 extent), shared
+    sides min(region_margin, 0.3 extent)), fills ``estimate_for_force`` with ``estimate``
     with NaN -> 0 (``np.nan_to_num``) and returns 0.
     """
     n_swarms = phase.shape[0]
@@ -250,17 +252,19 @@ def steer_step(t, phase, next_turn, heading, centre, radius, regions, wall_margi
         return due
     big = np.finfo(np.float64).max
     for s in range(n_swarms):
-        if phase[s] == 0:
-            extent = min(regions[s, 2] - regions[s, 0], regions[s, 3] - regions[s, 1])
-            a = wall_margin + radius[s]
-            b = 0.3 * extent
-            margin = a if (a <= b or np.isnan(a)) else b
-        else:
-            margin = 0.0
+        cap = 0.3 * min(regions[s, 2] - regions[s, 0], regions[s, 3] - regions[s, 1])
+        a = wall_margin + radius[s]
+        at_wall = a if (a <= cap or np.isnan(a)) else cap
+        inside = region_margin if region_margin <= cap else cap
         for k in range(2):
+            m_low = 0.0
+            m_high = 0.0
+            if phase[s] == 0:
+                m_low = at_wall if wall_side[s, k] else inside
+                m_high = at_wall if wall_side[s, k + 2] else inside
             h = heading[s, k]
-            low = centre[s, k] < regions[s, k] + margin
-            high = centre[s, k] > regions[s, k + 2] - margin
+            low = centre[s, k] < regions[s, k] + m_low
+            high = centre[s, k] > regions[s, k + 2] - m_high
             if (low and h < 0.0) or (high and h > 0.0):
                 heading[s, k] = -h
             e = estimate[s, k]

@@ -61,15 +61,45 @@ def rotate_headings(heading: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return np.stack([c * heading[:, 0] - s * heading[:, 1], s * heading[:, 0] + c * heading[:, 1]], axis=1)
 
 
+def outer_sides(regions: np.ndarray) -> np.ndarray:
+    """(S, 4) mask of the region sides [xmin, ymin, xmax, ymax] that lie on the arena's walls.
+
+    The arena is the union of the regions, so under ``roam`` every side is a wall and under
+    ``divide`` the sides shared with a neighbour are not.
+    """
+    lo, hi = regions[:, :2].min(axis=0), regions[:, 2:].max(axis=0)
+    return np.concatenate([np.isclose(regions[:, :2], lo), np.isclose(regions[:, 2:], hi)], axis=1)
+
+
+def edge_margins(regions: np.ndarray, wall_side: np.ndarray, radius: np.ndarray, wall_margin: float,
+                 region_margin: float) -> np.ndarray:
+    """Per-side turn-back margins (S, 4) of searching swarms.
+
+    At a wall a swarm turns back at ``wall_margin`` + its radius, so no agent touches it; at a
+    side shared with a neighbour's region only the centre must stay inside, so ``region_margin``
+    (the steering overshoot) suffices and the swarm's sensing reaches across the border, leaving
+    no unsearched strip between regions. Both are capped at 0.3 of the region's smaller extent.
+    """
+    extent = np.minimum(regions[:, 2] - regions[:, 0], regions[:, 3] - regions[:, 1])
+    cap = 0.3 * extent
+    at_wall = np.minimum(wall_margin + radius, cap)
+    inside = np.minimum(region_margin, cap)
+    return np.where(wall_side, at_wall[:, None], inside[:, None])
+
+
 def turn_back_inward(heading: np.ndarray, centre: np.ndarray, regions: np.ndarray, margin: np.ndarray) -> np.ndarray:
     """Reflect, in place, each heading component that points out of the region near its edge.
 
-    A swarm whose centre is within ``margin`` (S,) of an edge of its region and heads
-    outward gets that component negated: a specular turn back inward before contact.
+    A swarm whose centre is within ``margin`` of an edge of its region and heads outward gets
+    that component negated: a specular turn back inward before contact. ``margin`` is (S,)
+    for all four sides or (S, 4) per side [xmin, ymin, xmax, ymax].
     Returns the mask (S,) of swarms that turned.
     """
-    low = centre < regions[:, :2] + margin[:, None]
-    high = centre > regions[:, 2:] - margin[:, None]
+    margin = np.asarray(margin, dtype=float)
+    if margin.ndim == 1:
+        margin = np.repeat(margin[:, None], 4, axis=1)
+    low = centre < regions[:, :2] + margin[:, :2]
+    high = centre > regions[:, 2:] - margin[:, 2:]
     flip = (low & (heading < 0)) | (high & (heading > 0))
     np.negative(heading, out=heading, where=flip)
     return flip.any(axis=1)

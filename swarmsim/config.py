@@ -69,13 +69,19 @@ class SearchParams:
         cut by walls in a 20 x 20 arena.
     min_flight: the smallest flight time (the distribution's lower cut-off), in time units.
     wall_margin: a swarm turns back inward when its centre comes within
-        wall_margin + its own radius of a boundary of its region, so it never reaches a wall.
+        wall_margin + its own radius of a wall, so no agent ever reaches one.
+    region_margin: at a border with a neighbour's region (divide-and-conquer) it turns back
+        within this distance, more than its steering overshoot (0.3): its centre stays in its
+        region while its agents sense across the border, so no strip between regions goes
+        unsearched (with the wall rule there, 16 swarms of 2 left the corners of every 5 x 5
+        region out of reach).
     """
 
     policy: str = "divide"
     mu: float = 1.5
     min_flight: float = 1.0
     wall_margin: float = 0.8
+    region_margin: float = 0.5
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from scipy.optimize import least_squares
 from controllers import fused
 from controllers.filters import FilterParams, cusum_step, kalman_step
 from controllers.locating import (ReadingRegister, _has_planar_spread, _least_squares_lm, estimate_target)
-from controllers.search import turn_back_inward
+from controllers.search import edge_margins, outer_sides, turn_back_inward
 from controllers.signal_model import gaussian_signal
 from controllers.swarming import swarm_forces, swarm_forces_numpy, swarm_starts
 from swarmsim.config import SimConfig, StartParams
@@ -174,11 +174,13 @@ def test_steer_step_equals_turn_back_inward_and_nan_to_num():
         estimate[0, 0] = np.inf if rng.random() < 0.2 else estimate[0, 0]
         next_turn = np.full(4, 1e9)
         ref_heading = heading.copy()
-        extent = np.minimum(regions[:, 2] - regions[:, 0], regions[:, 3] - regions[:, 1])
-        margin = np.where(phase == 0, np.minimum(1.0 + radius, 0.3 * extent), 0.0)
+        wall_side = outer_sides(regions)
+        margin = edge_margins(regions, wall_side, radius, 1.0, 0.5)
+        margin[phase != 0] = 0.0
         turn_back_inward(ref_heading, centre, regions, margin)
         out = np.empty((4, 2))
-        assert fused.steer_step(0.0, phase, next_turn, heading, centre, radius, regions, 1.0, estimate, out) == 0
+        assert fused.steer_step(0.0, phase, next_turn, heading, centre, radius, regions, wall_side, 1.0, 0.5,
+                                estimate, out) == 0
         np.testing.assert_array_equal(heading, ref_heading)
         np.testing.assert_array_equal(out, np.nan_to_num(estimate))
 
@@ -188,7 +190,8 @@ def test_steer_step_reports_due_turns_and_changes_nothing():
     heading = np.ones((3, 2))
     before = heading.copy()
     due = fused.steer_step(5.0, phase, np.array([6.0, 1.0, 4.0]), heading, np.zeros((3, 2)), np.zeros(3),
-                           np.tile([0.0, 0.0, 1.0, 1.0], (3, 1)), 1.0, np.zeros((3, 2)), np.zeros((3, 2)))
+                           np.tile([0.0, 0.0, 1.0, 1.0], (3, 1)), np.ones((3, 4), dtype=bool), 1.0, 0.5,
+                           np.zeros((3, 2)), np.zeros((3, 2)))
     assert due == 1  # swarm 1 is locating, swarm 2's flight is over
     np.testing.assert_array_equal(heading, before)
 

@@ -116,3 +116,20 @@ def test_turn_back_inward_uses_each_swarms_region_and_margin():
     # west edge (the shared boundary) with margin 2: it turns back east.
     np.testing.assert_array_equal(heading, [[1.0, 0.0], [1.0, 0.0]])
     assert turned.tolist() == [False, True]
+
+
+def test_region_borders_get_the_small_margin_and_walls_the_large_one():
+    from controllers.search import edge_margins, outer_sides
+
+    regions = divide_regions(20.0, 4)  # 2 x 2 regions of 10 x 10
+    wall_side = outer_sides(regions)
+    # Lower-left region: its xmin and ymin sides are walls, its xmax and ymax sides are borders.
+    np.testing.assert_array_equal(wall_side[0], [True, True, False, False])
+    np.testing.assert_array_equal(wall_side[3], [False, False, True, True])
+    assert outer_sides(np.tile([0.0, 0.0, 20.0, 20.0], (3, 1))).all()  # roam: every side is a wall
+    margins = edge_margins(regions, wall_side, np.full(4, 1.0), wall_margin=0.8, region_margin=0.5)
+    np.testing.assert_allclose(margins[0], [1.8, 1.8, 0.5, 0.5])
+    # Both are capped at 0.3 of a small region's extent.
+    small = divide_regions(20.0, 16)  # 5 x 5
+    capped = edge_margins(small, outer_sides(small), np.full(16, 3.0), wall_margin=0.8, region_margin=2.0)
+    assert capped.max() == 1.5
