@@ -233,6 +233,12 @@ def _figure(summary: list[dict], paper: list[dict], case: int):
                 e = [r[f"{metric}_ci95"] if math.isfinite(r[f"{metric}_ci95"]) else 0.0 for r in ours]
                 ax.errorbar(x, y, yerr=e, color=color, linestyle=ls, marker=".", capsize=3,
                             label=f"ours, {name} (95% CI)")
+                if metric == "avg_time":  # the fleet-wide reading of the paper's average time
+                    y = [r["time_per_registration_mean"] for r in ours]
+                    e = [r["time_per_registration_ci95"] if math.isfinite(r["time_per_registration_ci95"])
+                         else 0.0 for r in ours]
+                    ax.errorbar(x, y, yerr=e, color=color, linestyle=":", marker="x", capsize=2, alpha=0.8,
+                                label=f"ours, time / registration, {name}")
             theirs = sorted((r for r in paper if r["case"] == case and r["policy"] == policy),
                             key=lambda r: r["agents_per_swarm"])
             if theirs:

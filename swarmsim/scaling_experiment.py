@@ -152,17 +152,26 @@ def grid_points(grid: str = "diagonal", points: int | None = None) -> list[tuple
     return [(c, l) for c in crs for l in lrs]
 
 
+#: Targets keep this distance from the walls: a searching swarm's centre keeps wall_margin plus
+#: its radius from them (it never grinds along a wall), so with the paper's whole field a large
+#: swarm could never bring 25% of its agents over a target near a wall, and Eq. 26, which
+#: knows no walls, would be compared with trials that cannot succeed. A_field is then
+#: (L - 2 margin)^2, the area the target is drawn from.
+DEFAULT_TARGET_MARGIN = 2.0
+
+
 def point_label(C_r: float, l_r: float) -> str:
     return f"{C_r:g}/{l_r:g}"
 
 
 def scaling_base(base: SimConfig, rs: float, agents: int, consensus: float, cap: float,
-                 arena: float = 20.0) -> SimConfig:
-    """``base`` set up for Section 6.2: one roaming swarm from the centre, one random target."""
+                 arena: float = 20.0, target_margin: float = DEFAULT_TARGET_MARGIN) -> SimConfig:
+    """``base`` set up for Section 6.2: one roaming swarm from the centre, one random target
+    at least ``target_margin`` from the walls."""
     return dataclasses.replace(
         base, arena_size=float(arena), n_agents=int(agents), n_swarms=1, n_targets=1, duration=float(cap),
         search=dataclasses.replace(base.search, policy="roam"),
-        sensor=dataclasses.replace(base.sensor, rs=float(rs)),
+        sensor=dataclasses.replace(base.sensor, rs=float(rs), target_margin=float(target_margin)),
         locating=dataclasses.replace(base.locating, consensus=float(consensus)),
         start=dataclasses.replace(base.start, at_centre=True, centres=(), targets=(), stop_at_detection=True))
 
@@ -336,9 +345,9 @@ def scaling_summary(calibration: Sequence[Mapping | None], detection: Sequence[M
                     points: Sequence[tuple[float, float]], *, rs: float, p: float, arena: float,
                     cap: float, agents: int, trials: int, calibration_trials: int,
                     calibration_time: float, grid: str, base_seed: int = 0,
-                    overrides: Mapping | None = None) -> dict:
+                    overrides: Mapping | None = None, target_margin: float = 0.0) -> dict:
     """The summary.json of the experiment (floats; NaN as None) from the sweeps' records."""
-    field_area = float(arena) ** 2
+    field_area = (float(arena) - 2.0 * float(target_margin)) ** 2
     rows = []
     for i, (c, l) in enumerate(points):
         cal = [r for r in calibration if r is not None and r["point"] == i]
@@ -381,7 +390,7 @@ def scaling_summary(calibration: Sequence[Mapping | None], detection: Sequence[M
     all_ok = _ok(all_det)
     summary = {
         "experiment": "scaling (Section 6, Figures 7 and 10)",
-        "rs": rs, "p": p, "agents": agents, "arena": arena, "field_area": field_area, "cap": cap,
+        "rs": rs, "p": p, "agents": agents, "arena": arena, "field_area": field_area, "target_margin": target_margin, "cap": cap,
         "trials_per_point": trials, "grid": grid, "points": len(points), "seed": base_seed,
         "calibration": {"runs_per_point": calibration_trials, "duration": calibration_time,
                         "averaged_over": [0.5 * calibration_time, calibration_time]},
@@ -545,7 +554,11 @@ def add_scaling_parser(sub) -> argparse.ArgumentParser:
     s.add_argument("--cap", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=DEFAULT_CAP,
                    metavar="T", help="time cap of a detection trial (default: %(default)s)")
     s.add_argument("--arena", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=20.0, metavar="L",
-                   help="arena side; A_field = L^2 (default: %(default)s, A_field = 400)")
+                   help="arena side (default: %(default)s)")
+    s.add_argument("--target-margin", type=_float_arg(lambda v: v >= 0, "a finite number >= 0"),
+                   default=DEFAULT_TARGET_MARGIN, metavar="M",
+                   help="targets keep this distance from the walls; A_field = (L - 2M)^2 "
+                        "(default: %(default)s, A_field = 256)")
     s.add_argument("--calibration-trials", type=_int_arg(1, "an integer >= 1"),
                    default=DEFAULT_CALIBRATION_TRIALS, metavar="N",
                    help="target-free runs per grid point measuring D (default: %(default)s)")
@@ -575,7 +588,7 @@ def _scaling_command(args) -> int:
     started = time.perf_counter()
     overrides = load_overrides(args.config)
     base = scaling_base(base_config(overrides, reserved=RESERVED_KEYS), args.rs, args.agents,
-                        args.consensus / 100.0, args.cap, args.arena)
+                        args.consensus / 100.0, args.cap, args.arena, args.target_margin)
     points = grid_points(args.grid, args.points)
     det = detection_tasks(base, points, args.trials, args.seed)
     cal = calibration_tasks(base, points, args.calibration_trials, args.calibration_time, args.seed)
@@ -591,7 +604,7 @@ def _scaling_command(args) -> int:
                               p=args.consensus / 100.0, arena=args.arena, cap=args.cap, agents=args.agents,
                               trials=args.trials, calibration_trials=args.calibration_trials,
                               calibration_time=args.calibration_time, grid=args.grid, base_seed=args.seed,
-                              overrides=overrides)
+                              overrides=overrides, target_margin=args.target_margin)
     written = write_scaling_outputs(out, summary)
     if not args.quiet:
         for result in (cal_result, det_result):

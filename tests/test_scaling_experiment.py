@@ -127,7 +127,8 @@ def test_tiny_sweep_writes_every_output(tiny):
 
     s = json.loads((tiny / "summary.json").read_text())
     assert SUMMARY_KEYS <= set(s)
-    assert (s["rs"], s["agents"], s["p"], s["field_area"], s["cap"], s["trials_per_point"]) == (3.0, 16, 0.25, 400.0, 15.0, 3)
+    assert (s["rs"], s["agents"], s["p"], s["field_area"], s["cap"], s["trials_per_point"]) == (3.0, 16, 0.25, (20.0 - 2 * 2.0) ** 2, 15.0, 3)
+    assert s["target_margin"] == 2.0  # the default: A_field is the area the target is drawn from
     assert s["D_upper"] == pytest.approx(12.0)
     D_opt, d_opt = optimal_diameter(3.0, 0.25)
     assert s["D_opt_theory"] == pytest.approx(D_opt) and s["d_max_at_opt_theory"] == pytest.approx(d_opt)
