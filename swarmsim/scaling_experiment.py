@@ -3,10 +3,11 @@
 Figure 7 of the paper: the mean time to detection T of one swarm against its diameter D,
 with the Eq. 26 curve (tau fitted by least squares), and Figure 10: d_max against D
 (Eq. 25). Set-up (Section 6.2): one swarm of --agents agents starts at the arena centre,
-one target is placed uniformly at random in the arena (``n_targets = 1``), the swarm
+one target is placed uniformly at random at least --target-margin (default 2) from the walls
+(``n_targets = 1``; see DEFAULT_TARGET_MARGIN for why), the swarm
 roams (Lévy flights over the whole arena) and a trial ends at its first consensus switch
 (``StartParams(at_centre=True, stop_at_detection=True)``): T is that time. Arena side
---arena (default 20, so A_field = 400 as in Sections 5-6), sensing radius --rs,
+--arena (default 20, so A_field = (20 - 2 * 2)^2 = 256), sensing radius --rs,
 consensus --consensus percent of the swarm (default 25, the paper's p).
 
 D is varied as in the paper by the repulsion of Eq. 12 (C_a = l_a = 1):
@@ -469,7 +470,8 @@ def figure7(summary: Mapping):
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7.5, loc="upper left")
     ax.set_title(f"Figure 7: N = {summary['agents']}, r_s = {rs:g}, p = {100 * p:g}%, "
-                 f"A_field = {area:g} ({summary['arena']:g} x {summary['arena']:g}), "
+                 f"A_field = {area:g} ({summary['arena']:g} x {summary['arena']:g} arena, "
+                 f"targets {summary.get('target_margin', 0):g} from the walls), "
                  f"{summary['trials_per_point']} trials per point", fontsize=9)
     frac = np.array([r["undetected"] / r["ok"] if r["ok"] else math.nan for r in rows])
     ax2.plot(D, frac, "s-", color="C3", ms=4)
