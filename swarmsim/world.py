@@ -135,9 +135,24 @@ class Vehicle:
             raise VehicleError(f"vehicle file {path} does not meet the vehicle contract: missing {', '.join(missing)}")
         yaw = spec.joint("yaw")
         description = next((t.data for t in spec.texts if t.name == DESCRIPTION_TEXT), spec.modelname)
-        return cls(path=path, adapter=adapter, actuators=ADAPTER_ACTUATORS[adapter],
-                   has_yaw=yaw is not None and yaw.type == mujoco.mjtJoint.mjJNT_HINGE,
-                   description=description)
+        vehicle = cls(path=path, adapter=adapter, actuators=ADAPTER_ACTUATORS[adapter],
+                      has_yaw=yaw is not None and yaw.type == mujoco.mjtJoint.mjJNT_HINGE,
+                      description=description)
+        vehicle._check_compiles_with_adapter()
+        return vehicle
+
+    def _check_compiles_with_adapter(self) -> None:
+        """Compile a one-agent world and build the adapter from it, so a vehicle whose geometry
+        its adapter cannot drive (e.g. a car's sensor behind the axle) fails here, with the
+        loader's one-line error, and not when a run starts."""
+        from controllers.adapters import ADAPTERS
+
+        try:
+            world = build_world(4.0, 1, self)
+            ADAPTERS[self.adapter](1, world.adapter_params())
+        except Exception as exc:  # MuJoCo's compiler errors and the adapters' ValueErrors alike
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise VehicleError(f"vehicle file {self.path}: {first}") from None
 
     def spec(self) -> mujoco.MjSpec:
         return mujoco.MjSpec.from_file(str(self.path))

@@ -348,3 +348,20 @@ def test_user_vehicle_missing_an_element_is_refused(tmp_path, name, element, pat
     lines = cli.stderr.strip().splitlines()
     assert len(lines) == 1 and "argument --vehicle" in lines[0] and element in lines[0] and str(path) in lines[0]
     assert cli.stdout == ""
+
+
+def test_a_car_its_adapter_cannot_drive_fails_at_load_with_one_line(tmp_path):
+    """The feedback linearisation needs the sensor ahead of the axle: caught by the loader."""
+    for f in (VEHICLES_DIR / "microcar").iterdir():
+        shutil.copy(f, tmp_path / f.name)
+    xml = tmp_path / "microcar.xml"
+    text = xml.read_text()
+    assert '<site name="sensor" pos="0.2 0 0.02"' in text
+    xml.write_text(text.replace('<site name="sensor" pos="0.2 0 0.02"', '<site name="sensor" pos="-0.2 0 0.02"'))
+    with pytest.raises(VehicleError, match="ahead of the axle"):
+        Vehicle.load(str(xml))
+    proc = subprocess.run([sys.executable, "-m", "swarmsim.run", "--vehicle", str(xml), "--no-rrd"],
+                          cwd=REPO, capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and "--vehicle" in proc.stderr
+    assert "Traceback" not in proc.stderr
