@@ -17,23 +17,14 @@ import numpy as np
 import pytest
 
 from swarmsim.world import MODELS_DIR, VEHICLES_DIR, Vehicle, VehicleError, build_world, builtin_vehicles
+from model_checks import step_random_controls, warning_counts
 
 SCENES = sorted(MODELS_DIR.rglob("scene.xml"))
 VEHICLE_DIRS = sorted(p for p in VEHICLES_DIR.iterdir() if p.is_dir())
-WARNINGS = [w for name, w in mujoco.mjtWarning.__members__.items() if name != "mjNWARNING"]
-
-
-def _step_random_controls(model: mujoco.MjModel, data: mujoco.MjData, seconds: float, seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    lo = np.where(model.actuator_ctrllimited, model.actuator_ctrlrange[:, 0], -1.0)
-    hi = np.where(model.actuator_ctrllimited, model.actuator_ctrlrange[:, 1], 1.0)
-    for _ in range(round(seconds / model.opt.timestep)):
-        data.ctrl[:] = rng.uniform(lo, hi)
-        mujoco.mj_step(model, data)
 
 
 def _assert_no_warnings(data: mujoco.MjData, what: str) -> None:
-    counts = {w.name: int(data.warning[int(w)].number) for w in WARNINGS}
+    counts = warning_counts(data)
     assert len(counts) == len(data.warning) == int(mujoco.mjtWarning.mjNWARNING)
     assert not any(counts.values()), f"{what}: MuJoCo warnings {counts}"
 
@@ -48,7 +39,7 @@ def test_scene_compiles_and_steps_without_warnings(scene: Path):
     model = mujoco.MjModel.from_xml_path(str(scene))
     data = mujoco.MjData(model)
     assert model.nu > 0, f"{scene}: nothing to drive"
-    _step_random_controls(model, data, 1.0, seed=0)
+    step_random_controls(model, data, 1.0, seed=0)
     _assert_no_warnings(data, str(scene))
     assert np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))
 
@@ -58,7 +49,7 @@ def test_built_world_steps_without_warnings():
     world = build_world(5.0, 8, "point_mass", timestep=0.01)
     rng = np.random.default_rng(1)
     world.set_planar_state(rng.uniform(1.0, 4.0, (8, 2)), np.zeros((8, 2)))
-    _step_random_controls(world.model, world.data, 1.0, seed=1)
+    step_random_controls(world.model, world.data, 1.0, seed=1)
     _assert_no_warnings(world.data, "build_world(5, 8)")
 
 

@@ -30,10 +30,14 @@ from controllers.adapters import ADAPTERS, DifferentialDriveAdapter, HovercraftA
 from swarmsim.config import SimConfig
 from swarmsim.simulation import Simulation
 from swarmsim.world import VEHICLES_DIR, Vehicle, VehicleError, build_world, builtin_vehicles
+from model_checks import step_random_controls, warning_counts
+
+
+def _warnings(data):
+    return {k: v for k, v in warning_counts(data).items() if v}
 
 REPO = Path(__file__).resolve().parent.parent
 VEHICLES = sorted(builtin_vehicles())
-WARNINGS = [w for name, w in mujoco.mjtWarning.__members__.items() if name != "mjNWARNING"]
 
 E2E = SimConfig(arena_size=10.0, n_agents=8, n_swarms=1, n_targets=3, duration=100.0)
 CRUISE = E2E.swarm.cruise_speed  # 2
@@ -43,19 +47,6 @@ TOLERANCE = {"point_mass": (2, 0.30), "microcar": (2, 0.35), "hovercraft": (2, 0
 LATERAL_BOUND = 0.05 * CRUISE
 #: A car is "away from contacts" when it has touched nothing for this long (time units).
 CONTACT_WINDOW = 0.1
-
-
-def _warnings(data: mujoco.MjData) -> dict:
-    return {w.name: int(data.warning[int(w)].number) for w in WARNINGS if data.warning[int(w)].number}
-
-
-def _random_controls(model: mujoco.MjModel, data: mujoco.MjData, seconds: float, seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    lo = np.where(model.actuator_ctrllimited, model.actuator_ctrlrange[:, 0], -1.0)
-    hi = np.where(model.actuator_ctrllimited, model.actuator_ctrlrange[:, 1], 1.0)
-    for _ in range(round(seconds / model.opt.timestep)):
-        data.ctrl[:] = rng.uniform(lo, hi)
-        mujoco.mj_step(model, data)
 
 
 def test_all_three_vehicles_are_built_in():
@@ -69,7 +60,7 @@ def test_vehicle_meets_contract_and_steps_cleanly(name):
     assert (VEHICLES_DIR / name / "README.md").is_file()
     model = mujoco.MjModel.from_xml_path(str(VEHICLES_DIR / name / "scene.xml"))
     data = mujoco.MjData(model)
-    _random_controls(model, data, 1.0, seed=0)
+    step_random_controls(model, data, 1.0, seed=0)
     assert not _warnings(data), f"{name} scene: {_warnings(data)}"
     assert np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))
     # Eight of it in an arena, as a simulation compiles it, and its adapter accepts the model.
@@ -77,7 +68,7 @@ def test_vehicle_meets_contract_and_steps_cleanly(name):
     rng = np.random.default_rng(1)
     world.set_planar_state(rng.uniform(1.0, 4.0, (8, 2)), np.zeros((8, 2)), rng.uniform(-np.pi, np.pi, 8))
     ADAPTERS[vehicle.adapter](8, world.adapter_params())
-    _random_controls(world.model, world.data, 1.0, seed=1)
+    step_random_controls(world.model, world.data, 1.0, seed=1)
     assert not _warnings(world.data), f"{name} world: {_warnings(world.data)}"
 
 
