@@ -36,6 +36,7 @@ from model_checks import step_random_controls, warning_counts
 def _warnings(data):
     return {k: v for k, v in warning_counts(data).items() if v}
 
+
 REPO = Path(__file__).resolve().parent.parent
 VEHICLES = sorted(builtin_vehicles())
 
