@@ -40,7 +40,6 @@ import tempfile
 import time
 
 import mujoco
-import numpy as np
 
 from swarmsim.config import SimConfig
 from swarmsim.simulation import Simulation, run_trial

@@ -30,7 +30,6 @@ a testbed can pass anything with the same fields), so this module imports no sim
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,7 +61,7 @@ class SwarmController:
 
     def __init__(self, swarm_of_agent: np.ndarray, regions: np.ndarray, swarm, search, locating,
                  filters: FilterParams, signal_peak: float, signal_width: float, sensing_radius: float,
-                 control_dt: float, rng: np.random.Generator, fast: bool = True):
+                 rng: np.random.Generator, fast: bool = True):
         # fast: the fused numba kernels of controllers.fused; False: the readable numpy
         # functions (the reference; tests/test_fast_paths.py holds the two to the same bits).
         self.fast = fast
@@ -78,7 +77,6 @@ class SwarmController:
         self.locating = locating
         self.filters = filters
         self.peak, self.width, self.rs = signal_peak, signal_width, sensing_radius
-        self.dt = control_dt
         self.rng = rng
         self.speed = swarm.cruise_speed
         need = np.ceil(locating.consensus * self.agents_per_swarm - 1e-9)
@@ -389,8 +387,3 @@ class SwarmController:
     @property
     def locating_mask(self) -> np.ndarray:
         return self.phase == LOCATING
-
-
-def consensus_threshold(fraction: float, agents_per_swarm: int) -> int:
-    """Smallest number of agents at b = 1 that is at least the fraction p of a swarm (Section 3.3)."""
-    return max(1, math.ceil(fraction * agents_per_swarm - 1e-9))

@@ -26,7 +26,6 @@ import sys
 import tomllib
 from pathlib import Path
 
-import numpy as np
 
 from swarmsim.config import POLICIES, ConfigError, SimConfig, with_overrides
 from swarmsim.world import VehicleError, Vehicle, builtin_vehicles

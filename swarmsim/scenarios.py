@@ -5,7 +5,6 @@ Each scenario is a base configuration; explicit CLI flags still override its val
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Callable
 
 from swarmsim.config import SearchParams, SensorParams, SimConfig, StartParams, SwarmParams

@@ -130,7 +130,7 @@ class Simulation:
         self.filters = filter_params(cfg)
         self.controller = SwarmController(
             self.swarm_of_agent, self.regions, cfg.swarm, cfg.search, cfg.locating, self.filters,
-            sensor.peak, sensor.width, sensor.rs, cfg.control_dt, self.rngs["controller"], fast=fast)
+            sensor.peak, sensor.width, sensor.rs, self.rngs["controller"], fast=fast)
         self.adapter = ADAPTERS[self.world.vehicle.adapter](cfg.n_agents, self.world.adapter_params())
         pos0, vel0 = initial_swarm_state(cfg, self.regions, self.rngs["initial_state"])
         # A vehicle with a heading starts facing along its initial velocity (a car cannot move sideways).

@@ -38,7 +38,6 @@ from swarmsim.experiments import (  # noqa: E402
     table_tasks,
 )
 from swarmsim.sweep import (  # noqa: E402
-    RESULT_COLUMNS,
     DaskEngine,
     ProcessPoolEngine,
     SerialEngine,

@@ -87,7 +87,7 @@ def test_controller_forces_finite_with_any_readings_and_paths_agree(fleet, steps
     n, s = len(soa), int(soa.max()) + 1
     cfg = SimConfig()
     regions = np.tile([0.0, 0.0, L, L], (s, 1))
-    ctrls = [SwarmController(soa, regions, cfg.swarm, cfg.search, cfg.locating, FilterParams(), 1.0, 0.5, 1.0, 0.05,
+    ctrls = [SwarmController(soa, regions, cfg.swarm, cfg.search, cfg.locating, FilterParams(), 1.0, 0.5, 1.0,
                              np.random.default_rng(0), fast=fast) for fast in (True, False)]
     for c in ctrls:
         c.reset(0.0)

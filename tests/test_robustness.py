@@ -127,7 +127,7 @@ def _controller(fast: bool, n_swarms: int = 2, per: int = 6) -> SwarmController:
     cfg = SimConfig()
     soa = np.repeat(np.arange(n_swarms), per)
     regions = np.tile([0.0, 0.0, 20.0, 20.0], (n_swarms, 1))
-    c = SwarmController(soa, regions, cfg.swarm, cfg.search, cfg.locating, FilterParams(), 1.0, 0.5, 1.0, 0.05,
+    c = SwarmController(soa, regions, cfg.swarm, cfg.search, cfg.locating, FilterParams(), 1.0, 0.5, 1.0,
                         np.random.default_rng(0), fast=fast)
     c.reset(0.0)
     return c
