@@ -32,9 +32,9 @@ def test_registered_target_never_registered_again(e2e_result):
 
 def test_run_ends_when_all_targets_found(e2e_result):
     m = e2e_result.metrics
-    if m.true_found == E2E.n_targets:
-        assert e2e_result.sim_time < E2E.duration
-        assert e2e_result.sim_time == pytest.approx(max(r["time"] for r in m.registrations) + E2E.control_dt, abs=1e-9)
+    assert m.true_found == E2E.n_targets  # this seed finds all three, so the run must end early
+    assert e2e_result.sim_time < E2E.duration
+    assert e2e_result.sim_time == pytest.approx(max(r["time"] for r in m.registrations) + E2E.control_dt, abs=1e-9)
 
 
 def test_metrics_follow_section_5():
