@@ -362,17 +362,8 @@ def test_dask_records_failures_like_the_pool(tmp_path, dask_cluster):
     assert (res.ok, res.failed, res.attempts) == (3, 1, 5)
 
 
-def _real_run_trial():
-    try:
-        from swarmsim.simulation import run_trial
-    except Exception as e:  # noqa: BLE001 - the simulation may be mid-edit
-        pytest.skip(f"swarmsim.simulation.run_trial does not import: {e}")
-    return run_trial
-
-
 def test_real_run_trial_smoke_same_on_pool_and_dask(tmp_path, dask_cluster):
     """The real trial function, tiny runs, out of process (a crash cannot take pytest down)."""
-    _real_run_trial()
     base = dataclasses.replace(SimConfig(), duration=2.0, n_targets=3)
     tasks = [Task(dataclasses.replace(base, n_swarms=s), derive_seed(0, s, k), {"swarms": s, "trial": k})
              for s in (4, 16) for k in range(2)]
