@@ -116,15 +116,20 @@ def build_batched(cfg: SimConfig, B: int, vehicle: Vehicle) -> tuple[mujoco.MjMo
     return model, time.perf_counter() - t0
 
 
+def _set_state(model, d, qpos, qvel) -> None:
+    """The same starting state for every timed round: given qpos/qvel, zero controls."""
+    mujoco.mj_resetData(model, d)
+    d.qpos[:] = qpos
+    d.qvel[:] = qvel
+    d.ctrl[:] = 0.0
+    mujoco.mj_forward(model, d)
+
+
 def floor_batched(model, qpos, qvel, n_calls: int, per_call: int, rounds: int, B: int) -> tuple[float, float, float]:
     d = mujoco.MjData(model)
 
     def once():
-        mujoco.mj_resetData(model, d)
-        d.qpos[:] = qpos
-        d.qvel[:] = qvel
-        d.ctrl[:] = 0.0
-        mujoco.mj_forward(model, d)
+        _set_state(model, d, qpos, qvel)
         t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(n_calls):
             mujoco.mj_step(model, d, nstep=per_call)
@@ -141,11 +146,7 @@ def floor_separate(model, qpos, qvel, n_calls: int, per_call: int, rounds: int, 
 
     def once():
         for d in datas:
-            mujoco.mj_resetData(model, d)
-            d.qpos[:] = qpos
-            d.qvel[:] = qvel
-            d.ctrl[:] = 0.0
-            mujoco.mj_forward(model, d)
+            _set_state(model, d, qpos, qvel)
         t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(n_calls):
             for d in datas:
