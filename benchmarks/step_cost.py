@@ -13,9 +13,11 @@ Measures, for the default 32-agent world and one seed:
 (a) the floor: ``mj_step`` with zero controls on the same world, from the same initial
     state, for the same number of physics steps as (b) (one ``nstep`` call; the loop's call
     pattern of ``control_interval`` steps per call is printed beside it);
-(b) the full loop: ``Simulation.step`` (read state, sensor field + noise, filters,
-    consensus, locating, steering, force kernel, adapter, write controls, ``mj_step``)
-    for the whole trial duration, no early end, no Rerun;
+(b) the full loop as the sweeps run it: the compiled loop (``swarmsim.compiled_loop``:
+    read state, sensor field + noise, filters, consensus, locating, steering, force law,
+    adapter, guard, write controls, ``mj_step``) for the whole trial duration, no early
+    end, no Rerun; and beside it the per-step loop, ``Simulation.step`` repeated (what a
+    run with a per-step callback, e.g. a Rerun recording, uses);
 
 each the median of ``--rounds`` rounds from a freshly built simulation, and their ratio, in
 wall-clock time and in this process's CPU time (the machine is shared: CPU time is the
@@ -41,6 +43,7 @@ import time
 
 import mujoco
 
+from swarmsim.compiled_loop import run_compiled
 from swarmsim.config import SimConfig
 from swarmsim.simulation import Simulation, run_trial
 
@@ -75,6 +78,21 @@ def floor_us(cfg: SimConfig, seed: int, n_steps: int, rounds: int, per_call: int
         out.append((time.perf_counter() - t0) / n_steps * 1e6)
         cpu.append((time.process_time() - c0) / n_steps * 1e6)
     return statistics.median(out), statistics.median(cpu)
+
+
+def compiled_loop_us(cfg: SimConfig, seed: int, rounds: int) -> tuple[float, float, int]:
+    """Median (wall, CPU) µs per physics step of the compiled loop (swarmsim.compiled_loop) over
+    the whole duration (no early end)."""
+    out, cpu = [], []
+    steps = 0
+    for _ in range(rounds):
+        sim = _fresh(cfg, seed, False)
+        t0, c0 = time.perf_counter(), time.process_time()
+        run_compiled(sim, early_end=False)
+        out.append((time.perf_counter() - t0) / sim.sim_steps * 1e6)
+        cpu.append((time.process_time() - c0) / sim.sim_steps * 1e6)
+        steps = sim.sim_steps
+    return statistics.median(out), statistics.median(cpu), steps
 
 
 def loop_us(cfg: SimConfig, seed: int, rounds: int, reference: bool = False) -> tuple[float, float, float, int]:
@@ -158,7 +176,12 @@ def measure(cfg: SimConfig, seed: int, rounds: int, trials: int, reference: bool
     warm = _fresh(cfg, seed, reference)  # kernels loaded, caches hot
     for _ in range(200):
         warm.step()
-    loop, loop_cpu, loop_phys, n_steps = loop_us(cfg, seed, rounds, reference)
+    step_loop, step_cpu, loop_phys, n_steps = loop_us(cfg, seed, rounds, reference)
+    if reference:  # the readable path has no compiled loop: the figures are Simulation.step's
+        loop, loop_cpu = step_loop, step_cpu
+    else:
+        run_compiled(_fresh(cfg, seed, False), early_end=False)  # compiled, loaded
+        loop, loop_cpu, _ = compiled_loop_us(cfg, seed, rounds)
     floor, floor_cpu = floor_us(cfg, seed, n_steps, rounds)
     floor_looped, _ = floor_us(cfg, seed, n_steps, rounds, per_call=cfg.control_interval)
     seeds = list(range(100, 100 + trials))
@@ -167,7 +190,9 @@ def measure(cfg: SimConfig, seed: int, rounds: int, trials: int, reference: bool
     return {
         "floor_us": round(floor, 2), "loop_us": round(loop, 2), "ratio": round(loop / floor, 3),
         "floor_cpu_us": round(floor_cpu, 2), "loop_cpu_us": round(loop_cpu, 2), "ratio_cpu": round(loop_cpu / floor_cpu, 3),
-        "floor_nstep_per_control_us": round(floor_looped, 2), "mj_step_in_loop_us": round(loop_phys, 2),
+        "step_loop_us": round(step_loop, 2), "step_loop_cpu_us": round(step_cpu, 2),
+        "step_loop_ratio": round(step_loop / floor, 3),
+        "floor_nstep_per_control_us": round(floor_looped, 2), "mj_step_in_step_loop_us": round(loop_phys, 2),
         "overhead_us_per_control_step": round((loop - floor) * cfg.control_interval, 1),
         "physics_steps": n_steps,
         "case1_trials_per_min": round(tpm1, 1), "case1_s_per_trial": round(s1, 3),
@@ -179,9 +204,12 @@ def _table(name: str, r: dict, cfg: SimConfig, trials: int) -> list[tuple[str, s
     return [
         (f"[{name}] floor: bare mj_step, zero controls", f"{r['floor_us']:8.2f} µs/step  (CPU {r['floor_cpu_us']:.2f})"),
         (f"[{name}] floor: nstep={cfg.control_interval} per call", f"{r['floor_nstep_per_control_us']:8.2f} µs/step"),
-        (f"[{name}] full loop: Simulation.step", f"{r['loop_us']:8.2f} µs/step  (CPU {r['loop_cpu_us']:.2f})"),
-        (f"[{name}]   of which inside mj_step (contacts as flocked)", f"{r['mj_step_in_loop_us']:8.2f} µs/step"),
+        (f"[{name}] full loop: " + ("Simulation.step" if name == "reference" else "compiled (Simulation.run)"),
+         f"{r['loop_us']:8.2f} µs/step  (CPU {r['loop_cpu_us']:.2f})"),
         (f"[{name}] ratio loop / floor", f"{r['ratio']:8.2f} x      (CPU {r['ratio_cpu']:.2f} x)"),
+        (f"[{name}] per-step loop: Simulation.step repeated", f"{r['step_loop_us']:8.2f} µs/step  "
+                                                              f"(ratio {r['step_loop_ratio']:.2f} x)"),
+        (f"[{name}]   of which inside mj_step (contacts as flocked)", f"{r['mj_step_in_step_loop_us']:8.2f} µs/step"),
         (f"[{name}] Python overhead per control step", f"{r['overhead_us_per_control_step']:8.1f} µs"),
         (f"[{name}] case 1 (duration 50, 20 targets), {trials} trials",
          f"{r['case1_trials_per_min']:8.1f} trials/min/core ({r['case1_s_per_trial']:.3f} s each)"),

@@ -75,6 +75,8 @@ class SwarmController:
         self.swarm_params = swarm
         self.search = search
         self.locating = locating
+        # Eq. 19 by the numba kernel (fused.fit_target) or by scipy's least_squares (``solver``).
+        self.kernel_fit = getattr(locating, "solver", "kernel") == "kernel"
         self.filters = filters
         self.peak, self.width, self.rs = signal_peak, signal_width, sensing_radius
         self.rng = rng
@@ -290,7 +292,7 @@ class SwarmController:
             latest = monitor.latest()
             if len(register) >= 3:
                 y, ok = estimate_target(register.positions, register.values, self.peak, self.width, self.rs,
-                                        start=None, fast=self.fast)
+                                        start=None, fast=self.fast and self.kernel_fit)
                 monitor.record(y, ok)
                 if ok:
                     self.estimate[s] = y

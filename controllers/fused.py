@@ -400,3 +400,238 @@ def append_sensing(status_b, a, b, positions, values, reg_positions, reg_values,
                 reg_values[size] = v
                 size += 1
     return n_sensing, size
+
+
+# -- Eq. 19 solved in the kernel: Levenberg-Marquardt for the two coordinates -----------------
+#: Stopping tolerances of :func:`lm_solve`: those of least_squares(method="lm") (MINPACK's
+#: ftol = xtol = gtol = 1e-8), and its evaluation budget of 100 per parameter.
+LM_FTOL = 1e-8
+LM_XTOL = 1e-8
+LM_GTOL = 1e-8
+LM_MAX_EVALUATIONS = 200
+
+
+@njit(cache=True)
+def _lm_normal_equations(y0, y1, positions, values, n, peak, width, rs, out):
+    """Half the sum of squared residuals of Eq. 19 at y, and J^T J and J^T r into ``out`` (5,).
+
+    One pass over the samples; g = peak exp(-d^2 / 2 w^2) from the squared distance (no
+    square root), and its Jacobian shares the exp; a sample at or beyond r_s has g = 0.
+    """
+    inverse_width_sq = 1.0 / (width * width)
+    half_inverse_width_sq = 0.5 * inverse_width_sq
+    rs_sq = rs * rs
+    cost = 0.0
+    a11 = 0.0
+    a12 = 0.0
+    a22 = 0.0
+    g0 = 0.0
+    g1 = 0.0
+    for k in range(n):
+        ox = y0 - positions[k, 0]
+        oy = y1 - positions[k, 1]
+        d2 = ox * ox + oy * oy
+        v = values[k]
+        if d2 < rs_sq:
+            g = peak * math.exp(-d2 * half_inverse_width_sq)
+            r = g - v
+            c = -g * inverse_width_sq
+            jx = ox * c
+            jy = oy * c
+            a11 += jx * jx
+            a12 += jx * jy
+            a22 += jy * jy
+            g0 += jx * r
+            g1 += jy * r
+        else:
+            r = -v
+        cost += r * r
+    out[0] = a11
+    out[1] = a12
+    out[2] = a22
+    out[3] = g0
+    out[4] = g1
+    return 0.5 * cost
+
+
+@njit(cache=True)
+def lm_solve(x0, x1, positions, values, n, peak, width, rs, ftol, xtol, gtol, max_evaluations):
+    """argmin_y 1/2 sum_k [g(|y - x_k|) - f_k]^2 (Eq. 19) by Levenberg-Marquardt from (x0, x1).
+
+    The damped Gauss-Newton step (J^T J + mu D) h = -J^T r with Marquardt's scaling D =
+    diag(J^T J) (the largest seen, as MINPACK keeps it) and Nielsen's update of mu from the
+    gain ratio. Stops, like MINPACK's ``lmder`` under least_squares' defaults, when the
+    actual and predicted relative reductions of the cost are both below ``ftol``, the
+    step is below ``xtol`` of |y|, or the gradient is orthogonal to the residuals within
+    ``gtol`` (every column of J: |J_i^T r| <= gtol |J_i| |r|). Returns (y0, y1, cost,
+    status, evaluations): status > 0 converged (1 gradient, 2 step, 3 cost), 0 the
+    evaluation budget ran out, -1 non-finite numbers.
+    """
+    a = np.empty(5)
+    trial = np.empty(5)
+    cost = _lm_normal_equations(x0, x1, positions, values, n, peak, width, rs, a)
+    if not math.isfinite(cost):
+        return x0, x1, cost, -1, 1
+    d1 = max(a[0], 1e-300)
+    d2 = max(a[2], 1e-300)
+    mu = 1e-3
+    nu = 2.0
+    evaluations = 1
+    while True:
+        norm_r = math.sqrt(2.0 * cost)
+        if cost == 0.0 or (abs(a[3]) <= gtol * norm_r * math.sqrt(a[0])
+                           and abs(a[4]) <= gtol * norm_r * math.sqrt(a[2])):
+            return x0, x1, cost, 1, evaluations
+        d1 = max(d1, a[0])
+        d2 = max(d2, a[2])
+        m11 = a[0] + mu * d1
+        m22 = a[2] + mu * d2
+        det = m11 * m22 - a[1] * a[1]
+        if not (det > 0.0 and math.isfinite(det)):
+            mu *= nu
+            nu *= 2.0
+            evaluations += 1  # a rejected step counts as an evaluation: the budget still bounds the loop
+            if evaluations >= max_evaluations:
+                return x0, x1, cost, 0, evaluations
+            continue
+        h0 = -(m22 * a[3] - a[1] * a[4]) / det
+        h1 = -(m11 * a[4] - a[1] * a[3]) / det
+        step = math.hypot(h0, h1)
+        if step <= xtol * (math.hypot(x0, x1) + xtol):
+            return x0, x1, cost, 2, evaluations
+        y0 = x0 + h0
+        y1 = x1 + h1
+        new_cost = _lm_normal_equations(y0, y1, positions, values, n, peak, width, rs, trial)
+        evaluations += 1
+        # L(0) - L(h) of the damped quadratic model: h^T (mu D h - J^T r) / 2.
+        predicted = 0.5 * (h0 * (mu * d1 * h0 - a[3]) + h1 * (mu * d2 * h1 - a[4]))
+        actual = cost - new_cost
+        if math.isfinite(new_cost) and predicted > 0.0 and actual > 0.0:
+            rho = actual / predicted
+            small = actual <= ftol * cost and predicted <= ftol * cost
+            x0 = y0
+            x1 = y1
+            cost = new_cost
+            for i in range(5):
+                a[i] = trial[i]
+            q = 2.0 * rho - 1.0
+            mu *= max(1.0 / 3.0, 1.0 - q * q * q)
+            nu = 2.0
+            if small:
+                return x0, x1, cost, 3, evaluations
+        else:
+            mu *= nu
+            nu *= 2.0
+        if evaluations >= max_evaluations:
+            return x0, x1, cost, 0, evaluations
+
+
+@njit(cache=True)
+def _nearest_distance(y0, y1, positions, n):
+    best = math.hypot(y0 - positions[0, 0], y1 - positions[0, 1])
+    for k in range(1, n):
+        d = math.hypot(y0 - positions[k, 0], y1 - positions[k, 1])
+        if d < best or np.isnan(d):
+            best = d
+    return best
+
+
+@njit(cache=True)
+def _weighted_centre(positions, values, n):
+    """The f-weighted mean of the positions (negative f clipped to 0); the plain mean if no f > 0."""
+    total = 0.0
+    sx = 0.0
+    sy = 0.0
+    for k in range(n):
+        w = values[k] if values[k] > 0.0 else 0.0
+        total += w
+        sx += w * positions[k, 0]
+        sy += w * positions[k, 1]
+    if not total > 0.0:
+        sx = 0.0
+        sy = 0.0
+        for k in range(n):
+            sx += positions[k, 0]
+            sy += positions[k, 1]
+        return sx / n, sy / n
+    return sx / total, sy / total
+
+
+@njit(cache=True)
+def _has_planar_spread_svd(positions, n, tolerance):
+    centred = np.empty((n, 2))
+    mx = 0.0
+    my = 0.0
+    for k in range(n):
+        mx += positions[k, 0]
+        my += positions[k, 1]
+    mx /= n
+    my /= n
+    for k in range(n):
+        centred[k, 0] = positions[k, 0] - mx
+        centred[k, 1] = positions[k, 1] - my
+    singular = np.linalg.svd(centred)[1]
+    return singular[-1] / math.sqrt(n) >= tolerance
+
+
+@njit(cache=True)
+def fit_target(positions, values, n, peak, width, rs, has_start, start0, start1, min_spread_fraction):
+    """``locating.estimate_target`` on the first ``n`` samples, all in one kernel (the fast path).
+
+    The same rules: at least 3 finite samples spanning a plane, started from ``start`` (if
+    given) and from the f-weighted centre, each start clipped into the samples' bounding
+    box grown by r_s, the answer inside that box and within r_s of a sample, the cheaper of
+    the two kept; Eq. 19 by :func:`lm_solve`. Returns (ok, y0, y1, fallback0, fallback1):
+    the fallback is the start point (the weighted centre without one), or the origin.
+    """
+    f0 = 0.0
+    f1 = 0.0
+    if has_start and math.isfinite(start0) and math.isfinite(start1):
+        f0 = start0
+        f1 = start1
+    else:
+        has_start = False
+    if n < 3:
+        return False, f0, f1, f0, f1
+    finite, lx, ly, ux, uy = register_box(positions[:n], values[:n], rs)
+    if not finite or not (peak > 0.0 and width > 0.0 and rs > 0.0):
+        return False, f0, f1, f0, f1
+    c0, c1 = _weighted_centre(positions, values, n)
+    if not has_start:
+        if not (math.isfinite(c0) and math.isfinite(c1)):
+            return False, f0, f1, f0, f1
+        f0 = c0
+        f1 = c1
+    tolerance = min_spread_fraction * rs
+    planar = planar_spread_decision(positions[:n], tolerance)
+    if planar < 0:
+        planar = 1 if _has_planar_spread_svd(positions, n, tolerance) else 0
+    if planar == 0:
+        return False, f0, f1, f0, f1
+    e = 1e-9 * rs
+    best_cost = np.inf
+    b0 = f0
+    b1 = f1
+    found = False
+    # np.allclose(centre, start): a second start only where it differs.
+    same = abs(c0 - f0) <= 1e-8 + 1e-5 * abs(f0) and abs(c1 - f1) <= 1e-8 + 1e-5 * abs(f1)
+    two = has_start and math.isfinite(c0) and math.isfinite(c1) and not same
+    for attempt in range(2 if two else 1):
+        s0 = f0 if attempt == 0 else c0
+        s1 = f1 if attempt == 0 else c1
+        s0 = min(max(s0, lx + e), ux - e)
+        s1 = min(max(s1, ly + e), uy - e)
+        y0, y1, cost, status, _ = lm_solve(s0, s1, positions, values, n, peak, width, rs, LM_FTOL, LM_XTOL, LM_GTOL,
+                                             LM_MAX_EVALUATIONS)
+        if status <= 0 or not (math.isfinite(y0) and math.isfinite(y1)):
+            continue
+        if y0 < lx or y1 < ly or y0 > ux or y1 > uy:
+            continue
+        if _nearest_distance(y0, y1, positions, n) < rs and cost < best_cost:
+            best_cost = cost
+            b0 = y0
+            b1 = y1
+            found = True
+    if not found:
+        return False, f0, f1, f0, f1
+    return True, b0, b1, f0, f1

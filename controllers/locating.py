@@ -6,21 +6,13 @@ has stabilised (the target is located) or the target is lost.
 from __future__ import annotations
 
 import enum
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from controllers.fused import (append_sensing, lm_jacobian, lm_residuals, nearest_distance, planar_spread_decision,
-                               register_box)
+from controllers.fused import append_sensing, fit_target
 from controllers.signal_model import gaussian_signal
-
-try:  # MINPACK's Levenberg-Marquardt as least_squares(method="lm") calls it, without its wrappers.
-    from scipy.optimize import _minpack
-    from scipy.optimize._lsq.least_squares import FROM_MINPACK_TO_COMMON
-except ImportError:  # pragma: no cover - a SciPy that moved its internals: fall back to least_squares
-    _minpack = None
 
 MIN_SAMPLES_FOR_FIT = 3
 # Relative to r_s: a cloud thinner than this in its narrowest direction is
@@ -120,52 +112,6 @@ def _has_planar_spread(positions: np.ndarray, tolerance: float) -> bool:
     return bool(narrowest >= tolerance)
 
 
-class _LMResult:
-    """The fields of ``least_squares``' OptimizeResult that ``estimate_target`` reads."""
-
-    __slots__ = ("x", "status", "cost")
-
-    def __init__(self, x: np.ndarray, status: int, cost: float):
-        self.x, self.status, self.cost = x, status, cost
-
-
-def _clip(x: float, lo: float, hi: float) -> float:
-    """``np.clip`` of one finite float: min(max(x, lo), hi) with numpy's tie rules."""
-    x = x if x > lo else lo
-    return x if x < hi else hi
-
-
-def _allclose_finite(a, b) -> bool:
-    """``np.allclose(a, b)`` (rtol 1e-5, atol 1e-8) for finite 2-vectors, in Python floats."""
-    return all(abs(x - y) <= 1e-08 + 1e-05 * abs(y) or x == y for x, y in zip(map(float, a), map(float, b)))
-
-
-def _least_squares_lm(residuals, jacobian, x0: np.ndarray, args: tuple = (), check_start: bool = True) -> _LMResult:
-    """``least_squares(residuals, x0, jac=jacobian, method="lm")`` without SciPy's wrappers.
-
-    The same MINPACK ``lmder`` call with the same arguments (ftol = xtol = gtol = 1e-8,
-    maxfev = 100 n, factor 100, diag from the Jacobian), the same checks before it (a
-    ValueError for residuals that are not finite at ``x0``) and the same ``x``, ``status``
-    and ``cost`` after it, so the answer is bit for bit ``least_squares``' (SciPy 1.17's
-    ``call_minpack``; tests/test_fast_paths.py holds the two equal). Its VectorFunction and
-    array-API wrappers cost about 1 ms per call; this costs tens of µs. ``check_start=False``
-    skips evaluating the residuals at ``x0`` for that check, for residuals that cannot be
-    anything but finite.
-    """
-    x0 = np.atleast_1d(x0).astype(float)
-    if check_start:
-        f0 = residuals(x0, *args)
-        if not np.all(np.isfinite(f0)):
-            raise ValueError("Residuals are not finite in the initial point.")
-        if f0.shape[0] < x0.shape[0]:
-            raise ValueError("Method 'lm' doesn't work when the number of residuals is less than the number of "
-                             "variables.")
-    x, info, status = _minpack._lmder(residuals, jacobian, x0.copy(), args, True, False,
-                                      1e-8, 1e-8, 1e-8, 100 * x0.shape[0], 100.0, None)
-    f = info["fvec"]
-    return _LMResult(x, FROM_MINPACK_TO_COMMON.get(status, -1), 0.5 * np.dot(f, f))
-
-
 def estimate_target(
     positions: np.ndarray,
     values: np.ndarray,
@@ -194,10 +140,11 @@ def estimate_target(
     solution is at least r_s from every sample. On failure ``y`` is the start
     point (or the origin if that is not finite either).
 
-    ``fast`` (default) evaluates the residuals and Jacobian with the numba kernels of
-    ``controllers.fused`` and calls MINPACK directly (:func:`_least_squares_lm`); False
-    runs the readable numpy closures below through ``scipy.optimize.least_squares``. The
-    two give the same bits (tests/test_fast_paths.py).
+    ``fast`` (default) runs all of this in one numba kernel (``controllers.fused.fit_target``,
+    Eq. 19 by its own Levenberg-Marquardt with least_squares' stopping tolerances, about
+    10 µs a fit instead of 200); False runs the readable numpy closures below through
+    ``scipy.optimize.least_squares(method="lm")`` (MINPACK). The two agree to the solvers'
+    tolerance, not to the bit (tests/test_fast_paths.py).
     """
     positions = np.asarray(positions, dtype=float).reshape(-1, 2)
     values = np.asarray(values, dtype=float).reshape(-1)
@@ -209,11 +156,14 @@ def estimate_target(
     n = values.shape[0]
     if n < MIN_SAMPLES_FOR_FIT or positions.shape[0] != n:
         return fallback, False
-    fast = fast and _minpack is not None
-    if fast:  # the same checks and box in one kernel; the box is (lx, ly, ux, uy)
-        finite, lx, ly, ux, uy = register_box(positions, values, sensing_radius)
-    else:
-        finite = np.isfinite(positions).all() and np.isfinite(values).all()
+    if fast:
+        has_start = start is not None
+        s0, s1 = (float(start[0]), float(start[1])) if has_start else (0.0, 0.0)
+        ok, y0, y1, f0, f1 = fit_target(np.ascontiguousarray(positions), np.ascontiguousarray(values), n,
+                                        float(peak), float(width), float(sensing_radius), has_start, s0, s1,
+                                        MIN_SPREAD_FRACTION)
+        return (np.array([y0, y1]), True) if ok else (np.array([f0, f1]), False)
+    finite = np.isfinite(positions).all() and np.isfinite(values).all()
     if not finite:
         return fallback, False
     if not (peak > 0 and width > 0 and sensing_radius > 0):
@@ -226,21 +176,15 @@ def estimate_target(
             return fallback, False
         fallback = start.copy()
     tolerance = MIN_SPREAD_FRACTION * sensing_radius
-    planar = planar_spread_decision(positions, tolerance) if fast else -1  # -1: ask the SVD
-    if planar < 0:
-        with np.errstate(all="ignore"):
-            planar = _has_planar_spread(positions, tolerance)
+    with np.errstate(all="ignore"):
+        planar = _has_planar_spread(positions, tolerance)
     if not planar:
         return fallback, False
 
-    if fast:
-        e = 1e-9 * sensing_radius
-        start = np.array([_clip(float(start[0]), lx + e, ux - e), _clip(float(start[1]), ly + e, uy - e)])
-    else:
-        lower = positions.min(axis=0) - sensing_radius
-        upper = positions.max(axis=0) + sensing_radius
-        # least_squares needs the start strictly inside the bounds.
-        start = np.clip(start, lower + 1e-9 * sensing_radius, upper - 1e-9 * sensing_radius)
+    lower = positions.min(axis=0) - sensing_radius
+    upper = positions.max(axis=0) + sensing_radius
+    # least_squares needs the start strictly inside the bounds.
+    start = np.clip(start, lower + 1e-9 * sensing_radius, upper - 1e-9 * sensing_radius)
     inverse_width_sq = 1.0 / (width * width)
 
     def residuals(y: np.ndarray) -> np.ndarray:
@@ -254,17 +198,6 @@ def estimate_target(
         # d/dy exp(-|y-x|^2 / 2w^2) = -exp(...) (y - x) / w^2; zero beyond the cut-off.
         return offset * (-signal * inverse_width_sq)[:, None]
 
-    solve = lambda y0: least_squares(residuals, y0, jac=jacobian, method="lm")  # noqa: E731
-    allclose = np.allclose
-    if fast:
-        # numba residuals and Jacobian, called back by MINPACK directly with their data.
-        data = (np.ascontiguousarray(positions), np.ascontiguousarray(values), float(peak), float(width),
-                float(sensing_radius))
-        # g is in [0, peak] (0 for a NaN distance) and the values are finite: with a finite
-        # peak the residuals are finite everywhere, so least_squares' check at y0 cannot fail.
-        check = not math.isfinite(peak)
-        solve = lambda y0: _least_squares_lm(lm_residuals, lm_jacobian, y0, data, check)  # noqa: E731
-        allclose = _allclose_finite
 
     # The cut-off makes the cost flat wherever a sample is beyond r_s, so a solver started
     # from the previous estimate can stay in a local minimum while the swarm moves on:
@@ -272,7 +205,7 @@ def estimate_target(
     if centre is None:
         with np.errstate(all="ignore"):
             centre = _weighted_centre(positions, values)
-    starts = [start] if not np.isfinite(centre).all() or allclose(centre, start) else [start, centre]
+    starts = [start] if not np.isfinite(centre).all() or np.allclose(centre, start) else [start, centre]
     best, best_cost = None, np.inf
     for y0 in starts:
         try:
@@ -280,20 +213,13 @@ def estimate_target(
             with np.errstate(all="ignore"):
                 # Levenberg-Marquardt (MINPACK) is several times cheaper than the bounded
                 # trust-region solver at these sizes; the box is enforced on the answer instead.
-                result = solve(y0)
+                result = least_squares(residuals, y0, jac=jacobian, method="lm")
         except (ValueError, np.linalg.LinAlgError):
             continue
         y = result.x
-        if fast:
-            y0_, y1_ = float(y[0]), float(y[1])
-            if (result.status <= 0 or not (math.isfinite(y0_) and math.isfinite(y1_))
-                    or y0_ < lx or y1_ < ly or y0_ > ux or y1_ > uy):
-                continue
-            nearest = nearest_distance(y, positions)
-        else:
-            if result.status <= 0 or not np.isfinite(y).all() or np.any(y < lower) or np.any(y > upper):
-                continue
-            nearest = np.min(np.hypot(y[0] - positions[:, 0], y[1] - positions[:, 1]))
+        if result.status <= 0 or not np.isfinite(y).all() or np.any(y < lower) or np.any(y > upper):
+            continue
+        nearest = np.min(np.hypot(y[0] - positions[:, 0], y[1] - positions[:, 1]))
         if nearest < sensing_radius and result.cost < best_cost:
             best, best_cost = y.copy(), result.cost
     if best is None:

@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+SOLVERS = ("kernel", "scipy")
 POLICIES = ("divide", "roam")
 
 
@@ -144,6 +145,13 @@ class LocatingParams:
     duplicate_radius: (ours, not the paper's) an estimate this close to one already
         registered is not registered again; Eq. 20's subtraction leaves a residual when the
         first estimate was off, which can otherwise be re-detected.
+    solver: how Eq. 19 is solved. "kernel" (default): Levenberg-Marquardt in a numba kernel
+        (``controllers.fused.fit_target``) with ``scipy.optimize.least_squares``' stopping
+        tolerances, about 15 µs a fit instead of about 230, and the only solver the compiled
+        loop (``swarmsim.compiled_loop``) can call; tests hold it to least_squares' answers.
+        "scipy": ``scipy.optimize.least_squares(method="lm")`` itself (MINPACK), run by the
+        per-step loop. The cost of Eq. 19 steps where a sample crosses r_s, so the two can stop
+        in neighbouring local minima: the metrics agree statistically, not run for run.
     """
 
     consensus: float = 0.25
@@ -155,6 +163,7 @@ class LocatingParams:
     lost_timeout: float = 1.0
     max_duration: float = 10.0
     duplicate_radius: float = 0.5
+    solver: str = "kernel"
 
 
 @dataclass(frozen=True)
@@ -284,6 +293,7 @@ class SimConfig:
             (math.isfinite(self.sensor.psnr_db), "psnr", "a finite number (dB)"),
             (self.sensor.width_factor > 0, "width_factor", "a number > 0"),
             (0 <= self.sensor.target_margin < self.arena_size / 2, "target_margin", "a number in [0, arena_size/2)"),
+            (self.locating.solver in SOLVERS, "solver", "one of " + ", ".join(SOLVERS)),
             (0 < self.locating.consensus <= 1, "consensus", "a fraction in (0, 1] (percent in (0, 100] on the CLI)"),
             (self.swarm.alpha >= 0 and self.swarm.beta > 0, "alpha/beta", "alpha >= 0 and beta > 0"),
             (all(len(p) == 2 and all(0 <= c <= self.arena_size for c in p) for p in self.start.targets),

@@ -27,7 +27,7 @@ import tomllib
 from pathlib import Path
 
 
-from swarmsim.config import POLICIES, ConfigError, SimConfig, with_overrides
+from swarmsim.config import POLICIES, SOLVERS, ConfigError, SimConfig, with_overrides
 from swarmsim.world import VehicleError, Vehicle, builtin_vehicles
 
 PROG = "python -m swarmsim.run"
@@ -107,6 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rs", type=num(float, lambda v: v > 0, "a number > 0"), help=f"sensing radius r_s (default {d.sensor.rs:g})")
     p.add_argument("--consensus", type=num(float, lambda v: 0 < v <= 100, "a percentage in (0, 100]"),
                    help=f"percent of a swarm at b = 1 that starts locating (default {100 * d.locating.consensus:g})")
+    p.add_argument("--solver", choices=SOLVERS,
+                   help=f"solver of Eq. 19: the numba kernel or scipy's least_squares (default {d.locating.solver})")
     p.add_argument("--psnr", type=num(float, lambda v: True, "a number (dB)"), help=f"peak signal-to-noise ratio in dB (default {d.sensor.psnr_db:g})")
     p.add_argument("--mu", type=num(float, lambda v: 1 < v < 3, "a number in the open interval (1, 3)"), help=f"Lévy exponent of Eq. 13 (default {d.search.mu:g})")
     p.add_argument("--fail-agents", type=_fail_spec, metavar="K@T",
@@ -156,7 +158,8 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
         vehicle=pick(args.vehicle, cfg.vehicle), start=start,
         search=dataclasses.replace(cfg.search, policy=pick(args.policy, cfg.search.policy), mu=pick(args.mu, cfg.search.mu)),
         sensor=dataclasses.replace(cfg.sensor, rs=pick(args.rs, cfg.sensor.rs), psnr_db=pick(args.psnr, cfg.sensor.psnr_db)),
-        locating=dataclasses.replace(cfg.locating, consensus=cfg.locating.consensus if args.consensus is None else args.consensus / 100.0))
+        locating=dataclasses.replace(cfg.locating, consensus=cfg.locating.consensus if args.consensus is None else args.consensus / 100.0,
+                                     solver=pick(args.solver, cfg.locating.solver)))
     cfg = dataclasses.replace(cfg, faults=_faults_from_args(args, parser, cfg))
     try:
         cfg.validate()
@@ -187,7 +190,7 @@ def _faults_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser,
 
 #: The flags that set the model or the seed: a replay takes all of them from its summary.
 MODEL_FLAGS = ("scenario", "arena", "agents", "swarms", "policy", "duration", "seed", "vehicle", "targets", "rs",
-               "consensus", "psnr", "mu", "fail_agents", "sensor_dropout", "noise", "config")
+               "consensus", "solver", "psnr", "mu", "fail_agents", "sensor_dropout", "noise", "config")
 #: Keys a summary needs to be replayed.
 REPLAY_KEYS = ("version", "mujoco_version", "config", "seed")
 

@@ -16,6 +16,7 @@ from controllers.adapters import ADAPTERS
 from controllers.controller import SwarmController
 from controllers.filters import FilterParams
 from controllers.search import divide_regions, roam_regions
+from swarmsim import compiled_loop
 from swarmsim.config import SimConfig
 from swarmsim.metrics import Metrics, compute_metrics
 from swarmsim.guards import NumericalError, NumericsGuard  # noqa: F401  (NumericalError: re-exported)
@@ -204,13 +205,26 @@ class Simulation:
         found = compute_metrics(self.controller.registrations, self.targets, self.cfg.sensor.rs).true_found
         return found == len(self.targets)
 
-    def run(self, on_step=None, progress=None) -> RunResult:
+    def run(self, on_step=None, progress=None, compiled: bool | None = None) -> RunResult:
         """Step until the duration is up or every target is registered (or, with
-        ``start.stop_at_detection``, until the first consensus switch)."""
+        ``start.stop_at_detection``, until the first consensus switch).
+
+        ``compiled`` (default: whenever it can, i.e. no ``on_step`` and
+        ``swarmsim.compiled_loop.supports``): the whole loop in one compiled function
+        (``swarmsim.compiled_loop``), the same numbers as :meth:`step` repeated; False:
+        :meth:`step` repeated.
+        """
         start = time.perf_counter()
         n_registered = 0
         detection_time = float("nan")
         stop_at_detection = self.cfg.start.stop_at_detection
+        if compiled is None:
+            compiled = on_step is None and compiled_loop.supports(self)
+        if compiled:
+            if on_step is not None:
+                raise ValueError("the compiled loop has no per-step callback (on_step)")
+            detection_time = compiled_loop.run_compiled(self, progress=progress)
+            return self._result(start, detection_time)
         for k in range(self.n_control_steps):
             record = self.step()
             if on_step is not None:
@@ -224,6 +238,9 @@ class Simulation:
                 n_registered = len(self.controller.registrations)
                 if self.all_found():
                     break
+        return self._result(start, detection_time)
+
+    def _result(self, start: float, detection_time: float) -> RunResult:
         if self.guard is not None:
             self.guard.check(self.time, controls=False)  # the state the last step left
         wall = time.perf_counter() - start

@@ -19,7 +19,8 @@ from scipy.optimize import least_squares
 
 from controllers import fused
 from controllers.filters import FilterParams, cusum_step, kalman_step
-from controllers.locating import (ReadingRegister, _has_planar_spread, _least_squares_lm, estimate_target)
+import controllers.controller as controller_module
+from controllers.locating import ReadingRegister, _has_planar_spread, estimate_target
 from controllers.search import edge_margins, outer_sides, turn_back_inward
 from controllers.signal_model import gaussian_signal
 from controllers.swarming import swarm_forces, swarm_forces_numpy, swarm_starts
@@ -217,47 +218,82 @@ def _register(rng, n, spread=0.7):
     return positions, values, target
 
 
-def test_lm_callbacks_equal_numpy_closures():
-    rng = np.random.default_rng(4)
-    positions, values, target = _register(rng, 80)
-    for y in [target, target + 0.3, target + 5.0, np.array([np.nan, 1.0])]:
-        distance = np.hypot(y[0] - positions[:, 0], y[1] - positions[:, 1])
-        signal = gaussian_signal(distance, PEAK, WIDTH, RS)
-        assert_same(fused.lm_residuals(y, positions, values, PEAK, WIDTH, RS), signal - values)
-        assert_same(fused.lm_jacobian(y, positions, values, PEAK, WIDTH, RS),
-                    (y - positions) * (-signal * (1.0 / (WIDTH * WIDTH)))[:, None])
-        assert fused.nearest_distance(y, positions) == np.min(distance) or np.isnan(np.min(distance))
+def _cost(y, positions, values):
+    distance = np.hypot(y[0] - positions[:, 0], y[1] - positions[:, 1])
+    return 0.5 * np.sum((gaussian_signal(distance, PEAK, WIDTH, RS) - values) ** 2)
 
 
-def test_direct_minpack_equals_least_squares():
+def test_lm_solve_equals_minpack_on_a_smooth_cost():
+    """Without the cut-off (r_s far out) the cost is smooth and has one minimum near the
+    target: the kernel's Levenberg-Marquardt and MINPACK's must find the same point."""
     rng = np.random.default_rng(6)
-    for k in range(40):
-        positions, values, target = _register(rng, int(rng.integers(5, 300)))
-        args = (positions, values, PEAK, WIDTH, RS)
-        y0 = target + rng.normal(0, 0.4, 2)
-        ref = least_squares(lambda y: fused.lm_residuals(y, *args), y0, jac=lambda y: fused.lm_jacobian(y, *args),
-                            method="lm")
-        for check in (True, False):
-            got = _least_squares_lm(fused.lm_residuals, fused.lm_jacobian, y0, args, check)
-            np.testing.assert_array_equal(got.x, ref.x)
-            assert got.status == ref.status and got.cost == ref.cost
+    rs = 50.0
+    for k in range(60):
+        n = int(rng.integers(5, 300))
+        target = rng.uniform(2, 18, 2)
+        positions = target + rng.normal(0, 0.7, (n, 2))
+        values = PEAK * np.exp(-0.5 * (np.linalg.norm(positions - target, axis=1) / WIDTH) ** 2)
+        values += rng.normal(0, 0.3, n)
+        y0 = target + rng.normal(0, 0.3, 2)
+
+        def residuals(y):
+            return PEAK * np.exp(-0.5 * (np.hypot(*(y - positions).T) / WIDTH) ** 2) - values
+
+        ref = least_squares(residuals, y0, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        y_0, y_1, cost, status, evaluations = fused.lm_solve(y0[0], y0[1], positions, values, n, PEAK, WIDTH, rs,
+                                                            fused.LM_FTOL, fused.LM_XTOL, fused.LM_GTOL,
+                                                            fused.LM_MAX_EVALUATIONS)
+        assert status > 0 and evaluations <= fused.LM_MAX_EVALUATIONS
+        np.testing.assert_allclose([y_0, y_1], ref.x, atol=1e-4)
+        assert cost <= ref.cost * (1 + 1e-7)
 
 
-def test_estimate_target_fast_equals_reference():
+def test_lm_solve_reports_non_finite_and_budget():
+    positions = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    values = np.array([np.nan, 0.5, 0.5])
+    assert fused.lm_solve(0.2, 0.2, positions, values, 3, PEAK, WIDTH, RS, 1e-8, 1e-8, 1e-8, 200)[3] == -1
+    values = np.array([1.0, 0.5, 0.5])
+    status, evaluations = fused.lm_solve(0.2, 0.2, positions, values, 3, PEAK, WIDTH, RS, 0.0, 0.0, 0.0, 5)[3:]
+    assert status == 0 and evaluations == 5  # tolerances that can never be met: the budget ends it
+
+
+def test_estimate_target_fast_agrees_with_scipy():
+    """With the cut-off the cost is flat beyond r_s of every sample and steps at r_s, so two
+    solvers can stop in neighbouring local minima; the kernel must decide the same way as
+    least_squares and land on the same point nearly always, and be no worse on the whole."""
     rng = np.random.default_rng(8)
     cases = []
-    for k in range(150):
+    for k in range(300):
         positions, values, target = _register(rng, int(rng.integers(1, 250)), spread=rng.uniform(0.2, 1.2))
         cases.append((positions, values, None if k % 3 == 0 else target + rng.normal(0, 0.5, 2)))
     line = np.column_stack([np.linspace(-1, 1, 50), np.zeros(50)])
-    cases += [(np.tile([0.3, 0.2], (50, 1)), np.ones(50), None), (line, np.ones(50), None),
-              (line + [0, 1e-3], np.ones(50), None), (np.full((5, 2), np.nan), np.ones(5), None),
-              (np.zeros((2, 2)), np.ones(2), None), (cases[1][0], cases[1][1], np.array([np.inf, 0.0]))]
+    degenerate = [(np.tile([0.3, 0.2], (50, 1)), np.ones(50), None), (line, np.ones(50), None),
+                  (line + [0, 1e-3], np.ones(50), None), (np.full((5, 2), np.nan), np.ones(5), None),
+                  (np.zeros((2, 2)), np.ones(2), None)]
+    for positions, values, start in degenerate:
+        y_ref, ok_ref = estimate_target(positions, values, PEAK, WIDTH, RS, start=start, fast=False)
+        y_fast, ok_fast = estimate_target(positions, values, PEAK, WIDTH, RS, start=start, fast=True)
+        assert not ok_fast and not ok_ref
+        assert np.isfinite(y_fast).all()
+        np.testing.assert_allclose(y_fast, y_ref, atol=1e-12)  # the same fallback point
+    y_fast, ok_fast = estimate_target(cases[1][0], cases[1][1], PEAK, WIDTH, RS, start=np.array([np.inf, 0.0]))
+    y_ref, ok_ref = estimate_target(cases[1][0], cases[1][1], PEAK, WIDTH, RS, start=np.array([np.inf, 0.0]),
+                                    fast=False)
+    assert ok_fast == ok_ref
+    same_decision, close, fast_costs, ref_costs = 0, 0, [], []
     for positions, values, start in cases:
         y_ref, ok_ref = estimate_target(positions, values, PEAK, WIDTH, RS, start=start, fast=False)
         y_fast, ok_fast = estimate_target(positions, values, PEAK, WIDTH, RS, start=start, fast=True)
-        assert ok_fast == ok_ref
-        assert_same(y_fast, y_ref)
+        same_decision += ok_fast == ok_ref
+        if ok_fast and ok_ref:
+            close += np.abs(y_fast - y_ref).max() < 1e-2
+            fast_costs.append(_cost(y_fast, positions, values))
+            ref_costs.append(_cost(y_ref, positions, values))
+    both = len(fast_costs)
+    assert same_decision >= 0.97 * len(cases) and both > 100
+    assert close >= 0.9 * both
+    assert np.mean(np.array(fast_costs) <= np.array(ref_costs) * (1 + 1e-9)) >= 0.4  # no worse, on the whole
+    assert np.sum(fast_costs) <= 1.01 * np.sum(ref_costs)
 
 
 def test_planar_spread_decision_agrees_with_svd_when_decided():
@@ -317,9 +353,18 @@ CASES = {
 }
 
 
+def _kernel_fit_everywhere(monkeypatch):
+    """The reference path with Eq. 19 solved by the kernel's solver: the one deliberate
+    difference between the paths (least_squares vs fused.fit_target) taken out."""
+    monkeypatch.setattr(controller_module, "estimate_target",
+                        lambda *args, fast=True, **kwargs: estimate_target(*args, fast=True, **kwargs))
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
 @pytest.mark.parametrize("seed", [0, 1])
-def test_whole_run_fast_equals_reference(case, seed):
+def test_whole_run_fast_equals_reference(case, seed, monkeypatch):
+    """Everything but the solver of Eq. 19 to the bit (the solvers: the test above)."""
+    _kernel_fit_everywhere(monkeypatch)
     cfg = CASES[case]
     sim_f, res_f, m_f = _run(cfg, seed, fast=True)
     sim_r, res_r, m_r = _run(cfg, seed, fast=False)
@@ -333,6 +378,18 @@ def test_whole_run_fast_equals_reference(case, seed):
            [(r.time, r.swarm, r.x, r.y) for r in res_r.registrations]
     for name in ("kalman_f", "kalman_P", "cusum_U", "cusum_L", "status_b", "heading", "estimate", "phase"):
         np.testing.assert_array_equal(getattr(sim_f.controller, name), getattr(sim_r.controller, name))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_whole_run_with_scipys_solver_registers_the_same_targets(seed):
+    """The reference path as it is (least_squares): the same targets registered at nearly the
+    same places (the solvers agree to their tolerance; trajectories then differ slightly)."""
+    _, res_f, m_f = _run(CASES["locating"], seed, fast=True)
+    _, res_r, m_r = _run(CASES["locating"], seed, fast=False)
+    assert m_f[3] == m_r[3] and m_f[4] == m_r[4]  # registered, truly found
+    for a, b in zip(res_f.registrations, res_r.registrations):
+        assert a.swarm == b.swarm and abs(a.time - b.time) <= 0.5
+        assert math.hypot(a.x - b.x, a.y - b.y) < 0.05
 
 
 def test_locating_case_exercises_locating():

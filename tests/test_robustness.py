@@ -31,7 +31,7 @@ from swarmsim.guards import NumericalError
 from swarmsim.simulation import Simulation
 from swarmsim.targets import GaussianNoise, LaplaceNoise, SensorModel, StudentTNoise, TargetField, make_noise
 from swarmsim.world import World
-from test_fast_paths import EXACT
+from test_fast_paths import EXACT, _kernel_fit_everywhere
 
 REPO = Path(__file__).resolve().parent.parent
 E2E = SimConfig(arena_size=10.0, n_agents=8, n_swarms=1, n_targets=3, duration=100.0)
@@ -199,9 +199,11 @@ FAULT_CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(FAULT_CASES))
-def test_fast_path_equals_reference_with_faults(case):
+def test_fast_path_equals_reference_with_faults(case, monkeypatch):
+    """Everything but the solver of Eq. 19 to the bit (as tests/test_fast_paths.py)."""
     if not EXACT:  # pragma: no cover
         pytest.skip("numpy's exp is not libm's here: trajectories differ in the last bits")
+    _kernel_fit_everywhere(monkeypatch)
     cfg = FAULT_CASES[case]
     sim_f, res_f = _run(cfg, 1, fast=True)
     sim_r, res_r = _run(cfg, 1, fast=False)
@@ -285,7 +287,8 @@ def test_guard_names_quantity_agent_and_time(monkeypatch):
     sim = Simulation(cfg, 0)
     _nan_after(monkeypatch, 1.02, int(sim.world.qvel_xy[2 * 3 + 1]))  # agent 3, joint y
     with pytest.raises(NumericalError) as info:
-        sim.run()
+        sim.run(compiled=False)  # World.step patched: the compiled loop calls mj_step itself (its test:
+        # tests/test_compiled_loop.py::test_bad_numbers_raise_the_same_error)
     err = info.value
     assert re.fullmatch(r"non-finite qvel of agent 3 \(joint y\) at t=1\.05", str(err)), str(err)
     assert (err.agent, err.quantity) == (3, "qvel") and err.time == pytest.approx(1.05)
