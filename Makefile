@@ -31,4 +31,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/step_cost.py
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results .pytest_cache .numba_cache

@@ -1,0 +1,46 @@
+"""The on-board algorithm of the swarms (numpy and numba; never imports a simulator).
+
+Importing the package points numba's on-disk cache of compiled kernels (``cache=True``) at
+a directory named after the sources of every module that defines kernels: numba checks a
+cached kernel only against its *own* file, so a kernel that inlines one from another file
+(``controllers.compiled.control_step`` calls ``controllers.fused``; the simulator's compiled
+loop calls both) would otherwise keep running stale code after that other file changed.
+``NUMBA_CACHE_DIR``, when set, is left as the user set it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+#: Folders whose modules define numba kernels: this package and the simulator's.
+_KERNEL_DIRS = (Path(__file__).resolve().parent, Path(__file__).resolve().parent.parent / "swarmsim")
+
+
+def kernel_sources_digest() -> str:
+    """A hash of every module that defines numba kernels (``@njit``), in a fixed order."""
+    digest = hashlib.sha256()
+    for folder in _KERNEL_DIRS:
+        for path in sorted(folder.glob("*.py")):
+            text = path.read_bytes()
+            if b"@njit" in text:
+                digest.update(path.name.encode() + b"\0" + text)
+    return digest.hexdigest()[:16]
+
+
+def _use_source_keyed_cache() -> None:
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    root = Path(__file__).resolve().parent.parent / ".numba_cache"
+    try:
+        cache = root / kernel_sources_digest()
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError:  # a read-only install: numba's own default place
+        return
+    import numba  # noqa: PLC0415 (only once the folder exists)
+
+    numba.config.CACHE_DIR = str(cache)
+
+
+_use_source_keyed_cache()

@@ -123,6 +123,31 @@ def _g(r, peak, width, rs):
 
 
 @njit(cache=True)
+def _field_at(px, py, points, n_points, peak, width, rs, scratch):
+    """sum_j g(|p - points[j]|) over the first ``n_points`` points, as :func:`field_signal` sums it.
+
+    A point farther than r_s (1 + 1e-12) costs a squared distance only: its g is exactly 0
+    (its distance, rounded, is still beyond r_s), and a sum of zeros is 0.0, so skipping
+    the square root, the exp and the sum where no point is that near changes no bit.
+    """
+    skip_sq = rs * (1.0 + 1e-12)
+    skip_sq *= skip_sq
+    near = False
+    for j in range(n_points):
+        dx = px - points[j, 0]
+        dy = py - points[j, 1]
+        d2 = dx * dx + dy * dy
+        if d2 > skip_sq:
+            scratch[j] = 0.0
+        else:  # NaN lands here too, and propagates as in the reference
+            scratch[j] = _g(np.sqrt(d2), peak, width, rs)
+            near = True
+    if not near:
+        return 0.0
+    return _pairwise(scratch, 0, n_points)
+
+
+@njit(cache=True)
 def field_signal(positions, points, n_points, peak, width, rs, scratch, out):
     """out[i] = sum_j g(|positions[i] - points[j]|) over the first ``n_points`` points.
 
@@ -130,13 +155,7 @@ def field_signal(positions, points, n_points, peak, width, rs, scratch, out):
     ``gaussian_signal(r, ...).sum(axis=1)`` of the (N, M) distance matrix, bit for bit.
     """
     for i in range(positions.shape[0]):
-        px = positions[i, 0]
-        py = positions[i, 1]
-        for j in range(n_points):
-            dx = px - points[j, 0]
-            dy = py - points[j, 1]
-            scratch[j] = _g(np.sqrt(dx * dx + dy * dy), peak, width, rs)
-        out[i] = _pairwise(scratch, 0, n_points)
+        out[i] = _field_at(positions[i, 0], positions[i, 1], points, n_points, peak, width, rs, scratch)
     return out
 
 
@@ -165,8 +184,7 @@ def filter_step(positions, readings, registered, peak, width, rs,
     n_reg = registered.shape[0]
     for i in range(positions.shape[0]):
         if n_reg > 0:
-            field_signal(positions[i:i + 1], registered, n_reg, peak, width, rs, scratch, corrected[i:i + 1])
-            s = readings[i] - corrected[i]
+            s = readings[i] - _field_at(positions[i, 0], positions[i, 1], registered, n_reg, peak, width, rs, scratch)
         else:
             s = readings[i]
         corrected[i] = s
@@ -520,6 +538,10 @@ def lm_solve(x0, x1, positions, values, n, peak, width, rs, ftol, xtol, gtol, ma
             if small:
                 return x0, x1, cost, 3, evaluations
         else:
+            # MINPACK tests convergence after rejected steps too: a step whose actual and
+            # predicted changes are both within ftol of the cost cannot improve the fit.
+            if math.isfinite(new_cost) and abs(actual) <= ftol * cost and 0.0 <= predicted <= ftol * cost:
+                return x0, x1, cost, 3, evaluations
             mu *= nu
             nu *= 2.0
         if evaluations >= max_evaluations:
