@@ -10,8 +10,9 @@ under divide-and-conquer, 20 targets, 50 time units) with only ``vehicle`` chang
     true registrations, percentage of false registrations), mean and 95% Student-t CI over
     seeds 0..N-1, run with ``swarmsim.simulation.run_trial`` on a
     ``concurrent.futures.ProcessPoolExecutor`` (2 workers by default);
-(b) the step cost: wall time per physics step of the full loop (``Simulation.step``: sensing,
-    filters, controller, adapter, ``mj_step``) over the whole duration without early end,
+(b) the step cost: wall time per physics step of the full loop (sensing, filters, controller,
+    adapter, ``mj_step``; the compiled loop where it covers the vehicle, else
+    ``Simulation.step``) over the whole duration without early end,
     divided by the bare ``mj_step`` cost of the same world with zero controls, from the same
     initial state, for the same number of steps (one ``nstep`` call); medians of ``--rounds``
     rounds, floor and loop measured back to back in each round (the ratio is the median of
@@ -33,6 +34,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import mujoco
 
+from swarmsim import compiled_loop
 from swarmsim.config import SimConfig
 from swarmsim.simulation import Simulation, run_trial
 from swarmsim.sweep import mean_ci
@@ -54,11 +56,16 @@ def floor_us(cfg: SimConfig, seed: int) -> float:
 
 
 def loop_us(cfg: SimConfig, seed: int) -> float:
-    """µs per physics step of Simulation.step over the whole duration (no early end)."""
+    """µs per physics step of the loop a run of this vehicle uses, over the whole duration (no
+    early end): the compiled loop where it covers the vehicle (swarmsim.compiled_loop.supports),
+    else Simulation.step repeated."""
     sim = Simulation(cfg, seed)
     t0 = time.perf_counter()
-    for _ in range(sim.n_control_steps):
-        sim.step()
+    if compiled_loop.supports(sim):
+        compiled_loop.run_compiled(sim, early_end=False)
+    else:
+        for _ in range(sim.n_control_steps):
+            sim.step()
     return (time.perf_counter() - t0) / sim.sim_steps * 1e6
 
 
