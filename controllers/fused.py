@@ -344,6 +344,17 @@ def register_box(positions, values, rs):
 
 
 @njit(cache=True)
+def _mean_xy(positions, n):
+    """The mean of the first ``n`` rows of an (m, 2) array, summed in order."""
+    mx = 0.0
+    my = 0.0
+    for k in range(n):
+        mx += positions[k, 0]
+        my += positions[k, 1]
+    return mx / n, my / n
+
+
+@njit(cache=True)
 def planar_spread_decision(positions, tolerance):
     """``_has_planar_spread`` from the 2 x 2 scatter matrix where that is unambiguous.
 
@@ -354,13 +365,7 @@ def planar_spread_decision(positions, tolerance):
     for every cloud that is not within rounding of the threshold.
     """
     n = positions.shape[0]
-    mx = 0.0
-    my = 0.0
-    for k in range(n):
-        mx += positions[k, 0]
-        my += positions[k, 1]
-    mx /= n
-    my /= n
+    mx, my = _mean_xy(positions, n)
     sxx = 0.0
     syy = 0.0
     sxy = 0.0
@@ -582,13 +587,7 @@ def _weighted_centre(positions, values, n):
 @njit(cache=True)
 def _has_planar_spread_svd(positions, n, tolerance):
     centred = np.empty((n, 2))
-    mx = 0.0
-    my = 0.0
-    for k in range(n):
-        mx += positions[k, 0]
-        my += positions[k, 1]
-    mx /= n
-    my /= n
+    mx, my = _mean_xy(positions, n)
     for k in range(n):
         centred[k, 0] = positions[k, 0] - mx
         centred[k, 1] = positions[k, 1] - my
