@@ -148,12 +148,13 @@ def supports(sim) -> bool:
             and sim.controller.fast and sim.controller.kernel_fit)
 
 
-def run_compiled(sim, early_end: bool = True, progress=None, chunk: int = 250) -> float:
+def run_compiled(sim, early_end: bool = True, progress=None, chunk: int = 1000) -> float:
     """``Simulation.run``'s loop through :func:`run_steps`: from the simulation's current step to
     the end of its duration (or its early end, with ``early_end``). Leaves ``sim`` (controller,
     sensor, time) as the per-step loop would. Returns the detection time (NaN if none).
 
-    ``progress(done, total)`` is called every ``chunk`` control steps when given.
+    The steps go in calls of at most ``chunk`` control steps (a few hundredths of a second
+    each), so Ctrl-C is answered promptly; ``progress(done, total)`` is called after each.
     """
     from controllers.compiled import CompiledState  # noqa: PLC0415
     from controllers.controller import Registration  # noqa: PLC0415
@@ -181,7 +182,7 @@ def run_compiled(sim, early_end: bool = True, progress=None, chunk: int = 250) -
     done = int(round(sim.sim_steps / cfg.control_interval))
     detection_time = float("nan")
     while done < total:
-        todo = min(total - done, chunk) if progress is not None else total - done
+        todo = min(total - done, chunk)
         reason, k = run_steps(
             world.model._address, world.data._address, world._qpos_view, world._qvel_view, world._ctrl_view,
             world.data.qpos, world.data.qvel, warnings, seen, todo, sim_steps, cfg.timestep,

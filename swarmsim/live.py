@@ -59,9 +59,14 @@ def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool 
         if bar is not None and state["k"] % 20 == 0:
             bar.update(20)
 
+    def on_progress(done: int, total: int) -> None:
+        if bar is not None:
+            bar.update(done - bar.n)
+
     finished = False
     try:
-        result = sim.run(on_step=on_step)
+        # Without a recording nothing needs each step: the compiled loop runs (where it covers the world).
+        result = sim.run(on_step=on_step) if recorder is not None else sim.run(progress=on_progress)
         finished = True
     finally:
         if bar is not None:
