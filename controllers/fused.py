@@ -478,6 +478,29 @@ def _lm_normal_equations(y0, y1, positions, values, n, peak, width, rs, out):
 
 
 @njit(cache=True)
+def _first_cutoff_crossing(x0, x1, h0, h1, positions, n, rs):
+    """The smallest t in (0, 1) at which |x + t h - x_k| = r_s for some sample k (2.0 if none)."""
+    hh = h0 * h0 + h1 * h1
+    first = 2.0
+    if not hh > 0.0:
+        return first
+    rs_sq = rs * rs
+    for k in range(n):
+        o0 = x0 - positions[k, 0]
+        o1 = x1 - positions[k, 1]
+        b = o0 * h0 + o1 * h1
+        c = o0 * o0 + o1 * o1 - rs_sq
+        disc = b * b - hh * c
+        if not disc >= 0.0:
+            continue
+        root = math.sqrt(disc)
+        t = (-b - root) / hh if c > 0.0 else (-b + root) / hh  # entering the disc / leaving it
+        if 0.0 < t < first:
+            first = t
+    return first
+
+
+@njit(cache=True)
 def lm_solve(x0, x1, positions, values, n, peak, width, rs, ftol, xtol, gtol, max_evaluations):
     """argmin_y 1/2 sum_k [g(|y - x_k|) - f_k]^2 (Eq. 19) by Levenberg-Marquardt from (x0, x1).
 
@@ -547,6 +570,29 @@ def lm_solve(x0, x1, positions, values, n, peak, width, rs, ftol, xtol, gtol, ma
             # predicted changes are both within ftol of the cost cannot improve the fit.
             if math.isfinite(new_cost) and abs(actual) <= ftol * cost and 0.0 <= predicted <= ftol * cost:
                 return x0, x1, cost, 3, evaluations
+            if math.isfinite(new_cost) and predicted > 0.0 and -actual > 10.0 * predicted:
+                # The cost jumped: a sample crossed its cut-off at r_s, where g steps by
+                # g(r_s). Damping alone would creep up to that step a third of the way at a
+                # time (a fifth of all fits did, for 20-40 evaluations); instead try the part
+                # of the step before the first crossing, whose cost is smooth.
+                t = _first_cutoff_crossing(x0, x1, h0, h1, positions, n, rs)
+                if t < 1.0:
+                    t *= 1.0 - 1e-6
+                    y0 = x0 + t * h0
+                    y1 = x1 + t * h1
+                    new_cost = _lm_normal_equations(y0, y1, positions, values, n, peak, width, rs, trial)
+                    evaluations += 1
+                    if math.isfinite(new_cost) and new_cost < cost:
+                        x0 = y0
+                        x1 = y1
+                        cost = new_cost
+                        for i in range(5):
+                            a[i] = trial[i]
+                        if t * step <= xtol * (math.hypot(x0, x1) + xtol):
+                            return x0, x1, cost, 2, evaluations  # at the cut-off: the step test
+                        if evaluations >= max_evaluations:
+                            return x0, x1, cost, 0, evaluations
+                        continue
             mu *= nu
             nu *= 2.0
         if evaluations >= max_evaluations:
