@@ -621,12 +621,7 @@ def _weighted_centre(positions, values, n):
         sx += w * positions[k, 0]
         sy += w * positions[k, 1]
     if not total > 0.0:
-        sx = 0.0
-        sy = 0.0
-        for k in range(n):
-            sx += positions[k, 0]
-            sy += positions[k, 1]
-        return sx / n, sy / n
+        return _mean_xy(positions, n)
     return sx / total, sy / total
 
 
