@@ -12,6 +12,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controllers.compiled import CompiledState
 from swarmsim import compiled_loop
@@ -158,3 +160,22 @@ def test_solver_is_validated_and_changes_the_digest():
         bad.validate()
     scipy_fit = dataclasses.replace(SimConfig(), locating=dataclasses.replace(LocatingParams(), solver="scipy"))
     assert scipy_fit.digest() != SimConfig().digest()  # recorded sweeps of one solver never mix with the other's
+
+
+@settings(max_examples=12, deadline=None)
+@given(swarms=st.sampled_from([1, 2, 4, 8, 16]), agents=st.sampled_from([16, 32, 48]),
+       targets=st.integers(0, 30), duration=st.floats(3.0, 25.0), arena=st.sampled_from([10.0, 20.0, 30.0]),
+       policy=st.sampled_from(["divide", "roam"]), psnr=st.floats(6.0, 20.0), rs=st.sampled_from([0.7, 1.0, 1.5]),
+       consensus=st.sampled_from([0.125, 0.25, 0.5]), min_samples=st.integers(20, 120), window=st.integers(2, 8),
+       seed=st.integers(0, 10_000))
+def test_compiled_loop_equals_stepping_for_any_config(swarms, agents, targets, duration, arena, policy, psnr, rs,
+                                                      consensus, min_samples, window, seed):
+    """Property: for any valid configuration the two loops give the same bits."""
+    base = SimConfig()
+    cfg = dataclasses.replace(
+        base, n_agents=agents, n_swarms=swarms, n_targets=targets, duration=duration, arena_size=arena,
+        search=dataclasses.replace(base.search, policy=policy),
+        sensor=dataclasses.replace(base.sensor, psnr_db=psnr, rs=rs),
+        locating=dataclasses.replace(base.locating, consensus=consensus, min_samples=min_samples, window=window))
+    cfg.validate()
+    _assert_same_run(*_pair(cfg, seed))
