@@ -12,8 +12,9 @@ in many small numpy calls (numpy's per-call overhead dominates at N = 32):
   agents at b = 1 (``SwarmController._update_swarm_geometry`` / ``_switch_to_locating``);
 - :func:`steer_step` — the Lévy-turn due check, the turn back inward at region edges
   (``search.turn_back_inward``) and the NaN-free estimates for the force law;
-- :func:`lm_residuals` / :func:`lm_jacobian` — the residuals and Jacobian of Eq. 19 that
-  MINPACK calls back (``locating.estimate_target``).
+- :func:`fit_target` — ``locating.estimate_target`` (Eq. 19) whole, its checks and its
+  Levenberg-Marquardt (:func:`lm_solve`); this one agrees with the reference (SciPy's
+  MINPACK) to the solvers' tolerance, not to the bit.
 
 They are written to give the *same bits* as the numpy references, not merely close
 numbers: same operations in the same order, and numpy's own summation orders emulated —
@@ -296,34 +297,7 @@ def steer_step(t, phase, next_turn, heading, centre, radius, regions, wall_side,
     return 0
 
 
-# -- Eq. 19: the least-squares fit of locating.estimate_target ---------------------------------
-# MINPACK calls the residuals and the Jacobian back with the same extra arguments. Each
-# returns a new array: SciPy's wrapper keeps the residual array it was given last as the
-# ``fvec`` it reports, so a reused output buffer would report the last trial point's residuals.
-
-@njit(cache=True)
-def lm_residuals(y, positions, values, peak, width, rs):
-    """Residuals g(|y - x_k|) - f_k of Eq. 19 (``estimate_target``'s ``residuals``)."""
-    f_out = np.empty(values.shape[0])
-    for k in range(values.shape[0]):
-        d = math.hypot(y[0] - positions[k, 0], y[1] - positions[k, 1])
-        f_out[k] = _g(d, peak, width, rs) - values[k]
-    return f_out
-
-
-@njit(cache=True)
-def lm_jacobian(y, positions, values, peak, width, rs):
-    """Jacobian (n, 2) of :func:`lm_residuals` (``estimate_target``'s ``jacobian``)."""
-    jac_out = np.empty((positions.shape[0], 2))
-    inverse_width_sq = 1.0 / (width * width)
-    for k in range(positions.shape[0]):
-        ox = y[0] - positions[k, 0]
-        oy = y[1] - positions[k, 1]
-        c = -_g(math.hypot(ox, oy), peak, width, rs) * inverse_width_sq
-        jac_out[k, 0] = ox * c
-        jac_out[k, 1] = oy * c
-    return jac_out
-
+# -- Eq. 19: the checks of locating.estimate_target -------------------------------------------
 
 @njit(cache=True)
 def register_box(positions, values, rs):
@@ -387,17 +361,6 @@ def planar_spread_decision(positions, tolerance):
     if threshold - smallest > bound:
         return 0
     return -1
-
-
-@njit(cache=True)
-def nearest_distance(y, positions):
-    """min_k |y - x_k| as ``np.min(np.hypot(y[0] - x[:, 0], y[1] - x[:, 1]))``."""
-    best = math.hypot(y[0] - positions[0, 0], y[1] - positions[0, 1])
-    for k in range(1, positions.shape[0]):
-        d = math.hypot(y[0] - positions[k, 0], y[1] - positions[k, 1])
-        if d < best or np.isnan(d):
-            best = d
-    return best
 
 
 @njit(cache=True)
@@ -601,6 +564,7 @@ def lm_solve(x0, x1, positions, values, n, peak, width, rs, ftol, xtol, gtol, ma
 
 @njit(cache=True)
 def _nearest_distance(y0, y1, positions, n):
+    """min_k |y - x_k| over the first ``n`` samples (NaN if any distance is NaN)."""
     best = math.hypot(y0 - positions[0, 0], y1 - positions[0, 1])
     for k in range(1, n):
         d = math.hypot(y0 - positions[k, 0], y1 - positions[k, 1])
@@ -627,13 +591,30 @@ def _weighted_centre(positions, values, n):
 
 @njit(cache=True)
 def _has_planar_spread_svd(positions, n, tolerance):
+    """``locating._has_planar_spread``: the narrowest std of the cloud (smallest singular value
+    of the centred positions over sqrt(n)) at least ``tolerance``.
+
+    The cloud is scaled by a power of two before LAPACK sees it, so no finite cloud can
+    overflow inside the SVD (numba cannot catch the error it would raise); a cloud whose mean
+    overflows has no usable spread.
+    """
     centred = np.empty((n, 2))
     mx, my = _mean_xy(positions, n)
+    largest = 0.0
     for k in range(n):
         centred[k, 0] = positions[k, 0] - mx
         centred[k, 1] = positions[k, 1] - my
+        if not (math.isfinite(centred[k, 0]) and math.isfinite(centred[k, 1])):
+            return False
+        largest = max(largest, abs(centred[k, 0]), abs(centred[k, 1]))
+    if largest == 0.0:
+        return 0.0 >= tolerance
+    scale = math.ldexp(1.0, math.frexp(largest)[1])  # a power of two >= largest: exact scaling
+    for k in range(n):
+        centred[k, 0] /= scale
+        centred[k, 1] /= scale
     singular = np.linalg.svd(centred)[1]
-    return singular[-1] / math.sqrt(n) >= tolerance
+    return singular[-1] * (scale / math.sqrt(n)) >= tolerance
 
 
 @njit(cache=True)
