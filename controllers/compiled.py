@@ -132,7 +132,7 @@ def control_step(t, positions, velocities, readings, c, starts, regions, wall_si
                  heading, next_turn, alpha, C_o, C_c, steer_gain, brake_gain, estimate, estimate_for_force,
                  phase_start, last_seen, next_estimate, centre, radius, count, mon_recent, mon_count, mon_next,
                  mon_start, reg_pos, reg_val, reg_size, registered, n_registered, reg_time, reg_swarm, rand,
-                 rand_pos, valid, scratch, forces):
+                 rand_pos, valid, scratch, lm_work, forces):
     """One control step of every swarm (``SwarmController.compute_action``), in place.
 
     ``c``: :class:`ControlConstants`. Per-agent arrays (N,): filters, ``status_b``,
@@ -188,7 +188,7 @@ def control_step(t, positions, velocities, readings, c, starts, regions, wall_si
                 had_latest = mon_count[s] > 0
                 if size >= 3:
                     ok, y0, y1, _, _ = fit_target(reg_pos[s], reg_val[s], size, c.peak, c.width, c.rs, False, 0.0,
-                                                  0.0, c.min_spread_fraction)
+                                                  0.0, c.min_spread_fraction, lm_work)
                     if ok and math.isfinite(y0) and math.isfinite(y1):  # StabilisationMonitor.record
                         j = mon_next[s]
                         mon_recent[s, j, 0] = y0
@@ -352,6 +352,7 @@ class CompiledState:
         self._drawn = 0
         self.valid = np.ones(ctl.n_agents, dtype=bool)
         self.scratch = np.zeros(capacity)
+        self.lm_work = np.zeros(10)
 
     def args(self) -> tuple:
         """The arguments of :func:`control_step` after (t, positions, velocities, readings)."""
@@ -362,7 +363,7 @@ class CompiledState:
                 c._estimate_for_force, c.phase_start, c.last_seen, c.next_estimate, c.centre, c.radius, c._count,
                 self.mon_recent, self.mon_count, self.mon_next, self.mon_start, self.reg_pos, self.reg_val,
                 self.reg_size, self.registered, self.n_registered, self.reg_time, self.reg_swarm, self.rand,
-                self.rand_pos, self.valid, self.scratch, c.forces)
+                self.rand_pos, self.valid, self.scratch, self.lm_work, c.forces)
 
     def room(self) -> int:
         """:func:`room_for_step` of the current arrays."""

@@ -464,7 +464,7 @@ def _first_cutoff_crossing(x0, x1, h0, h1, positions, n, rs):
 
 
 @njit(cache=True)
-def lm_solve(x0, x1, positions, values, n, peak, width, rs, ftol, xtol, gtol, max_evaluations):
+def lm_solve(x0, x1, positions, values, n, peak, width, rs, ftol, xtol, gtol, max_evaluations, work):
     """argmin_y 1/2 sum_k [g(|y - x_k|) - f_k]^2 (Eq. 19) by Levenberg-Marquardt from (x0, x1).
 
     The damped Gauss-Newton step (J^T J + mu D) h = -J^T r with Marquardt's scaling D =
@@ -474,10 +474,10 @@ def lm_solve(x0, x1, positions, values, n, peak, width, rs, ftol, xtol, gtol, ma
     step is below ``xtol`` of |y|, or the gradient is orthogonal to the residuals within
     ``gtol`` (every column of J: |J_i^T r| <= gtol |J_i| |r|). Returns (y0, y1, cost,
     status, evaluations): status > 0 converged (1 gradient, 2 step, 3 cost), 0 the
-    evaluation budget ran out, -1 non-finite numbers.
+    evaluation budget ran out, -1 non-finite numbers. ``work``: a float buffer of at least 10.
     """
-    a = np.empty(5)
-    trial = np.empty(5)
+    a = work[:5]  # J^T J and J^T r at the iterate, then at the trial point: no allocation per fit
+    trial = work[5:10]
     cost = _lm_normal_equations(x0, x1, positions, values, n, peak, width, rs, a)
     if not math.isfinite(cost):
         return x0, x1, cost, -1, 1
@@ -618,7 +618,7 @@ def _has_planar_spread_svd(positions, n, tolerance):
 
 
 @njit(cache=True)
-def fit_target(positions, values, n, peak, width, rs, has_start, start0, start1, min_spread_fraction):
+def fit_target(positions, values, n, peak, width, rs, has_start, start0, start1, min_spread_fraction, work):
     """``locating.estimate_target`` on the first ``n`` samples, all in one kernel (the fast path).
 
     The same rules: at least 3 finite samples spanning a plane, started from ``start`` (if
@@ -626,6 +626,7 @@ def fit_target(positions, values, n, peak, width, rs, has_start, start0, start1,
     box grown by r_s, the answer inside that box and within r_s of a sample, the cheaper of
     the two kept; Eq. 19 by :func:`lm_solve`. Returns (ok, y0, y1, fallback0, fallback1):
     the fallback is the start point (the weighted centre without one), or the origin.
+    ``work``: a float buffer of at least 10 (:func:`lm_solve`'s).
     """
     f0 = 0.0
     f1 = 0.0
@@ -665,7 +666,7 @@ def fit_target(positions, values, n, peak, width, rs, has_start, start0, start1,
         s0 = min(max(s0, lx + e), ux - e)
         s1 = min(max(s1, ly + e), uy - e)
         y0, y1, cost, status, _ = lm_solve(s0, s1, positions, values, n, peak, width, rs, LM_FTOL, LM_XTOL, LM_GTOL,
-                                             LM_MAX_EVALUATIONS)
+                                             LM_MAX_EVALUATIONS, work)
         if status <= 0 or not (math.isfinite(y0) and math.isfinite(y1)):
             continue
         if y0 < lx or y1 < ly or y0 > ux or y1 > uy:

@@ -161,7 +161,7 @@ def estimate_target(
         s0, s1 = (float(start[0]), float(start[1])) if has_start else (0.0, 0.0)
         ok, y0, y1, f0, f1 = fit_target(np.ascontiguousarray(positions), np.ascontiguousarray(values), n,
                                         float(peak), float(width), float(sensing_radius), has_start, s0, s1,
-                                        MIN_SPREAD_FRACTION)
+                                        MIN_SPREAD_FRACTION, np.empty(10))
         return (np.array([y0, y1]), True) if ok else (np.array([f0, f1]), False)
     finite = np.isfinite(positions).all() and np.isfinite(values).all()
     if not finite:

@@ -56,7 +56,7 @@ def run_steps(model_address, data_address, qpos_view, qvel_view, ctrl_view, qpos
      status_b, corrected, contributed, phase, heading, next_turn, alpha, C_o, C_c, steer_gain, brake_gain,
      estimate, estimate_for_force, phase_start, last_seen, next_estimate, centre, radius, count, mon_recent,
      mon_count, mon_next, mon_start, reg_pos, reg_val, reg_size, registered, n_registered, reg_time, reg_swarm,
-     rand, rand_pos, valid, scratch, forces) = controller_args
+     rand, rand_pos, valid, scratch, lm_work, forces) = controller_args
     n = positions.shape[0]
     n_swarms = phase.shape[0]
     n_targets = targets.shape[0]
@@ -84,7 +84,7 @@ def run_steps(model_address, data_address, qpos_view, qvel_view, ctrl_view, qpos
                      phase, heading, next_turn, alpha, C_o, C_c, steer_gain, brake_gain, estimate,
                      estimate_for_force, phase_start, last_seen, next_estimate, centre, radius, count, mon_recent,
                      mon_count, mon_next, mon_start, reg_pos, reg_val, reg_size, registered, n_registered,
-                     reg_time, reg_swarm, rand, rand_pos, valid, scratch, forces)
+                     reg_time, reg_swarm, rand, rand_pos, valid, scratch, lm_work, forces)
         # force -> controls (controllers.adapters.HolonomicAdapter: np.maximum, then np.minimum)
         for i in range(n):
             for j in range(2):

@@ -242,7 +242,7 @@ def test_lm_solve_equals_minpack_on_a_smooth_cost():
         ref = least_squares(residuals, y0, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
         y_0, y_1, cost, status, evaluations = fused.lm_solve(y0[0], y0[1], positions, values, n, PEAK, WIDTH, rs,
                                                             fused.LM_FTOL, fused.LM_XTOL, fused.LM_GTOL,
-                                                            fused.LM_MAX_EVALUATIONS)
+                                                            fused.LM_MAX_EVALUATIONS, np.empty(10))
         assert status > 0 and evaluations <= fused.LM_MAX_EVALUATIONS
         np.testing.assert_allclose([y_0, y_1], ref.x, atol=1e-4)
         assert cost <= ref.cost * (1 + 1e-7)
@@ -251,9 +251,9 @@ def test_lm_solve_equals_minpack_on_a_smooth_cost():
 def test_lm_solve_reports_non_finite_and_budget():
     positions = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     values = np.array([np.nan, 0.5, 0.5])
-    assert fused.lm_solve(0.2, 0.2, positions, values, 3, PEAK, WIDTH, RS, 1e-8, 1e-8, 1e-8, 200)[3] == -1
+    assert fused.lm_solve(0.2, 0.2, positions, values, 3, PEAK, WIDTH, RS, 1e-8, 1e-8, 1e-8, 200, np.empty(10))[3] == -1
     values = np.array([1.0, 0.5, 0.5])
-    status, evaluations = fused.lm_solve(0.2, 0.2, positions, values, 3, PEAK, WIDTH, RS, 0.0, 0.0, 0.0, 5)[3:]
+    status, evaluations = fused.lm_solve(0.2, 0.2, positions, values, 3, PEAK, WIDTH, RS, 0.0, 0.0, 0.0, 5, np.empty(10))[3:]
     assert status == 0 and evaluations == 5  # tolerances that can never be met: the budget ends it
 
 
