@@ -210,7 +210,7 @@ def _table(name: str, r: dict, cfg: SimConfig, trials: int) -> list[tuple[str, s
         (f"[{name}] per-step loop: Simulation.step repeated", f"{r['step_loop_us']:8.2f} µs/step  "
                                                               f"(ratio {r['step_loop_ratio']:.2f} x)"),
         (f"[{name}]   of which inside mj_step (contacts as flocked)", f"{r['mj_step_in_step_loop_us']:8.2f} µs/step"),
-        (f"[{name}] Python overhead per control step", f"{r['overhead_us_per_control_step']:8.1f} µs"),
+        (f"[{name}] work beyond the floor per control step", f"{r['overhead_us_per_control_step']:8.1f} µs"),
         (f"[{name}] case 1 (duration 50, 20 targets), {trials} trials",
          f"{r['case1_trials_per_min']:8.1f} trials/min/core ({r['case1_s_per_trial']:.3f} s each)"),
         (f"[{name}] case 2 (duration 200, 5 targets), {trials} trials",

@@ -26,11 +26,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from controllers.controller import LOCATING, SEARCHING, Registration
 from controllers.fused import append_sensing, filter_step, fit_target, steer_step
+from controllers.locating import MIN_SPREAD_FRACTION
 from controllers.swarming import swarm_forces
-
-SEARCHING = 0
-LOCATING = 1
 
 
 class ControlConstants(NamedTuple):
@@ -307,7 +306,6 @@ class CompiledState:
             raise ValueError("the compiled controller step has no failed agents (use compute_action)")
         self.ctl = ctl
         sp, se, lo, f = ctl.swarm_params, ctl.search, ctl.locating, ctl.filters
-        from controllers.locating import MIN_SPREAD_FRACTION  # noqa: PLC0415 (one constant)
         self.constants = ControlConstants(
             peak=float(ctl.peak), width=float(ctl.width), rs=float(ctl.rs), Q=float(f.Q), R=float(f.R),
             B=float(f.B), U_bar=float(f.U_bar), L_bar=float(f.L_bar), alpha=float(sp.alpha), beta=float(sp.beta),
@@ -392,13 +390,12 @@ class CompiledState:
                 setattr(self, name, new)
             self.scratch = np.zeros(capacity)
 
-    def write_back(self, registration_type) -> None:
-        """Registers, monitors and registrations back into the controller (``registration_type``:
-        the controller module's ``Registration``)."""
+    def write_back(self) -> None:
+        """Registers, monitors and registrations back into the controller."""
         ctl = self.ctl
         n = int(self.n_registered[0])
         for k in range(self.n_written, n):
-            ctl.registrations.append(registration_type(time=float(self.reg_time[k]), swarm=int(self.reg_swarm[k]),
+            ctl.registrations.append(Registration(time=float(self.reg_time[k]), swarm=int(self.reg_swarm[k]),
                                                        x=float(self.registered[k, 0]), y=float(self.registered[k, 1])))
         self.n_written = n
         ctl.registered = self.registered[:n].copy()

@@ -25,7 +25,8 @@ import mujoco
 import numpy as np
 from numba import njit, types
 
-from controllers.compiled import control_step, room_for_step
+from controllers.adapters import HolonomicAdapter
+from controllers.compiled import CompiledState, control_step, room_for_step
 from controllers.fused import sense
 from swarmsim.guards import OK, first_bad
 from swarmsim.targets import ScaledNoise
@@ -61,6 +62,7 @@ def run_steps(model_address, data_address, qpos_view, qvel_view, ctrl_view, qpos
     n_swarms = phase.shape[0]
     n_targets = targets.shape[0]
     flat_controls = controls.reshape(-1)
+    scaled = mass != 1.0 or damping != 0.0  # else the force is the control, as in HolonomicAdapter
     for k in range(n_steps):
         if z_row[0] >= z.shape[0]:
             return NEED_NOISE, k
@@ -89,7 +91,7 @@ def run_steps(model_address, data_address, qpos_view, qvel_view, ctrl_view, qpos
         for i in range(n):
             for j in range(2):
                 u = forces[i, j]
-                if mass != 1.0 or damping != 0.0:
+                if scaled:
                     u = u * mass + damping * velocities[i, j]
                 if u < ctrl_lo[i, j]:
                     u = ctrl_lo[i, j]
@@ -139,8 +141,6 @@ def run_steps(model_address, data_address, qpos_view, qvel_view, ctrl_view, qpos
 
 def supports(sim) -> bool:
     """Whether :func:`run_steps` can run this simulation (else ``Simulation.step`` does)."""
-    from controllers.adapters import HolonomicAdapter  # noqa: PLC0415
-
     w, faults = sim.world, sim.cfg.faults
     return (isinstance(sim.adapter, HolonomicAdapter) and w._qpos_view is not None and w._offset_free
             and w.yaw_qpos is None and sim.sensor.fast and isinstance(sim.sensor.noise, ScaledNoise)
@@ -156,9 +156,6 @@ def run_compiled(sim, early_end: bool = True, progress=None, chunk: int = 1000) 
     The steps go in calls of at most ``chunk`` control steps (a few hundredths of a second
     each), so Ctrl-C is answered promptly; ``progress(done, total)`` is called after each.
     """
-    from controllers.compiled import CompiledState  # noqa: PLC0415
-    from controllers.controller import Registration  # noqa: PLC0415
-
     if not supports(sim):
         raise ValueError("this simulation needs the per-step loop (Simulation.step)")
     cfg, world, sensor, ctl = sim.cfg, sim.world, sim.sensor, sim.controller
@@ -199,7 +196,7 @@ def run_compiled(sim, early_end: bool = True, progress=None, chunk: int = 1000) 
         elif reason == NEED_RESOURCE:
             state.grow(state.room())
         elif reason == BAD_NUMBER:
-            state.write_back(Registration)
+            state.write_back()
             guard.check(sim.time)  # raises NumericalError, named as the per-step loop names it
             raise RuntimeError("the compiled loop's guard and NumericsGuard disagree")  # pragma: no cover
         elif reason in (ALL_FOUND, DETECTED):
@@ -211,7 +208,7 @@ def run_compiled(sim, early_end: bool = True, progress=None, chunk: int = 1000) 
     sensor._z_row = int(z_row[0])
     sensor.true_signal = true_signal
     sensor.valid = None
-    state.write_back(Registration)
+    state.write_back()
     if progress is not None:
         progress(done, total)
     return detection_time

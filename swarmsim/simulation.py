@@ -215,16 +215,15 @@ class Simulation:
         :meth:`step` repeated.
         """
         start = time.perf_counter()
-        n_registered = 0
-        detection_time = float("nan")
-        stop_at_detection = self.cfg.start.stop_at_detection
         if compiled is None:
             compiled = on_step is None and compiled_loop.supports(self)
         if compiled:
             if on_step is not None:
                 raise ValueError("the compiled loop has no per-step callback (on_step)")
-            detection_time = compiled_loop.run_compiled(self, progress=progress)
-            return self._result(start, detection_time)
+            return self._result(start, compiled_loop.run_compiled(self, progress=progress))
+        n_registered = 0
+        detection_time = float("nan")
+        stop_at_detection = self.cfg.start.stop_at_detection
         for k in range(self.n_control_steps):
             record = self.step()
             if on_step is not None:
