@@ -142,7 +142,7 @@ def estimate_target(
 
     ``fast`` (default) runs all of this in one numba kernel (``controllers.fused.fit_target``,
     Eq. 19 by its own Levenberg-Marquardt with least_squares' stopping tolerances, about
-    11 µs a fit instead of 230); False runs the readable numpy closures below through
+    11 µs a fit instead of 1.7 ms); False runs the readable numpy closures below through
     ``scipy.optimize.least_squares(method="lm")`` (MINPACK). The two agree to the solvers'
     tolerance, not to the bit (tests/test_fast_paths.py).
     """
