@@ -27,7 +27,9 @@ state of a real Simulation after ``--warm-steps`` control steps, measures:
 (d) the Eq. 19 fit: ``controllers.locating.estimate_target`` on a register of 200 samples
     around a target (µs per call), and the number of fits a case-1 trial makes, counted by
     wrapping ``controllers.controller.estimate_target`` during one default Simulation.run()
-    (restored afterwards), with their in-situ cost.
+    (restored afterwards), with their in-situ cost;
+(e) whether a trial in the one-MjModel batch of (a) steps as it does alone
+    (:func:`one_model_divergence`).
 
 Then the model of the full loop per trial-step,
     floor_B + (controller_B + sensing_B + glue_B) / control_interval + fits per trial-step,
@@ -387,6 +389,40 @@ def fit_count_case1(cfg: SimConfig, seed: int) -> dict:
 
 
 # -- main -------------------------------------------------------------------------------------------
+def one_model_divergence(cfg: SimConfig, B: int, vehicle: Vehicle) -> list[dict]:
+    """(e) Do B arenas in one MjModel step each trial as it steps alone? Trials of seeds 0..B-1
+    run alone (Simulation.step, recording every control step's controls and resulting state);
+    then the B-arena model of (a) replays each trial's controls in its arena. Per arena: the
+    first control step after which its qpos/qvel differ from the trial alone, and by how much."""
+    recs = []
+    for seed in range(B):
+        sim = Simulation(cfg, seed)
+        d = sim.world.data
+        q0, v0, ctrls, states = d.qpos.copy(), d.qvel.copy(), [], []
+        for _ in range(sim.n_control_steps):
+            sim.step()
+            ctrls.append(d.ctrl.copy())
+            states.append(np.concatenate([d.qpos, d.qvel]))
+        recs.append((q0, v0, ctrls, states))
+    model, _ = build_batched(cfg, B, vehicle)
+    nq, nu = recs[0][0].size, recs[0][2][0].size
+    d = mujoco.MjData(model)
+    for b, (q0, v0, _, _) in enumerate(recs):
+        d.qpos[b * nq:(b + 1) * nq], d.qvel[b * nq:(b + 1) * nq] = q0, v0
+    out = [{"arena": b, "first_differing_control_step": None, "difference_then": 0.0} for b in range(B)]
+    for k in range(len(recs[0][2])):
+        for b in range(B):
+            d.ctrl[b * nu:(b + 1) * nu] = recs[b][2][k]
+        mujoco.mj_step(model, d, nstep=cfg.control_interval)
+        for b in range(B):
+            if out[b]["first_differing_control_step"] is None:
+                diff = float(np.max(np.abs(np.concatenate([d.qpos[b * nq:(b + 1) * nq], d.qvel[b * nq:(b + 1) * nq]])
+                                           - recs[b][3][k])))
+                if diff > 0.0:
+                    out[b].update(first_differing_control_step=k, difference_then=diff)
+    return out
+
+
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16])
@@ -510,7 +546,13 @@ def main(argv=None) -> dict:
     print(f"  shares of the batched B={Bmax} loop: " + ", ".join(f"{k} {100 * v:.0f}%" for k, v in share.items())
           + f"; dominant: {dominant}")
 
-    result = {"batches": {str(B): per_b[B] for B in Bs}, "single_loop_us": round(loop1, 2),
+    divergence = one_model_divergence(cfg, 3, vehicle)
+    print("(e) one MjModel of 3 arenas replaying 3 trials' controls vs each trial alone: " + "; ".join(
+        f"arena {e['arena']}: " + ("identical throughout" if e["first_differing_control_step"] is None else
+                                   f"differs after control step {e['first_differing_control_step']} "
+                                   f"by {e['difference_then']:.1e}") for e in divergence))
+
+    result = {"batches": {str(B): per_b[B] for B in Bs}, "one_model_divergence": divergence, "single_loop_us": round(loop1, 2),
               "single_loop_cpu_us": round(loop1_cpu, 2), "single_loop_in_mj_step_us": round(loop1_phys, 2),
               "single_floor_us": round(floor1, 2),
               "fit_us_200_samples": round(fit_us, 2), "case1_fits": fits["fits"],

@@ -25,7 +25,15 @@ steadier number). Also the time the loop spends inside ``mj_step`` itself, which
 floor when the flocked agents touch.
 Then trials per minute on one core for the paper's case 1 (duration 50, 20 targets) and
 case 2 (duration 200, 5 targets), from ``--trials`` timed ``run_trial`` calls (build
-included, early end included). The last line printed is JSON.
+included, early end included).
+
+Then the same for a batch of ``--batch`` B trials (seeds seed .. seed + B - 1) run together on
+``--threads`` T threads of this process (``swarmsim.batch``: each trial its own MjData, the
+compiled loop releasing the GIL): the floor is those B MjData stepped with zero controls on
+the same T threads, the full loop the B compiled trials; per trial-step = wall (or this
+process's CPU, all threads) / (B x physics steps); trials per minute per process and per
+thread, from ``run_batch`` of B trials per case. ``--batch 0`` skips it. The last line printed
+is JSON.
 """
 
 from __future__ import annotations
@@ -40,9 +48,11 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
 
+from swarmsim.batch import run_batch
 from swarmsim.compiled_loop import run_compiled
 from swarmsim.config import SimConfig
 from swarmsim.simulation import Simulation, run_trial
@@ -133,6 +143,71 @@ def trials_per_minute(cfg: SimConfig, seeds: list[int], reference: bool = False)
         walls.append(time.perf_counter() - t0)
     mean = statistics.fmean(walls)
     return 60.0 / mean, mean
+
+
+def _threaded(fn, items, threads: int) -> tuple[float, float]:
+    """(wall, this process's CPU) seconds of fn over items on ``threads`` threads."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(fn, items))
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
+def batch_us(cfg: SimConfig, seeds: list[int], rounds: int, threads: int) -> dict:
+    """Median (wall, CPU) µs per trial-step of the floor and of the compiled loop for a batch of
+    trials on ``threads`` threads (see the module docstring)."""
+    floor, floor_cpu, loop, loop_cpu = [], [], [], []
+    n_steps = 0
+    for _ in range(rounds):
+        sims = [_fresh(cfg, seed, False) for seed in seeds]
+        n_steps = sims[0].n_control_steps * cfg.control_interval
+        for sim in sims:
+            sim.world.data.ctrl[:] = 0.0
+            mujoco.mj_forward(sim.world.model, sim.world.data)
+        w, c = _threaded(lambda sim: mujoco.mj_step(sim.world.model, sim.world.data, nstep=n_steps), sims, threads)
+        floor.append(w / (len(sims) * n_steps) * 1e6)
+        floor_cpu.append(c / (len(sims) * n_steps) * 1e6)
+        sims = [_fresh(cfg, seed, False) for seed in seeds]
+        w, c = _threaded(lambda sim: run_compiled(sim, early_end=False), sims, threads)
+        steps = sum(sim.sim_steps for sim in sims)
+        loop.append(w / steps * 1e6)
+        loop_cpu.append(c / steps * 1e6)
+    f, fc, lp, lc = (statistics.median(x) for x in (floor, floor_cpu, loop, loop_cpu))
+    return {"floor_us": round(f, 2), "floor_cpu_us": round(fc, 2), "loop_us": round(lp, 2),
+            "loop_cpu_us": round(lc, 2), "ratio": round(lp / f, 3), "ratio_cpu": round(lc / fc, 3)}
+
+
+def batch_trials_per_minute(cfg: SimConfig, seeds: list[int], threads: int) -> tuple[float, float]:
+    """(trials per minute of the process, mean wall seconds per trial) of ``run_batch``, build included."""
+    t0 = time.perf_counter()
+    run_batch([(cfg, seed) for seed in seeds], threads=threads)
+    wall = time.perf_counter() - t0
+    return 60.0 * len(seeds) / wall, wall / len(seeds)
+
+
+def measure_batch(cfg: SimConfig, seed: int, rounds: int, batch: int, threads: int) -> dict:
+    seeds = list(range(seed, seed + batch))
+    r = batch_us(cfg, seeds, rounds, threads)
+    tseeds = list(range(100, 100 + batch))
+    tpm1, s1 = batch_trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), tseeds, threads)
+    tpm2, s2 = batch_trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), tseeds, threads)
+    r.update({"B": batch, "threads": threads,
+              "case1_trials_per_min": round(tpm1, 1), "case1_trials_per_min_per_thread": round(tpm1 / threads, 1),
+              "case2_trials_per_min": round(tpm2, 1), "case2_trials_per_min_per_thread": round(tpm2 / threads, 1)})
+    return r
+
+
+def _batch_table(r: dict) -> list[tuple[str, str]]:
+    tag = f"[batch B={r['B']}, {r['threads']} threads]"
+    return [
+        (f"{tag} floor: B MjData, zero controls", f"{r['floor_us']:8.2f} µs/trial-step  (CPU {r['floor_cpu_us']:.2f})"),
+        (f"{tag} full loop: B compiled trials", f"{r['loop_us']:8.2f} µs/trial-step  (CPU {r['loop_cpu_us']:.2f})"),
+        (f"{tag} ratio loop / floor", f"{r['ratio']:8.2f} x      (CPU {r['ratio_cpu']:.2f} x)"),
+        (f"{tag} case 1, B trials", f"{r['case1_trials_per_min']:8.1f} trials/min "
+                                    f"({r['case1_trials_per_min_per_thread']:.1f} per thread)"),
+        (f"{tag} case 2, B trials", f"{r['case2_trials_per_min']:8.1f} trials/min "
+                                    f"({r['case2_trials_per_min_per_thread']:.1f} per thread)"),
+    ]
 
 
 _COMPILE_PROBE = r"""
@@ -230,7 +305,11 @@ def main(argv=None) -> dict:
                    help="also time the numpy reference path (the code before the fused kernels) in this process")
     p.add_argument("--numba-compile", action="store_true", help="also time numba's cold compile vs cached load")
     p.add_argument("--no-guard", action="store_true", help="without the per-step numerical guard (swarmsim.guards)")
+    p.add_argument("--batch", type=int, default=8, help="trials in the batch rows (0: no batch rows)")
+    p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1), help="threads for the batch rows")
     args = p.parse_args(argv)
+    if args.batch < 0 or args.threads < 1:
+        p.error("--batch must be an integer >= 0 and --threads an integer >= 1")
     global GUARD
     GUARD = not args.no_guard
 
@@ -250,6 +329,9 @@ def main(argv=None) -> dict:
         rows += _table("reference", ref, cfg, args.trials)
         result["reference"] = ref
         result["speedup_loop_cpu"] = round(ref["loop_cpu_us"] / result["loop_cpu_us"], 2)
+    if args.batch > 0 and not args.reference:
+        result["batch"] = measure_batch(cfg, args.seed, args.rounds, args.batch, max(1, args.threads))
+        rows += _batch_table(result["batch"])
     if args.numba_compile:
         result.update({k: round(v, 2) for k, v in numba_compile_times().items()})
         rows.append(("numba kernels' first calls, empty cache (compile)", f"{result['numba_first_call_cold_s']:8.2f} s"))

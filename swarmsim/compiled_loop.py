@@ -39,7 +39,7 @@ _mj_step = types.ExternalFunction("mj_step", types.void(types.voidptr, types.voi
 DONE, NEED_NOISE, NEED_RESOURCE, BAD_NUMBER, ALL_FOUND, DETECTED = 0, 1, 2, 3, 4, 5
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_steps(model_address, data_address, qpos_view, qvel_view, ctrl_view, qpos, qvel, warnings, warnings_seen,
               n_steps, sim_steps, timestep, interval, targets, sigma, z, z_row, sense_scratch, true_signal,
               readings, positions, velocities, controls, ctrl_lo, ctrl_hi, mass, damping, world_lo, world_hi,

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import math
+import threading
 
 import mujoco
 import numpy as np
@@ -73,13 +74,17 @@ def _file_key(path: Path) -> tuple:
 
 _LOADED: dict[tuple, "Vehicle"] = {}
 _PARSED: dict[tuple, mujoco.MjSpec] = {}
+#: Trials may be built on several threads of one process (swarmsim.batch, a threaded Dask
+#: worker): the parsed spec they all copy is parsed, and copied, by one at a time.
+_PARSED_LOCK = threading.Lock()
 
 
-def _parsed_spec(path: Path) -> mujoco.MjSpec:
+def _parsed_spec_copy(path: Path) -> mujoco.MjSpec:
     key = _file_key(path)
-    if key not in _PARSED:
-        _PARSED[key] = mujoco.MjSpec.from_file(str(path))
-    return _PARSED[key]
+    with _PARSED_LOCK:
+        if key not in _PARSED:
+            _PARSED[key] = mujoco.MjSpec.from_file(str(path))
+        return _PARSED[key].copy()
 
 
 class VehicleError(ValueError):
@@ -182,7 +187,7 @@ class Vehicle:
 
     def spec(self) -> mujoco.MjSpec:
         """A fresh spec of the vehicle: a copy of the file parsed once (20x cheaper than parsing)."""
-        return _parsed_spec(self.path).copy()
+        return _parsed_spec_copy(self.path)
 
 
 class Arena:

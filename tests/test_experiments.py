@@ -335,7 +335,9 @@ def test_seeds_and_results_do_not_depend_on_the_worker_count(tmp_path):
 @pytest.fixture(scope="module")
 def dask_cluster():
     distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+    # One worker of two threads, as `dask worker` starts on a 2-core machine: its trials run on
+    # threads at once (the compiled loop releases the GIL; swarmsim.batch).
+    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
                                        host="127.0.0.1", dashboard_address=None)
     try:
         yield cluster
