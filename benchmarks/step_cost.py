@@ -57,7 +57,6 @@ from swarmsim.compiled_loop import run_compiled
 from swarmsim.config import SimConfig
 from swarmsim.simulation import Simulation, run_trial
 
-
 #: --no-guard: time the loop without the numerical guard (swarmsim.guards), to measure its cost.
 GUARD = True
 
@@ -164,7 +163,8 @@ def batch_us(cfg: SimConfig, seeds: list[int], rounds: int, threads: int) -> dic
         for sim in sims:
             sim.world.data.ctrl[:] = 0.0
             mujoco.mj_forward(sim.world.model, sim.world.data)
-        w, c = _threaded(lambda sim: mujoco.mj_step(sim.world.model, sim.world.data, nstep=n_steps), sims, threads)
+        w, c = _threaded(lambda sim, n=n_steps: mujoco.mj_step(sim.world.model, sim.world.data, nstep=n), sims,
+                         threads)
         floor.append(w / (len(sims) * n_steps) * 1e6)
         floor_cpu.append(c / (len(sims) * n_steps) * 1e6)
         sims = [_fresh(cfg, seed, False) for seed in seeds]
@@ -189,8 +189,8 @@ def measure_batch(cfg: SimConfig, seed: int, rounds: int, batch: int, threads: i
     seeds = list(range(seed, seed + batch))
     r = batch_us(cfg, seeds, rounds, threads)
     tseeds = list(range(100, 100 + batch))
-    tpm1, s1 = batch_trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), tseeds, threads)
-    tpm2, s2 = batch_trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), tseeds, threads)
+    tpm1, _ = batch_trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), tseeds, threads)
+    tpm2, _ = batch_trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), tseeds, threads)
     r.update({"B": batch, "threads": threads,
               "case1_trials_per_min": round(tpm1, 1), "case1_trials_per_min_per_thread": round(tpm1 / threads, 1),
               "case2_trials_per_min": round(tpm2, 1), "case2_trials_per_min_per_thread": round(tpm2 / threads, 1)})

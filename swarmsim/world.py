@@ -9,11 +9,10 @@ step loop reads state and writes controls without model look-ups.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
-
 import math
 import threading
+from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
