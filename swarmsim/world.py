@@ -9,6 +9,7 @@ step loop reads state and writes controls without model look-ups.
 
 from __future__ import annotations
 
+import copy
 import math
 import threading
 from dataclasses import dataclass
@@ -397,11 +398,37 @@ class World:
         mujoco.mj_step(self.model, self.data, nstep=nstep)
 
 
+#: Compiled worlds of this process, by (arena size, agents, vehicle file version, timestep,
+#: contacts): a sweep builds the same world for every trial, and compiling it is most of a
+#: short trial's set-up (12 of 13 ms, against half a millisecond to copy the model).
+_COMPILED: dict[tuple, tuple[mujoco.MjModel, float]] = {}
+_COMPILED_LOCK = threading.Lock()
+_COMPILED_MAX = 16
+
+
 def build_world(arena_size: float, n_agents: int, vehicle: Vehicle | str = "point_mass", timestep: float = 0.01,
                 contacts: bool = True) -> World:
-    """Attach the vehicle N times to a fresh arena and compile (no XML templating)."""
+    """Attach the vehicle N times to a fresh arena and compile (no XML templating).
+
+    Each world gets its own copy of the model (a trial may change its copy, e.g. a failed
+    agent's damping); the compiled model is kept per process and copied for the next world
+    of the same arguments, which is the same model, byte for byte (tests/test_world.py).
+    """
     if isinstance(vehicle, str):
         vehicle = Vehicle.load(vehicle)
+    key = (float(arena_size), int(n_agents), _file_key(vehicle.path), float(timestep), bool(contacts))
+    with _COMPILED_LOCK:
+        if key not in _COMPILED:
+            if len(_COMPILED) >= _COMPILED_MAX:
+                del _COMPILED[next(iter(_COMPILED))]
+            _COMPILED[key] = _compile_world(arena_size, n_agents, vehicle, timestep, contacts)
+        model, wall_thickness = _COMPILED[key]
+        model = copy.copy(model)
+    return World(model, vehicle, n_agents, arena_size, wall_thickness)
+
+
+def _compile_world(arena_size: float, n_agents: int, vehicle: Vehicle, timestep: float,
+                   contacts: bool) -> tuple[mujoco.MjModel, float]:
     arena = Arena(arena_size, timestep)
     spec = arena.spec
     for i in range(n_agents):
@@ -414,5 +441,4 @@ def build_world(arena_size: float, n_agents: int, vehicle: Vehicle | str = "poin
         spec.attach(child, prefix=f"agent{i}/", frame=frame)
     if not contacts:
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-    model = spec.compile()
-    return World(model, vehicle, n_agents, arena_size, arena.wall_thickness)
+    return spec.compile(), arena.wall_thickness

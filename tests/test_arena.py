@@ -85,3 +85,33 @@ def test_world_names_and_walls():
     assert not (model.geom_contype[south] & model.geom_conaffinity[north])
     hull = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "agent0/hull")
     assert model.geom_contype[hull] & model.geom_conaffinity[south]
+
+
+def _compile_fresh(*args):
+    """The world as compiled from its specs, bypassing the per-process cache."""
+    from swarmsim import world as world_module
+    return world_module._compile_world(*args)[0]
+
+
+def test_worlds_of_the_same_arguments_share_nothing_and_equal_a_fresh_compile():
+    vehicle = build_world(20.0, 8, "point_mass", 0.025).vehicle
+    a, b = build_world(20.0, 8, "point_mass", 0.025), build_world(20.0, 8, "point_mass", 0.025)
+    fresh = _compile_fresh(20.0, 8, vehicle, 0.025, True)
+    assert a.model is not b.model
+    for name in ("body_pos", "geom_size", "geom_contype", "dof_damping", "actuator_ctrlrange", "jnt_qposadr"):
+        assert np.array_equal(getattr(a.model, name), getattr(fresh, name)), name
+    assert (a.model.nq, a.model.ngeom, a.model.opt.timestep) == (fresh.nq, fresh.ngeom, fresh.opt.timestep)
+    # A trial's change to its model (a failed agent's damping) stays in that trial.
+    a.model.dof_damping[:] = 7.0
+    assert not b.model.dof_damping.any()
+    assert not build_world(20.0, 8, "point_mass", 0.025).model.dof_damping.any()
+    # The same pushes give the same bits in a cached world as in a freshly compiled one.
+    d_fresh = mujoco.MjData(fresh)
+    for d, m in ((b.data, b.model), (d_fresh, fresh)):
+        d.qpos[:] = np.linspace(1.0, 15.0, m.nq)
+        d.ctrl[:] = np.linspace(-3.0, 3.0, m.nu)
+        mujoco.mj_step(m, d, nstep=50)
+    assert np.array_equal(b.data.qpos, d_fresh.qpos) and np.array_equal(b.data.qvel, d_fresh.qvel)
+    # Other arguments, other worlds.
+    assert build_world(10.0, 8, "point_mass", 0.025).model.geom_size.tolist() != a.model.geom_size.tolist()
+    assert build_world(20.0, 8, "point_mass", 0.01).model.opt.timestep == 0.01
