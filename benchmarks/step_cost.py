@@ -177,20 +177,19 @@ def batch_us(cfg: SimConfig, seeds: list[int], rounds: int, threads: int) -> dic
             "loop_cpu_us": round(lc, 2), "ratio": round(lp / f, 3), "ratio_cpu": round(lc / fc, 3)}
 
 
-def batch_trials_per_minute(cfg: SimConfig, seeds: list[int], threads: int) -> tuple[float, float]:
-    """(trials per minute of the process, mean wall seconds per trial) of ``run_batch``, build included."""
+def batch_trials_per_minute(cfg: SimConfig, seeds: list[int], threads: int) -> float:
+    """Trials per minute of the process running ``run_batch`` of the seeds, build included."""
     t0 = time.perf_counter()
     run_batch([(cfg, seed) for seed in seeds], threads=threads)
-    wall = time.perf_counter() - t0
-    return 60.0 * len(seeds) / wall, wall / len(seeds)
+    return 60.0 * len(seeds) / (time.perf_counter() - t0)
 
 
 def measure_batch(cfg: SimConfig, seed: int, rounds: int, batch: int, threads: int) -> dict:
     seeds = list(range(seed, seed + batch))
     r = batch_us(cfg, seeds, rounds, threads)
     tseeds = list(range(100, 100 + batch))
-    tpm1, _ = batch_trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), tseeds, threads)
-    tpm2, _ = batch_trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), tseeds, threads)
+    tpm1 = batch_trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), tseeds, threads)
+    tpm2 = batch_trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), tseeds, threads)
     r.update({"B": batch, "threads": threads,
               "case1_trials_per_min": round(tpm1, 1), "case1_trials_per_min_per_thread": round(tpm1 / threads, 1),
               "case2_trials_per_min": round(tpm2, 1), "case2_trials_per_min_per_thread": round(tpm2 / threads, 1)})
@@ -330,7 +329,7 @@ def main(argv=None) -> dict:
         result["reference"] = ref
         result["speedup_loop_cpu"] = round(ref["loop_cpu_us"] / result["loop_cpu_us"], 2)
     if args.batch > 0 and not args.reference:
-        result["batch"] = measure_batch(cfg, args.seed, args.rounds, args.batch, max(1, args.threads))
+        result["batch"] = measure_batch(cfg, args.seed, args.rounds, args.batch, args.threads)
         rows += _batch_table(result["batch"])
     if args.numba_compile:
         result.update({k: round(v, 2) for k, v in numba_compile_times().items()})

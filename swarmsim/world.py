@@ -400,7 +400,8 @@ class World:
 
 #: Compiled worlds of this process, by (arena size, agents, vehicle file version, timestep,
 #: contacts): a sweep builds the same world for every trial, and compiling it is most of a
-#: short trial's set-up (12 of 13 ms, against half a millisecond to copy the model).
+#: short trial's set-up (10 of 13 ms, against half a millisecond to copy the model;
+#: benchmarks/trial_profile.py).
 _COMPILED: dict[tuple, tuple[mujoco.MjModel, float]] = {}
 _COMPILED_LOCK = threading.Lock()
 _COMPILED_MAX = 16
@@ -412,7 +413,7 @@ def build_world(arena_size: float, n_agents: int, vehicle: Vehicle | str = "poin
 
     Each world gets its own copy of the model (a trial may change its copy, e.g. a failed
     agent's damping); the compiled model is kept per process and copied for the next world
-    of the same arguments, which is the same model, byte for byte (tests/test_world.py).
+    of the same arguments, which is the same model, byte for byte (tests/test_arena.py).
     """
     if isinstance(vehicle, str):
         vehicle = Vehicle.load(vehicle)

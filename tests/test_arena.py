@@ -19,7 +19,7 @@ import pytest
 
 from swarmsim.config import SearchParams, SimConfig
 from swarmsim.simulation import Simulation
-from swarmsim.world import Arena, build_world
+from swarmsim.world import Arena, _compile_world, build_world
 
 
 def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
@@ -87,16 +87,10 @@ def test_world_names_and_walls():
     assert model.geom_contype[hull] & model.geom_conaffinity[south]
 
 
-def _compile_fresh(*args):
-    """The world as compiled from its specs, bypassing the per-process cache."""
-    from swarmsim import world as world_module
-    return world_module._compile_world(*args)[0]
-
-
 def test_worlds_of_the_same_arguments_share_nothing_and_equal_a_fresh_compile():
     vehicle = build_world(20.0, 8, "point_mass", 0.025).vehicle
     a, b = build_world(20.0, 8, "point_mass", 0.025), build_world(20.0, 8, "point_mass", 0.025)
-    fresh = _compile_fresh(20.0, 8, vehicle, 0.025, True)
+    fresh = _compile_world(20.0, 8, vehicle, 0.025, True)[0]  # bypassing the per-process cache
     assert a.model is not b.model
     for name in ("body_pos", "geom_size", "geom_contype", "dof_damping", "actuator_ctrlrange", "jnt_qposadr"):
         assert np.array_equal(getattr(a.model, name), getattr(fresh, name)), name
