@@ -63,10 +63,10 @@ from controllers.locating import estimate_target  # noqa: E402
 from controllers.search import outer_sides  # noqa: E402
 from controllers.signal_model import gaussian_signal  # noqa: E402
 from swarmsim.config import SimConfig  # noqa: E402
-from swarmsim.guards import NumericsGuard  # noqa: E402
-from swarmsim.simulation import Simulation, filter_params, swarm_regions  # noqa: E402
-from swarmsim.targets import SensorModel, TargetField, make_noise  # noqa: E402
-from swarmsim.world import Arena, Vehicle, World, build_world  # noqa: E402
+from swarmsim.loop.guards import NumericsGuard  # noqa: E402
+from swarmsim.loop.simulation import Simulation, filter_params, swarm_regions  # noqa: E402
+from swarmsim.world.sensing import SensorModel, TargetField, make_noise  # noqa: E402
+from swarmsim.world.assembly import Arena, Vehicle, World, build_world  # noqa: E402
 
 GAP = 5.0  # arenas are L + GAP apart along x
 

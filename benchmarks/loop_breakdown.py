@@ -40,11 +40,11 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import controllers.controller as controller_module  # noqa: E402
-import swarmsim.compiled_loop as compiled_loop  # noqa: E402
+import swarmsim.loop.stepper as compiled_loop  # noqa: E402
 from controllers.fused import LM_FTOL, LM_GTOL, LM_MAX_EVALUATIONS, LM_XTOL, _weighted_centre, lm_solve  # noqa: E402
 from controllers.locating import estimate_target  # noqa: E402
 from swarmsim.config import SimConfig  # noqa: E402
-from swarmsim.simulation import Simulation  # noqa: E402
+from swarmsim.loop.simulation import Simulation  # noqa: E402
 
 #: Accumulator slots of the timed copies.
 PARTS = {"mj_step": 0, "fits": 1, "force law": 2, "Eq. 20, filters, geometry": 3, "Eq. 1 field and noise": 4,

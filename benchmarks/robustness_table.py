@@ -15,7 +15,7 @@ targets, time limit 50) with seeds 0..N-1 (the run's own seed, as ``python -m sw
 
 Each condition is a ``[faults]`` override of the config (the same table a ``--config`` TOML
 file gives ``python -m swarmsim.run`` or ``python -m swarmsim.experiments``). The trials run
-through the sweep engine (``swarmsim.sweep.run_sweep``: a process pool, resumable from
+through the sweep engine (``swarmsim.sweeps.run_sweep``: a process pool, resumable from
 ``trials.csv``); the table (mean ± 95% Student-t half-width over the seeds, a seed without
 a registration left out of the average time, one without a true one out of the error) is
 printed as markdown and written to ``table.md``. The same seed gives the same targets,
@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 
 from swarmsim.config import SimConfig, with_overrides
-from swarmsim.sweep import Task, atomic_write_csv, atomic_write_text, make_engine, run_sweep, summarize
+from swarmsim.sweeps import Task, atomic_write_csv, atomic_write_text, make_engine, run_sweep, summarize
 
 #: (label, [faults] overrides) in the table's order.
 CONDITIONS = (

@@ -13,7 +13,7 @@ Measures, for the default 32-agent world and one seed:
 (a) the floor: ``mj_step`` with zero controls on the same world, from the same initial
     state, for the same number of physics steps as (b) (one ``nstep`` call; the loop's call
     pattern of ``control_interval`` steps per call is printed beside it);
-(b) the full loop as the sweeps run it: the compiled loop (``swarmsim.compiled_loop``:
+(b) the full loop as the sweeps run it: the compiled loop (``swarmsim.loop.stepper``:
     read state, sensor field + noise, filters, consensus, locating, steering, force law,
     adapter, guard, write controls, ``mj_step``) for the whole trial duration, no early
     end, no Rerun; and beside it the per-step loop, ``Simulation.step`` repeated (what a
@@ -28,7 +28,7 @@ case 2 (duration 200, 5 targets), from ``--trials`` timed ``run_trial`` calls (b
 included, early end included).
 
 Then the same for a batch of ``--batch`` B trials (seeds seed .. seed + B - 1) run together on
-``--threads`` T threads of this process (``swarmsim.batch``: each trial its own MjData, the
+``--threads`` T threads of this process (``swarmsim.loop.batch``: each trial its own MjData, the
 compiled loop releasing the GIL): the floor is those B MjData stepped with zero controls on
 the same T threads, the full loop the B compiled trials; per trial-step = wall (or this
 process's CPU, all threads) / (B x physics steps); trials per minute per process and per
@@ -52,12 +52,12 @@ from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
 
-from swarmsim.batch import run_batch
-from swarmsim.compiled_loop import run_compiled
+from swarmsim.loop.batch import run_batch
+from swarmsim.loop.stepper import run_compiled
 from swarmsim.config import SimConfig
-from swarmsim.simulation import Simulation, run_trial
+from swarmsim.loop.simulation import Simulation, run_trial
 
-#: --no-guard: time the loop without the numerical guard (swarmsim.guards), to measure its cost.
+#: --no-guard: time the loop without the numerical guard (swarmsim.loop.guards), to measure its cost.
 GUARD = True
 
 
@@ -90,7 +90,7 @@ def floor_us(cfg: SimConfig, seed: int, n_steps: int, rounds: int, per_call: int
 
 
 def compiled_loop_us(cfg: SimConfig, seed: int, rounds: int) -> tuple[float, float, int]:
-    """Median (wall, CPU) µs per physics step of the compiled loop (swarmsim.compiled_loop) over
+    """Median (wall, CPU) µs per physics step of the compiled loop (swarmsim.loop.stepper) over
     the whole duration (no early end)."""
     out, cpu = [], []
     steps = 0
@@ -213,7 +213,7 @@ _COMPILE_PROBE = r"""
 import time, json, dataclasses
 t0 = time.perf_counter()
 from swarmsim.config import SimConfig, StartParams
-from swarmsim.simulation import Simulation
+from swarmsim.loop.simulation import Simulation
 t1 = time.perf_counter()
 # Swarms start on targets: every kernel (sensing, filters, steering, forces, locating) runs.
 cfg = dataclasses.replace(SimConfig(), duration=5.0, n_targets=4, start=StartParams(
@@ -303,7 +303,7 @@ def main(argv=None) -> dict:
     p.add_argument("--compare-reference", action="store_true",
                    help="also time the numpy reference path (the code before the fused kernels) in this process")
     p.add_argument("--numba-compile", action="store_true", help="also time numba's cold compile vs cached load")
-    p.add_argument("--no-guard", action="store_true", help="without the per-step numerical guard (swarmsim.guards)")
+    p.add_argument("--no-guard", action="store_true", help="without the per-step numerical guard (swarmsim.loop.guards)")
     p.add_argument("--batch", type=int, default=8, help="trials in the batch rows (0: no batch rows)")
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1), help="threads for the batch rows")
     args = p.parse_args(argv)

@@ -11,7 +11,7 @@ import dataclasses, json, math, sys, time
 from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from swarmsim.config import SimConfig
-from swarmsim.simulation import Simulation
+from swarmsim.loop.simulation import Simulation
 
 CONFIGS = [(0.01, 5), (0.02, 2), (0.02, 3), (0.025, 2), (0.05, 1), (0.01, 10), (0.02, 5)]
 

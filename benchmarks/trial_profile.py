@@ -7,7 +7,7 @@ Profiles ``run_trial`` (seeds 100 ..) with the standard library's cProfile (the 
 is one call, ``run_steps``, so the profiler's per-call cost does not touch it) and prints the
 share of the total in: the compiled loop, building the simulation (of which building the
 world), and computing the metrics. Then the cost of compiling the default world from its
-specs (``swarmsim.world._compile_world``) against copying the compiled model, which is what
+specs (``swarmsim.world.assembly._compile_world``) against copying the compiled model, which is what
 ``build_world`` does for every world after the first. The last line printed is JSON.
 """
 
@@ -24,8 +24,8 @@ import statistics
 import time
 
 from swarmsim.config import SimConfig
-from swarmsim.simulation import run_trial
-from swarmsim.world import Vehicle, _compile_world
+from swarmsim.loop.simulation import run_trial
+from swarmsim.world.assembly import Vehicle, _compile_world
 
 #: (label, file suffix, function name) of the parts reported; cumulative time of each.
 PARTS = [("compiled loop (run_steps)", "compiled_loop.py", "run_steps"),

@@ -8,7 +8,7 @@ under divide-and-conquer, 20 targets, 50 time units) with only ``vehicle`` chang
 
 (a) the three metrics of Section 5 (average time to register a target, average error of
     true registrations, percentage of false registrations), mean and 95% Student-t CI over
-    seeds 0..N-1, run with ``swarmsim.simulation.run_trial`` on a
+    seeds 0..N-1, run with ``swarmsim.loop.simulation.run_trial`` on a
     ``concurrent.futures.ProcessPoolExecutor`` (2 workers by default);
 (b) the step cost: wall time per physics step of the full loop (sensing, filters, controller,
     adapter, ``mj_step``; the compiled loop where it covers the vehicle, else
@@ -34,11 +34,11 @@ from concurrent.futures import ProcessPoolExecutor
 
 import mujoco
 
-from swarmsim import compiled_loop
+from swarmsim.loop import stepper as compiled_loop
 from swarmsim.config import SimConfig
-from swarmsim.simulation import Simulation, run_trial
-from swarmsim.sweep import mean_ci
-from swarmsim.world import builtin_vehicles
+from swarmsim.loop.simulation import Simulation, run_trial
+from swarmsim.sweeps import mean_ci
+from swarmsim.world.assembly import builtin_vehicles
 
 METRICS = ("avg_time", "avg_error", "false_register_pct")
 
@@ -57,7 +57,7 @@ def floor_us(cfg: SimConfig, seed: int) -> float:
 
 def loop_us(cfg: SimConfig, seed: int) -> float:
     """µs per physics step of the loop a run of this vehicle uses, over the whole duration (no
-    early end): the compiled loop where it covers the vehicle (swarmsim.compiled_loop.supports),
+    early end): the compiled loop where it covers the vehicle (swarmsim.loop.stepper.supports),
     else Simulation.step repeated."""
     sim = Simulation(cfg, seed)
     t0 = time.perf_counter()

@@ -22,10 +22,10 @@ def kernel_sources_digest() -> str:
     """A hash of every module that defines numba kernels (``@njit``), in a fixed order."""
     digest = hashlib.sha256()
     for folder in _KERNEL_DIRS:
-        for path in sorted(folder.glob("*.py")):
+        for path in sorted(folder.rglob("*.py")):
             text = path.read_bytes()
             if b"@njit" in text:
-                digest.update(path.name.encode() + b"\0" + text)
+                digest.update(str(path.relative_to(folder)).encode() + b"\0" + text)
     return digest.hexdigest()[:16]
 
 

@@ -7,7 +7,7 @@ register, Eq. 19 by ``fused.fit_target``, the stabilisation monitor, registratio
 the duplicate guard, the lost and cap rules, the return to search), the Lévy turns and
 turns back inward, and the force law of Eq. 11-12 / 15-16. It gives the same numbers as
 ``compute_action`` (tests/test_compiled_loop.py), so a loop that calls it every step (the
-simulator's ``swarmsim.compiled_loop``, or a testbed's) runs the paper's algorithm without
+simulator's ``swarmsim.loop.stepper``, or a testbed's) runs the paper's algorithm without
 returning to Python.
 
 Its state is plain arrays (:class:`CompiledState` builds them from a controller and writes

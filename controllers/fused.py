@@ -4,7 +4,7 @@ Each kernel does, in one compiled call, what a group of the readable numpy funct
 in many small numpy calls (numpy's per-call overhead dominates at N = 32):
 
 - :func:`field_signal` — the signal field sum_j g(|x_i - y_j|) of Eq. 1 (the sensor's true
-  field, ``swarmsim.targets.TargetField.signal``) and of Eq. 20 (the model signal of the
+  field, ``swarmsim.world.sensing.TargetField.signal``) and of Eq. 20 (the model signal of the
   registered targets, ``SwarmController.subtract_registered``);
 - :func:`sense` — Eq. 1 with the noise: true field plus ``sigma * z``;
 - :func:`filter_step` — Eq. 20, the Kalman filter (Eq. 2-3, ``filters.kalman_step``), the

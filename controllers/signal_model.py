@@ -6,7 +6,7 @@ says the signals are Gaussian. We use
 
     g(r) = peak * exp(-r**2 / (2 * width**2))   for r < r_s,   0 otherwise.
 
-The world (``swarmsim.targets``) evaluates the true field with this same
+The world (``swarmsim.world.sensing``) evaluates the true field with this same
 function, which is what "the form of g(r) is known by the agents" means.
 """
 

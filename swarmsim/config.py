@@ -148,7 +148,7 @@ class LocatingParams:
     solver: how Eq. 19 is solved. "kernel" (default): Levenberg-Marquardt in a numba kernel
         (``controllers.fused.fit_target``) with ``scipy.optimize.least_squares``' stopping
         tolerances, about 11 µs a fit instead of about 1.7 ms, and the only solver the compiled
-        loop (``swarmsim.compiled_loop``) can call; tests hold it to least_squares' answers.
+        loop (``swarmsim.loop.stepper``) can call; tests hold it to least_squares' answers.
         "scipy": ``scipy.optimize.least_squares(method="lm")`` itself (MINPACK), run by the
         per-step loop. The cost of Eq. 19 steps where a sample crosses r_s, so the two can stop
         in neighbouring local minima: the metrics agree statistically, not run for run.

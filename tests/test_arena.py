@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from swarmsim.config import SearchParams, SimConfig
-from swarmsim.simulation import Simulation
-from swarmsim.world import Arena, _compile_world, build_world
+from swarmsim.loop.simulation import Simulation
+from swarmsim.world.assembly import Arena, _compile_world, build_world
 
 
 def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:

@@ -1,4 +1,4 @@
-"""swarmsim.batch: several trials on the threads of one process give the numbers each gives alone."""
+"""swarmsim.loop.batch: several trials on the threads of one process give the numbers each gives alone."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import dataclasses
 
 import pytest
 
-from swarmsim import compiled_loop
-from swarmsim.batch import run_batch
+from swarmsim.loop import stepper as compiled_loop
+from swarmsim.loop.batch import run_batch
 from swarmsim.config import FaultParams, SimConfig
-from swarmsim.simulation import run_trial
+from swarmsim.loop.simulation import run_trial
 
 
 def _alone(jobs):

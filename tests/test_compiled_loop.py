@@ -1,4 +1,4 @@
-"""The compiled loop (swarmsim.compiled_loop) against Simulation.step repeated: the same bits.
+"""The compiled loop (swarmsim.loop.stepper) against Simulation.step repeated: the same bits.
 
 The compiled loop is the speed path of every sweep; it must change nothing but the speed:
 the same registrations, metrics, final state, controller state and random-number streams,
@@ -16,10 +16,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controllers.compiled import CompiledState
-from swarmsim import compiled_loop
+from swarmsim.loop import stepper as compiled_loop
 from swarmsim.config import FaultParams, LocatingParams, SimConfig, StartParams
-from swarmsim.guards import NumericalError
-from swarmsim.simulation import Simulation
+from swarmsim.loop.guards import NumericalError
+from swarmsim.loop.simulation import Simulation
 
 ON_TARGETS = StartParams(centres=((5.0, 5.0), (15.0, 5.0), (5.0, 15.0), (15.0, 15.0)),
                          targets=((5.2, 5.1), (14.8, 5.2), (5.1, 14.9), (15.2, 14.8)))

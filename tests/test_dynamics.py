@@ -23,7 +23,7 @@ from scipy.integrate import solve_ivp
 
 from controllers.swarming import swarm_forces, swarm_forces_numpy, swarm_starts
 from swarmsim.config import SwarmParams
-from swarmsim.world import build_world
+from swarmsim.world.assembly import build_world
 
 P = SwarmParams()
 N_AGENTS = 6

@@ -5,7 +5,7 @@ import numpy as np
 
 from controllers.swarming import locating_energy, swarm_forces
 from swarmsim.config import SwarmParams
-from swarmsim.world import build_world
+from swarmsim.world.assembly import build_world
 
 
 def test_energy_non_increasing_for_halted_swarm_around_fixed_estimate():

@@ -1,4 +1,4 @@
-"""The sweep engine (swarmsim.sweep) and the tables experiment CLI (swarmsim.experiments).
+"""The sweep engine (swarmsim.sweeps) and the tables experiment CLI (swarmsim.experiments).
 
 Fake trial functions (tests/sweep_fakes.py) exercise the machinery in microseconds; the
 real run_trial gets one small smoke run where it imports.
@@ -28,22 +28,14 @@ if str(TESTS_DIR) not in sys.path:  # workers (spawn / forkserver / Dask) inheri
 import sweep_fakes  # noqa: E402
 
 from swarmsim.config import SimConfig  # noqa: E402
-from swarmsim.experiments import (  # noqa: E402
-    CASES,
-    ROW_LABELS,
-    main,
-    paper_rows,
-    parse_rows,
-    table_seed,
-    table_tasks,
-)
-from swarmsim.sweep import (  # noqa: E402
+from swarmsim.sweeps.tables import CASES, ROW_LABELS, paper_rows, parse_rows, table_seed, table_tasks  # noqa: E402
+from swarmsim.ui.experiments import main  # noqa: E402
+from swarmsim.sweeps import (  # noqa: E402
     DaskEngine,
     ProcessPoolEngine,
     SerialEngine,
     SweepError,
     Task,
-    _TrialLog,
     derive_seed,
     mean_ci,
     read_trials,
@@ -51,6 +43,7 @@ from swarmsim.sweep import (  # noqa: E402
     summarize,
     trial_columns,
 )
+from swarmsim.sweeps.triallog import _TrialLog  # noqa: E402
 
 FAKE = "sweep_fakes:fake_trial"
 METRIC_COLUMNS = ["avg_time", "avg_error", "false_register_pct", "registered", "true_found",
@@ -336,7 +329,7 @@ def test_seeds_and_results_do_not_depend_on_the_worker_count(tmp_path):
 def dask_cluster():
     distributed = pytest.importorskip("distributed")
     # One worker of two threads, as `dask worker` starts on a 2-core machine: its trials run on
-    # threads at once (the compiled loop releases the GIL; swarmsim.batch).
+    # threads at once (the compiled loop releases the GIL; swarmsim.loop.batch).
     cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
                                        host="127.0.0.1", dashboard_address=None)
     try:
@@ -369,7 +362,7 @@ def test_real_run_trial_smoke_same_on_pool_and_dask(tmp_path, dask_cluster):
     base = dataclasses.replace(SimConfig(), duration=2.0, n_targets=3)
     tasks = [Task(dataclasses.replace(base, n_swarms=s), derive_seed(0, s, k), {"swarms": s, "trial": k})
              for s in (4, 16) for k in range(2)]
-    with ProcessPoolEngine(2, preload=["swarmsim.simulation"]) as engine:
+    with ProcessPoolEngine(2, preload=["swarmsim.loop.simulation"]) as engine:
         pool = run_sweep(tasks, tmp_path / "pool.csv", executor=engine)
     with DaskEngine(dask_cluster.scheduler_address) as engine:
         dask = run_sweep(tasks, tmp_path / "dask.csv", executor=engine)

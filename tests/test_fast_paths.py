@@ -25,8 +25,8 @@ from controllers.search import edge_margins, outer_sides, turn_back_inward
 from controllers.signal_model import gaussian_signal
 from controllers.swarming import swarm_forces, swarm_forces_numpy, swarm_starts
 from swarmsim.config import SimConfig, StartParams
-from swarmsim.simulation import Simulation
-from swarmsim.targets import GaussianNoise, SensorModel, TargetField
+from swarmsim.loop.simulation import Simulation
+from swarmsim.world.sensing import GaussianNoise, SensorModel, TargetField
 
 PEAK, WIDTH, RS = 1.0, 0.5, 1.0
 

@@ -33,7 +33,7 @@ import pytest
 
 from controllers.swarming import nearest_neighbour_distance, polarisation, swarm_diameter, swarm_forces, swarm_starts
 from swarmsim.config import SimConfig, SwarmParams
-from swarmsim.world import build_world
+from swarmsim.world.assembly import build_world
 
 CFG = SimConfig()
 DURATION = 80.0

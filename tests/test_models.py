@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from swarmsim.world import MODELS_DIR, VEHICLES_DIR, Vehicle, VehicleError, build_world, builtin_vehicles
+from swarmsim.world.assembly import MODELS_DIR, VEHICLES_DIR, Vehicle, VehicleError, build_world, builtin_vehicles
 from model_checks import step_random_controls, warning_counts
 
 SCENES = sorted(MODELS_DIR.rglob("scene.xml"))

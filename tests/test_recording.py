@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarmsim.recording import SwarmRecording
+from swarmsim.ui.recording import SwarmRecording
 
 RERUN = Path(sys.executable).parent / "rerun"
 

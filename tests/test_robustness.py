@@ -4,7 +4,7 @@
   noise; each validated, each identical on the fast and the reference path, and the
   algorithm still finds targets with each of them in the end-to-end scenario of
   tests/test_search_e2e.py (one swarm of 8, arena 10, 3 targets, 100 time units).
-- The numerical guard (``swarmsim.guards``): a NaN or a MuJoCo warning stops the run with a
+- The numerical guard (``swarmsim.loop.guards``): a NaN or a MuJoCo warning stops the run with a
   one-line error naming the quantity, the agent and the time; the CLI exits 1 and records
   the failure in the summary, leaving no recording behind.
 - ``python -m swarmsim.run --replay SUMMARY``: the same summary again, or a one-line refusal.
@@ -27,10 +27,10 @@ import pytest
 from controllers.controller import SwarmController
 from controllers.filters import FilterParams
 from swarmsim.config import ConfigError, FaultParams, SimConfig, StartParams, with_overrides
-from swarmsim.guards import NumericalError
-from swarmsim.simulation import Simulation
-from swarmsim.targets import GaussianNoise, LaplaceNoise, SensorModel, StudentTNoise, TargetField, make_noise
-from swarmsim.world import World
+from swarmsim.loop.guards import NumericalError
+from swarmsim.loop.simulation import Simulation
+from swarmsim.world.sensing import GaussianNoise, LaplaceNoise, SensorModel, StudentTNoise, TargetField, make_noise
+from swarmsim.world.assembly import World
 from test_fast_paths import EXACT, _kernel_fit_everywhere
 
 REPO = Path(__file__).resolve().parent.parent
@@ -320,7 +320,7 @@ def _cli(args: list[str], cwd: Path, timeout: float = 180) -> subprocess.Complet
 
 
 def test_cli_numerical_failure_in_process(monkeypatch, tmp_path, capsys):
-    from swarmsim import run
+    from swarmsim.ui import run
 
     _nan_after(monkeypatch, 0.52, 2 * 3 + 1, where="qvel")  # point mass: qvel row 7 is agent 3's y
     out = tmp_path / "out"

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarmsim.scaling import (
+from swarmsim.analysis.scaling import (
     diameter_upper_bound,
     expected_detection_time,
     fit_tau,

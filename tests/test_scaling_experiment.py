@@ -18,9 +18,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarmsim.config import SimConfig
-from swarmsim.experiments import main
-from swarmsim.scaling import diameter_upper_bound, fit_tau, optimal_diameter
-from swarmsim.scaling_experiment import (
+from swarmsim.ui.experiments import main
+from swarmsim.analysis.scaling import diameter_upper_bound, fit_tau, optimal_diameter
+from swarmsim.sweeps.scaling import (
     DETECTION_COLUMNS,
     DETECTION_META,
     calibration_tasks,
@@ -32,8 +32,8 @@ from swarmsim.scaling_experiment import (
     scaling_summary,
     simulated_optimum,
 )
-from swarmsim.simulation import Simulation
-from swarmsim.sweep import derive_seed, trial_columns
+from swarmsim.loop.simulation import Simulation
+from swarmsim.sweeps import derive_seed, trial_columns
 
 TINY = ["--points", "2", "--trials", "3", "--cap", "15", "--calibration-trials", "1",
         "--calibration-time", "6"]

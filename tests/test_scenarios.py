@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from controllers.swarming import swarm_diameter
-from swarmsim.scaling import diameter_upper_bound
+from swarmsim.analysis.scaling import diameter_upper_bound
 from swarmsim.scenarios import SCENARIOS, flyover
-from swarmsim.simulation import Simulation
+from swarmsim.loop.simulation import Simulation
 
 REPO = Path(__file__).resolve().parent.parent
 RERUN = Path(sys.executable).parent / "rerun"

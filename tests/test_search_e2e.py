@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from swarmsim.config import SimConfig
-from swarmsim.simulation import Simulation
+from swarmsim.loop.simulation import Simulation
 
 E2E = SimConfig(arena_size=10.0, n_agents=8, n_swarms=1, n_targets=3, duration=100.0)
 
@@ -40,7 +40,7 @@ def test_run_ends_when_all_targets_found(e2e_result):
 def test_metrics_follow_section_5():
     """avg_time uses each swarm's own previous registration; false ones are excluded from the error."""
     from controllers.controller import Registration
-    from swarmsim.metrics import compute_metrics
+    from swarmsim.analysis.metrics import compute_metrics
 
     targets = np.array([[1.0, 1.0], [5.0, 5.0]])
     regs = [Registration(2.0, 0, 1.1, 1.0), Registration(3.0, 1, 5.0, 5.2), Registration(7.0, 0, 9.0, 9.0)]

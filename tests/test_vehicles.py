@@ -28,8 +28,8 @@ import pytest
 
 from controllers.adapters import ADAPTERS, DifferentialDriveAdapter, HovercraftAdapter
 from swarmsim.config import SimConfig
-from swarmsim.simulation import Simulation
-from swarmsim.world import VEHICLES_DIR, Vehicle, VehicleError, build_world, builtin_vehicles
+from swarmsim.loop.simulation import Simulation
+from swarmsim.world.assembly import VEHICLES_DIR, Vehicle, VehicleError, build_world, builtin_vehicles
 from model_checks import step_random_controls, warning_counts
 
 
@@ -291,7 +291,7 @@ def test_recording_shows_headings_of_vehicles_that_have_one(tmp_path, name, has_
     rerun = Path(sys.executable).parent / "rerun"
     if not rerun.exists():
         pytest.skip("no rerun CLI in this environment")
-    from swarmsim.live import run_with_recording
+    from swarmsim.ui.live import run_with_recording
 
     rrd = tmp_path / f"{name}.rrd"
     cfg = SimConfig(arena_size=10.0, n_agents=8, n_swarms=1, n_targets=3, duration=1.0, vehicle=name)

@@ -28,8 +28,8 @@ from numba import njit, types
 from controllers.adapters import HolonomicAdapter
 from controllers.compiled import CompiledState, control_step, room_for_step
 from controllers.fused import sense
-from swarmsim.guards import OK, first_bad
-from swarmsim.targets import ScaledNoise
+from swarmsim.loop.guards import OK, first_bad
+from swarmsim.world.sensing import ScaledNoise
 
 _LIBMUJOCO = os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")
 llvm.load_library_permanently(_LIBMUJOCO)  # makes the symbol mj_step resolvable from compiled code

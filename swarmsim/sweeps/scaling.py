@@ -44,29 +44,23 @@ statuses are those of ``tables``: detection trial k of point (C_r, l_r) uses
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import json
 import math
-import sys
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from swarmsim.config import SimConfig, SwarmParams
-from swarmsim.scaling import diameter_upper_bound, fit_tau, max_detection_distance, optimal_diameter
-from swarmsim.sweep import (
-    SweepError,
+from swarmsim.analysis.scaling import diameter_upper_bound, fit_tau, max_detection_distance, optimal_diameter
+from swarmsim.sweeps import (
     Task,
     atomic_savefig,
     atomic_write_text,
     derive_seed,
     mean_ci,
-    read_trials,
-    trial_columns,
 )
 
 __all__ = [
@@ -83,11 +77,10 @@ __all__ = [
     "simulated_optimum",
     "scaling_summary",
     "write_scaling_outputs",
-    "add_scaling_parser",
 ]
 
-DETECTION_TRIAL_FN = "swarmsim.scaling_experiment:detection_trial"
-DIAMETER_TRIAL_FN = "swarmsim.scaling_experiment:diameter_trial"
+DETECTION_TRIAL_FN = "swarmsim.sweeps.scaling:detection_trial"
+DIAMETER_TRIAL_FN = "swarmsim.sweeps.scaling:diameter_trial"
 
 #: The paper's range of the repulsion (Figure 7's caption), C_a = l_a = 1.
 C_R_RANGE = (2.0, 12.0)
@@ -238,7 +231,7 @@ def detection_trial(cfg: SimConfig, seed: int) -> dict:
     of detection, ``theory_hit_time``).
     """
     from controllers.swarming import nearest_neighbour_distance, swarm_diameter
-    from swarmsim.simulation import Simulation
+    from swarmsim.loop.simulation import Simulation
 
     if cfg.n_swarms != 1 or (cfg.n_targets != 1 and len(cfg.start.targets) != 1):
         raise ValueError("the detection trial needs one swarm and one target")
@@ -272,7 +265,7 @@ def detection_trial(cfg: SimConfig, seed: int) -> dict:
 def diameter_trial(cfg: SimConfig, seed: int) -> dict:
     """One calibration run: D and l averaged over the second half of ``cfg.duration``."""
     from controllers.swarming import nearest_neighbour_distance, swarm_diameter
-    from swarmsim.simulation import Simulation
+    from swarmsim.loop.simulation import Simulation
 
     sim = Simulation(cfg, seed)
     half = 0.5 * cfg.duration
@@ -517,106 +510,3 @@ def write_scaling_outputs(out_dir, summary: Mapping) -> list[Path]:
     atomic_savefig(figure7(summary), paths[1], dpi=120)
     atomic_savefig(figure10(summary), paths[2], dpi=120)
     return paths
-
-
-# --------------------------------------------------------------------------
-# command line (a subcommand of python -m swarmsim.experiments)
-# --------------------------------------------------------------------------
-def _float_arg(test, allowed: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number; allowed: {allowed}") from None
-        if not math.isfinite(value) or not test(value):
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {allowed}")
-        return value
-    return parse
-
-
-def add_scaling_parser(sub) -> argparse.ArgumentParser:
-    """Add the ``scaling`` subcommand to ``sub`` (the experiments' subparsers)."""
-    from swarmsim.experiments import _int_arg, add_sweep_arguments
-
-    s = sub.add_parser("scaling", allow_abbrev=False, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       help="Figures 7 and 10: time to detection against swarm diameter (Section 6)",
-                       description=__doc__)
-    s.add_argument("--rs", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=3.0, metavar="R",
-                   help="target sensing radius r_s (default: %(default)s, as in Figure 7)")
-    s.add_argument("--agents", type=_int_arg(2, "an integer >= 2"), default=16, metavar="N",
-                   help="agents in the swarm (default: %(default)s, as in Figure 7)")
-    s.add_argument("--trials", type=_int_arg(1, "an integer >= 1"), default=200, metavar="N",
-                   help="detection trials per grid point (default: %(default)s)")
-    s.add_argument("--consensus", type=_float_arg(lambda v: 0 < v <= 100, "a percentage in (0, 100]"),
-                   default=25.0, metavar="PCT", help="percent of the swarm at b = 1 that switches (default: 25)")
-    s.add_argument("--grid", choices=GRIDS, default="diagonal",
-                   help="diagonal: C_r and l_r together along 2-12 x 0.2-0.7; full: their product (default: diagonal)")
-    s.add_argument("--points", type=_int_arg(2, "an integer >= 2"), metavar="K",
-                   help="points on the diagonal (default 11), or per side of the full grid (default 6)")
-    s.add_argument("--cap", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=DEFAULT_CAP,
-                   metavar="T", help="time cap of a detection trial (default: %(default)s)")
-    s.add_argument("--arena", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=20.0, metavar="L",
-                   help="arena side (default: %(default)s)")
-    s.add_argument("--target-margin", type=_float_arg(lambda v: v >= 0, "a finite number >= 0"),
-                   default=DEFAULT_TARGET_MARGIN, metavar="M",
-                   help="targets keep this distance from the walls; A_field = (L - 2M)^2 "
-                        "(default: %(default)s, A_field = 256)")
-    s.add_argument("--calibration-trials", type=_int_arg(1, "an integer >= 1"),
-                   default=DEFAULT_CALIBRATION_TRIALS, metavar="N",
-                   help="target-free runs per grid point measuring D (default: %(default)s)")
-    s.add_argument("--calibration-time", type=_float_arg(lambda v: v > 0, "a finite number > 0"),
-                   default=DEFAULT_CALIBRATION_TIME, metavar="T",
-                   help="length of a calibration run; D is averaged over its second half (default: %(default)s)")
-    add_sweep_arguments(s, default_out="results/scaling")
-    s.set_defaults(handler=_scaling_command, trial_fn=DETECTION_TRIAL_FN)
-    return s
-
-
-def _precheck(out: Path, name: str, meta: Sequence[str], columns: Mapping[str, type]) -> None:
-    from swarmsim.experiments import UsageError
-
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {str(out)!r} exists and is not a folder; allowed: a folder path")
-    try:
-        read_trials(out / name, trial_columns(list(meta), columns))
-    except SweepError as e:
-        raise UsageError(f"--out: {e}") from None
-
-
-def _scaling_command(args) -> int:
-    from swarmsim.experiments import (_check_trial_fn, _validate, base_config, load_overrides,
-                                      run_cli_sweep)
-
-    started = time.perf_counter()
-    overrides = load_overrides(args.config)
-    base = scaling_base(base_config(overrides, reserved=RESERVED_KEYS), args.rs, args.agents,
-                        args.consensus / 100.0, args.cap, args.arena, args.target_margin)
-    points = grid_points(args.grid, args.points)
-    det = detection_tasks(base, points, args.trials, args.seed)
-    cal = calibration_tasks(base, points, args.calibration_trials, args.calibration_time, args.seed)
-    _validate(det + cal)
-    _check_trial_fn(args.trial_fn)
-    out = Path(args.out)
-    _precheck(out, "diameters.csv", DIAMETER_META, DIAMETER_COLUMNS)
-    _precheck(out, "trials.csv", DETECTION_META, DETECTION_COLUMNS)
-    cal_result = run_cli_sweep(args, cal, desc="scaling: diameters", trial_fn=DIAMETER_TRIAL_FN,
-                               result_columns=DIAMETER_COLUMNS, csv_name="diameters.csv")
-    det_result = run_cli_sweep(args, det, desc="scaling: detection", result_columns=DETECTION_COLUMNS)
-    summary = scaling_summary(cal_result.records, det_result.records, points, rs=args.rs,
-                              p=args.consensus / 100.0, arena=args.arena, cap=args.cap, agents=args.agents,
-                              trials=args.trials, calibration_trials=args.calibration_trials,
-                              calibration_time=args.calibration_time, grid=args.grid, base_seed=args.seed,
-                              overrides=overrides, target_margin=args.target_margin)
-    written = write_scaling_outputs(out, summary)
-    if not args.quiet:
-        for result in (cal_result, det_result):
-            ran = f"{result.total - result.skipped} run now, {result.skipped} already done"
-            failed = f", {result.failed} FAILED (see {result.path.name})" if result.failed else ""
-            print(f"{result.path}: {result.total} trials ({ran}){failed}", file=sys.stderr)
-        t = summary["totals"]
-        fmt = lambda x: "n/a" if x is None else f"{x:.3g}"
-        print(f"detected {t['detected']}/{t['ok']} within the cap {args.cap:g}; D_opt: simulated "
-              f"{fmt(summary['D_opt_sim'])}, theory {fmt(summary['D_opt_theory'])}; tau {fmt(summary['tau'])}; "
-              f"{time.perf_counter() - started:.0f} s; wrote " + ", ".join(str(p) for p in written),
-              file=sys.stderr)
-    return 0

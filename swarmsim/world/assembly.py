@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 VEHICLES_DIR = MODELS_DIR / "vehicles"
 ARENA_FILE = MODELS_DIR / "arena.xml"
 
@@ -74,7 +74,7 @@ def _file_key(path: Path) -> tuple:
 
 _LOADED: dict[tuple, "Vehicle"] = {}
 _PARSED: dict[tuple, mujoco.MjSpec] = {}
-#: Trials may be built on several threads of one process (swarmsim.batch, a threaded Dask
+#: Trials may be built on several threads of one process (swarmsim.loop.batch, a threaded Dask
 #: worker): the parsed spec they all copy is parsed, and copied, by one at a time.
 _PARSED_LOCK = threading.Lock()
 

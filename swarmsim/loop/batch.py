@@ -1,11 +1,11 @@
 """Several independent trials run together on the threads of one process.
 
-    from swarmsim.batch import run_batch
+    from swarmsim.loop.batch import run_batch
     results = run_batch([(cfg, seed) for seed in range(8)], threads=2)
 
 Each trial keeps its own world (MjModel and MjData), sensor, controller and random streams,
 so a trial gives the same numbers in a batch as alone, bit for bit (tests/test_batch.py).
-What the threads share is the process: the compiled step loop (``swarmsim.compiled_loop``)
+What the threads share is the process: the compiled step loop (``swarmsim.loop.stepper``)
 releases Python's GIL for the whole of each call, ``mj_step`` included, so T threads step T
 trials at once; only the set-up and the short Python refills between compiled calls take
 turns. A threaded Dask worker runs its trials this way too.
@@ -25,14 +25,14 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 
 from swarmsim.config import SimConfig
-from swarmsim.simulation import run_trial
+from swarmsim.loop.simulation import run_trial
 
 
 def run_batch(jobs: Sequence[tuple[SimConfig, int]], threads: int = 2,
               trial: Callable[[SimConfig, int], dict] = run_trial) -> list[dict]:
     """``trial(cfg, seed)`` for every ``(cfg, seed)`` in ``jobs`` on ``threads`` threads; results in job order.
 
-    ``trial`` is :func:`swarmsim.simulation.run_trial` unless given (any function of a config
+    ``trial`` is :func:`swarmsim.loop.simulation.run_trial` unless given (any function of a config
     and a seed that builds its own simulation). An exception in a trial is raised here.
     """
     if not (isinstance(threads, int) and threads >= 1):

@@ -11,20 +11,20 @@ from pathlib import Path
 import numpy as np
 
 from swarmsim.config import SimConfig
-from swarmsim.simulation import RunResult, Simulation
+from swarmsim.loop.simulation import RunResult, Simulation
 
 
 def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool = False, progress: bool = False) -> RunResult:
     """Run one simulation, logging to ``rrd`` (written to a temporary name, renamed when complete).
 
-    If the run raises (e.g. :class:`swarmsim.guards.NumericalError`), the partial recording is
+    If the run raises (e.g. :class:`swarmsim.loop.guards.NumericalError`), the partial recording is
     removed and the exception propagates: ``rrd`` is only ever a whole recording.
     """
     sim = Simulation(cfg, seed)
     recorder = None
     tmp = None
     if rrd is not None:
-        from swarmsim.recording import SwarmRecording
+        from swarmsim.ui.recording import SwarmRecording
 
         rrd.parent.mkdir(parents=True, exist_ok=True)
         tmp = rrd.with_name(f".{rrd.stem}.partial{os.getpid()}.rrd")

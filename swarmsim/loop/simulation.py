@@ -16,12 +16,12 @@ from controllers.adapters import ADAPTERS
 from controllers.controller import SwarmController
 from controllers.filters import FilterParams
 from controllers.search import divide_regions, roam_regions
-from swarmsim import compiled_loop
+from swarmsim.loop import stepper as compiled_loop
 from swarmsim.config import SimConfig
-from swarmsim.metrics import Metrics, compute_metrics
-from swarmsim.guards import NumericalError, NumericsGuard  # noqa: F401  (NumericalError: re-exported)
-from swarmsim.targets import SensorModel, TargetField, make_noise, place_targets
-from swarmsim.world import World, build_world
+from swarmsim.analysis.metrics import Metrics, compute_metrics
+from swarmsim.loop.guards import NumericalError, NumericsGuard  # noqa: F401  (NumericalError: re-exported)
+from swarmsim.world.sensing import SensorModel, TargetField, make_noise, place_targets
+from swarmsim.world.assembly import World, build_world
 
 #: Subsystems that each get their own child of the run's SeedSequence, in this order.
 RNG_STREAMS = ("targets", "initial_state", "sensor_noise", "controller")
@@ -105,9 +105,9 @@ class Simulation:
                  guard: bool = True):
         """``fast=False`` runs the readable numpy reference of every fused kernel (same results).
 
-        ``guard`` (default): :class:`swarmsim.guards.NumericsGuard` checks MuJoCo's state, the
+        ``guard`` (default): :class:`swarmsim.loop.guards.NumericsGuard` checks MuJoCo's state, the
         controls and MuJoCo's warnings every control step and raises
-        :class:`~swarmsim.guards.NumericalError` (one line: quantity, agent, time) on the first
+        :class:`~swarmsim.loop.guards.NumericalError` (one line: quantity, agent, time) on the first
         bad number. Faults (``cfg.faults``): a failure modifies the world's model (the failed
         agents' joint damping), so a ``world`` passed in is for this one simulation.
         """
@@ -210,8 +210,8 @@ class Simulation:
         ``start.stop_at_detection``, until the first consensus switch).
 
         ``compiled`` (default: whenever it can, i.e. no ``on_step`` and
-        ``swarmsim.compiled_loop.supports``): the whole loop in one compiled function
-        (``swarmsim.compiled_loop``), the same numbers as :meth:`step` repeated; False:
+        ``swarmsim.loop.stepper.supports``): the whole loop in one compiled function
+        (``swarmsim.loop.stepper``), the same numbers as :meth:`step` repeated; False:
         :meth:`step` repeated.
         """
         start = time.perf_counter()

@@ -1,0 +1,1 @@
+"""The simulation loop: one trial stepped, compiled whole, guarded, batched on threads."""

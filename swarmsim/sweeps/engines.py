@@ -1,0 +1,260 @@
+"""Executors of a sweep: this process, a local process pool, or a Dask cluster."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+import queue
+import re
+import select
+import signal
+import threading
+import time
+from collections.abc import Iterable, Iterator, Sequence
+
+
+class Completions:
+    """Futures of any kind (concurrent.futures or distributed), yielded as they finish.
+
+    ``add(future)`` may be called while iterating; :meth:`next` waits at most ``poll``
+    seconds at a time, so Ctrl-C is handled promptly.
+    """
+
+    def __init__(self, poll: float = 0.2):
+        self._done: queue.SimpleQueue = queue.SimpleQueue()
+        self._pending: set = set()
+        self.poll = poll
+
+    def add(self, future) -> None:
+        self._pending.add(future)
+        future.add_done_callback(self._done.put)
+
+    def __len__(self) -> int:
+        return len(self._pending)
+
+    def next(self):
+        while True:
+            try:
+                fut = self._done.get(timeout=self.poll)
+            except queue.Empty:
+                continue
+            if fut in self._pending:
+                self._pending.discard(fut)
+                return fut
+
+    def __iter__(self) -> Iterator:
+        while self._pending:
+            yield self.next()
+
+    def pending(self) -> list:
+        return list(self._pending)
+
+
+class SerialEngine:
+    """Runs each trial in this process when submitted (``--workers 0``): for debugging."""
+
+    capacity = 1
+    window = 1
+    name = "this process"
+
+    def submit(self, fn, *args) -> cf.Future:
+        fut: cf.Future = cf.Future()
+        fut.set_running_or_notify_cancel()
+        try:
+            fut.set_result(fn(*args))
+        except Exception as exc:  # noqa: BLE001
+            fut.set_exception(exc)
+        return fut
+
+    def is_pool_crash(self, exc: BaseException) -> bool:
+        return False
+
+    def cancel(self, futures: Iterable) -> None:
+        pass
+
+    def close(self, abort: bool = False) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close(abort=exc[0] is not None)
+
+
+def _worker_init(parent_pid: int | None = None) -> None:
+    # Ctrl-C goes to the whole process group; only the parent should react to it.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid:
+        threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True,
+                         name="swarmsim-parent-watch").start()
+
+
+def _exit_with_parent(pid: int) -> None:
+    """Exit this worker when the sweep's process dies (SIGKILL leaves no one to stop us)."""
+    try:
+        fd = os.pidfd_open(pid)  # Linux >= 5.3: readable once the process has exited
+        select.select([fd], [], [])
+    except (AttributeError, OSError):
+        while True:
+            time.sleep(1.0)
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            except PermissionError:
+                pass
+    os._exit(1)
+
+
+def default_workers() -> int:
+    """CPUs this process may run on (``os.sched_getaffinity``), else ``os.cpu_count()``."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def default_start_method() -> str:
+    """``forkserver`` where available (fork-safe with threads in the parent), else ``spawn``."""
+    return "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+
+
+class ProcessPoolEngine:
+    """A ``concurrent.futures.ProcessPoolExecutor`` that is rebuilt when a worker dies.
+
+    start_method: "forkserver" (default on Linux), "spawn" or "fork". The parent has
+    threads (progress bar, the pool's own manager thread), so plain fork risks deadlocks.
+    preload: modules the forkserver imports once, so each worker starts with them loaded.
+    """
+
+    name = "process pool"
+
+    def __init__(self, workers: int | None = None, start_method: str | None = None,
+                 preload: Sequence[str] = ()):
+        self.workers = workers or default_workers()
+        self.capacity = self.workers
+        self.start_method = start_method or default_start_method()
+        self._ctx = multiprocessing.get_context(self.start_method)
+        if self.start_method == "forkserver" and preload:
+            self._ctx.set_forkserver_preload(list(preload))
+        self._pool: cf.ProcessPoolExecutor | None = None
+        self.restarts = 0
+
+    def _new_pool(self) -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=self._ctx,
+                                      initializer=_worker_init, initargs=(os.getpid(),))
+
+    def submit(self, fn, *args) -> cf.Future:
+        if self._pool is None:
+            self._pool = self._new_pool()
+        try:
+            return self._pool.submit(fn, *args)
+        except cf.process.BrokenProcessPool:
+            self._discard_pool()
+            self.restarts += 1
+            self._pool = self._new_pool()
+            return self._pool.submit(fn, *args)
+
+    def is_pool_crash(self, exc: BaseException) -> bool:
+        return isinstance(exc, cf.process.BrokenProcessPool)
+
+    def cancel(self, futures: Iterable) -> None:
+        for f in futures:
+            f.cancel()
+
+    def _discard_pool(self, abort: bool = False) -> None:
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        if abort:
+            # Running trials would otherwise finish first (minutes); stop them now.
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                try:
+                    proc.terminate()
+                except Exception:  # noqa: BLE001 - already gone
+                    pass
+        pool.shutdown(wait=True, cancel_futures=True)
+
+    def close(self, abort: bool = False) -> None:
+        self._discard_pool(abort=abort)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close(abort=exc[0] is not None)
+
+
+_CLUSTER_RE = re.compile(r"^tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?):(\d{1,5})$")
+
+
+def check_cluster_address(address: str) -> str:
+    """Return ``address`` if it reads ``tcp://HOST:PORT`` (port 1-65535), else raise ValueError."""
+    m = _CLUSTER_RE.match(address)
+    if not m or not 1 <= int(m.group(2)) <= 65535:
+        raise ValueError(f"{address!r} is not an address of the form tcp://HOST:PORT (port 1-65535)")
+    return address
+
+
+class DaskEngine:
+    """Trials on a Dask ``distributed`` cluster; workers need swarmsim (and the trial module)."""
+
+    name = "Dask cluster"
+
+    def __init__(self, address: str | None = None, client=None, timeout: float = 10.0):
+        from distributed import Client
+
+        if client is None:
+            check_cluster_address(address)
+            self._client, self._owned = Client(address, timeout=timeout, set_as_default=False), True
+        else:
+            self._client, self._owned = client, False
+        self.address = address or client.scheduler.address
+        nthreads = self._client.nthreads()
+        self.capacity = max(1, sum(nthreads.values()))
+
+    def submit(self, fn, *args):
+        return self._client.submit(fn, *args, pure=False)
+
+    def is_pool_crash(self, exc: BaseException) -> bool:
+        return False
+
+    def cancel(self, futures: Iterable) -> None:
+        futures = list(futures)
+        if futures:
+            try:
+                self._client.cancel(futures)
+            except Exception:  # noqa: BLE001 - the cluster may be gone already
+                pass
+
+    def close(self, abort: bool = False) -> None:
+        if self._owned:
+            try:
+                self._client.close(timeout=5)
+            except Exception:  # noqa: BLE001
+                pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close(abort=exc[0] is not None)
+
+
+def make_engine(workers: int | None = None, cluster: str | None = None, **kwargs):
+    """The executor for ``--workers N`` (0: this process) or ``--cluster tcp://HOST:PORT``."""
+    if cluster:
+        return DaskEngine(cluster, **kwargs)
+    if workers == 0:
+        return SerialEngine()
+    return ProcessPoolEngine(workers, **kwargs)
+
+
+def _is_cancellation(exc: BaseException) -> bool:
+    import asyncio
+
+    return isinstance(exc, (cf.CancelledError, asyncio.CancelledError)) or type(exc).__name__ in (
+        "FutureCancelledError", "CancelledError")
+

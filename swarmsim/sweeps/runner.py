@@ -1,0 +1,193 @@
+"""The sweep loop: every task not yet recorded, on any engine, with retries and a progress bar."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from swarmsim.sweeps.engines import Completions, ProcessPoolEngine, _is_cancellation
+from swarmsim.sweeps.tasks import (
+    DEFAULT_TRIAL_FN,
+    MAX_ATTEMPTS,
+    RESULT_COLUMNS,
+    SweepError,
+    SweepInterrupted,
+    SweepResult,
+    Task,
+    _execute,
+    format_error,
+)
+from swarmsim.sweeps.triallog import (
+    _TrialLog,
+    final_records,
+    read_trials,
+    trial_columns,
+)
+
+
+def _progress_bar(progress, total: int, initial: int, desc: str):
+    """A tqdm bar on stderr (off when stderr is not a TTY), a callable, or None."""
+    if progress is True:
+        from tqdm.auto import tqdm
+
+        return tqdm(total=total, initial=initial, desc=desc, unit="trial", file=sys.stderr,
+                    disable=not sys.stderr.isatty(), dynamic_ncols=True, smoothing=0.05,
+                    postfix={"failed": 0})
+    return None
+
+
+def run_sweep(tasks: Sequence[Task], out_csv: str | os.PathLike,
+              trial_fn: str | Callable = DEFAULT_TRIAL_FN, executor=None,
+              progress: bool | Callable[[int, int, int], None] | None = None, *,
+              max_attempts: int = MAX_ATTEMPTS, retry_failed: bool = False,
+              result_columns: Mapping[str, type] = RESULT_COLUMNS, fsync: bool = True,
+              window: int | None = None, fail_fast: int | None = 10,
+              desc: str = "trials") -> SweepResult:
+    """Run every task not yet done in ``out_csv`` (trials.csv) and return all final records.
+
+    tasks: ``Task(config, seed, meta)``; every meta has the same keys, which lead the CSV.
+    trial_fn: ``"module:function"`` (resolved in the worker) or a picklable callable
+        ``fn(config, seed) -> dict`` shaped like :func:`swarmsim.loop.simulation.run_trial`.
+    executor: an engine from :func:`make_engine` (the caller closes it), or None for a
+        process pool over all CPUs (closed here).
+    progress: True for a tqdm bar on stderr (trials done, failures, ETA; hidden when
+        stderr is not a TTY), a callable ``progress(done, failed, total)`` called after
+        every recorded trial, or None.
+    window: futures in flight at once (default twice the executor's capacity), so a
+        Ctrl-C or crash loses at most that many running trials.
+    fail_fast: stop with :class:`SweepError` when this many attempts have failed and none
+        has succeeded in this run (a broken trial function would otherwise mark every
+        trial failed); the failures stay recorded, ``retry_failed=True`` reruns them.
+
+    Raises :class:`SweepInterrupted` on Ctrl-C after cancelling what is pending (trials.csv
+    stays complete), :class:`SweepError` if trials.csv cannot be used or the cluster is lost.
+    """
+    tasks = list(tasks)
+    out_csv = Path(out_csv)
+    if not tasks:
+        raise ValueError("no tasks")
+    meta_keys = list(tasks[0].meta)
+    for t in tasks:
+        if list(t.meta) != meta_keys:
+            raise ValueError(f"every task needs the same meta keys {meta_keys} (got {list(t.meta)})")
+    columns = trial_columns(meta_keys, result_columns)
+    keys = [(t.config.digest(), int(t.seed)) for t in tasks]
+    if len(set(keys)) != len(keys):
+        raise ValueError("two tasks share a (config digest, seed): each trial must be unique")
+    if max_attempts < 1:
+        raise ValueError("max_attempts must be >= 1")
+
+    log = _TrialLog(out_csv, columns, fsync=fsync)
+    owned = executor is None
+    engine = ProcessPoolEngine() if owned else executor
+    try:
+        ok_keys, failures = set(), {}
+        for row in log.rows:
+            try:
+                k = (row["digest"], int(row["seed"]))
+            except (KeyError, ValueError):
+                continue
+            if row.get("status") == "ok":
+                ok_keys.add(k)
+            elif not retry_failed:
+                failures[k] = failures.get(k, 0) + 1
+        task_keys = set(keys)
+        foreign = len((ok_keys | set(failures)) - task_keys)
+        todo: list[tuple[int, int]] = []  # (task index, attempt)
+        done_before = 0
+        for i, k in enumerate(keys):
+            if k in ok_keys or failures.get(k, 0) >= max_attempts:
+                done_before += 1
+            else:
+                todo.append((i, failures.get(k, 0) + 1))
+        todo.reverse()  # pop() from the end = task order
+
+        bar = _progress_bar(progress, len(tasks), done_before, desc)
+        n_done, n_failed_final, n_attempts, n_ok_now = done_before, 0, 0, 0
+        completions = Completions()
+        in_flight: dict[Any, tuple[int, int, bool]] = {}
+        suspects: list[tuple[int, int]] = []  # in flight when a worker died
+        limit = window or getattr(engine, "window", None) or max(2, 2 * int(getattr(engine, "capacity", 1)))
+
+        def record(i: int, attempt: int, outcome: dict) -> bool:
+            """Append the attempt's row; True if the trial is now done."""
+            nonlocal n_done, n_failed_final, n_ok_now
+            task = tasks[i]
+            row = {**task.meta, "digest": keys[i][0], "seed": keys[i][1], "attempt": attempt}
+            if outcome["ok"]:
+                row.update(outcome["values"], status="ok", error="")
+            else:
+                row.update(status="failed", error=outcome["error"])
+            log.append(row)
+            n_ok_now += bool(outcome["ok"])
+            if fail_fast and not n_ok_now and n_attempts >= fail_fast:
+                raise SweepError(f"the first {n_attempts} trial attempts all failed (last: {outcome['error']}); "
+                                 "stopped. Fix the cause and rerun with --retry-failed (retry_failed=True)")
+            finished = outcome["ok"] or attempt >= max_attempts
+            if finished:
+                n_done += 1
+                n_failed_final += 0 if outcome["ok"] else 1
+                if bar is not None:
+                    if not outcome["ok"]:
+                        bar.set_postfix(failed=n_failed_final, refresh=False)
+                    bar.update(1)
+                elif callable(progress):
+                    progress(n_done, n_failed_final, len(tasks))
+            return finished
+
+        def submit(i: int, attempt: int, alone: bool = False) -> None:
+            fut = engine.submit(_execute, trial_fn, tasks[i].config, tasks[i].seed, result_columns)
+            in_flight[fut] = (i, attempt, alone)
+            completions.add(fut)
+
+        try:
+            while todo or suspects or in_flight:
+                if suspects:
+                    if not in_flight:  # a worker died: re-run its suspects one at a time
+                        submit(*suspects.pop(), alone=True)
+                else:
+                    while todo and len(in_flight) < limit:
+                        submit(*todo.pop())
+                fut = completions.next()
+                i, attempt, alone = in_flight.pop(fut)
+                exc = cf.CancelledError() if fut.cancelled() else fut.exception()
+                if exc is None:
+                    outcome = fut.result()
+                elif engine.is_pool_crash(exc) and not alone:
+                    suspects.append((i, attempt))  # not charged: maybe another trial's crash
+                    continue
+                elif _is_cancellation(exc):
+                    raise SweepError(f"the executor cancelled a trial ({format_error(exc)}); "
+                                     "rerun the same command to resume")
+                else:
+                    outcome = {"ok": False, "error": format_error(exc)}
+                n_attempts += 1
+                if not record(i, attempt, outcome):
+                    (suspects if alone else todo).append((i, attempt + 1))
+        except KeyboardInterrupt as exc:
+            engine.cancel(list(in_flight))
+            if isinstance(engine, ProcessPoolEngine):
+                engine.close(abort=True)  # else running trials would finish first
+            raise SweepInterrupted(n_done, len(tasks), out_csv, cause=exc) from None
+        except BaseException:
+            engine.cancel(list(in_flight))
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+    finally:
+        log.close()
+        if owned:
+            engine.close()
+
+    records = final_records(tasks, read_trials(out_csv, columns), result_columns)
+    n_ok = sum(1 for r in records if r is not None and r["status"] == "ok")
+    n_failed = sum(1 for r in records if r is not None and r["status"] == "failed")
+    return SweepResult(records=records, total=len(tasks), skipped=done_before, attempts=n_attempts,
+                       ok=n_ok, failed=n_failed, path=out_csv, foreign=foreign)
+
+
