@@ -3,8 +3,14 @@
 Importing the package points numba's on-disk cache of compiled kernels (``cache=True``) at
 a directory named after the sources of every module that defines kernels: numba checks a
 cached kernel only against its *own* file, so a kernel that inlines one from another file
-(``controllers.compiled.control_step`` calls ``controllers.fused``; the simulator's compiled
-loop calls both) would otherwise keep running stale code after that other file changed.
+(``controllers.step.control_step`` calls the filters', locating's and swarming's kernels;
+the simulator's compiled loop calls it) would otherwise keep running stale code after
+that other file changed.
+
+The package's API for a fleet: :class:`controllers.controller.SwarmController` (plain
+arrays in, forces and registrations out), built on :mod:`controllers.state` (parameters
+and state) and :mod:`controllers.step` (the compiled control step);
+:mod:`controllers.reference` is the same step in readable numpy.
 ``NUMBA_CACHE_DIR``, when set, is left as the user set it.
 """
 

@@ -10,14 +10,47 @@ Interface of every adapter class::
 
     adapter = Adapter(n_agents, params)        # params: dict of floats / arrays, see each class
     adapter(force, vel, yaw, yaw_rate, out)    # (N, 2), (N, 2), (N,) or None, (N,) or None, (N, k)
+    adapter.law                                # AdapterLaw: the numbers the compiled law reads
+
+Each class checks its vehicle's numbers once and builds an :class:`AdapterLaw`; the law
+itself is one compiled function, :func:`adapt`, which the simulator's compiled loop and
+``__call__`` both run, so every vehicle goes through the same machine code.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
+#: The laws :func:`adapt` knows.
+HOLONOMIC, DIFFERENTIAL, HOVERCRAFT = 0, 1, 2
+
+
+class AdapterLaw(NamedTuple):
+    """One vehicle class's force-to-controls law and its numbers (unused ones 0)."""
+
+    kind: int
+    lo: np.ndarray          # (N, k) control limits (the tighter of ctrlrange and forcerange)
+    hi: np.ndarray
+    mass: float
+    damping: float          # physical viscous drag per planar axis (compensated)
+    inertia: float          # yaw inertia
+    yaw_damping: float
+    d: float                # differential: the steered point's distance ahead of the axle
+    track: float            # differential: wheel track
+    kp: float               # hovercraft: heading loop gains
+    kd: float
+    hold_speed: float       # hovercraft: below this speed the heading is held
+
+
+def _law(kind, lo, hi, mass=1.0, damping=0.0, inertia=0.0, yaw_damping=0.0, d=0.0, track=0.0, kp=0.0, kd=0.0,
+         hold_speed=0.0) -> AdapterLaw:
+    return AdapterLaw(int(kind), np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float),
+                      float(mass), float(damping), float(inertia), float(yaw_damping), float(d), float(track),
+                      float(kp), float(kd), float(hold_speed))
 
 
 class HolonomicAdapter:
@@ -30,20 +63,12 @@ class HolonomicAdapter:
     """
 
     def __init__(self, n_agents: int, params: dict):
-        self.lo = np.asarray(params["ctrl_lo"], dtype=float)
-        self.hi = np.asarray(params["ctrl_hi"], dtype=float)
-        self.mass = float(params.get("mass", 1.0))
-        self.damping = float(params.get("damping", 0.0))
+        lo = np.broadcast_to(np.asarray(params["ctrl_lo"], dtype=float), (n_agents, 2))
+        hi = np.broadcast_to(np.asarray(params["ctrl_hi"], dtype=float), (n_agents, 2))
+        self.law = _law(HOLONOMIC, lo, hi, mass=params.get("mass", 1.0), damping=params.get("damping", 0.0))
 
     def __call__(self, force, vel, yaw, yaw_rate, out):
-        if self.mass == 1.0 and self.damping == 0.0:
-            np.maximum(force, self.lo, out=out)  # = np.clip(force, lo, hi), at a third of its call cost
-        else:
-            np.multiply(force, self.mass, out=out)
-            out += self.damping * vel
-            np.maximum(out, self.lo, out=out)
-        np.minimum(out, self.hi, out=out)
-        return out
+        return adapt(self.law, force, vel, _zeros(force), _zeros(force), out)
 
 
 def _limits(params: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -55,6 +80,21 @@ def _limits(params: dict) -> tuple[np.ndarray, np.ndarray]:
 
 # The per-agent laws are compiled (numba): as numpy they took ~20 small calls, 40-90 µs a
 # control step at N = 32; compiled, about 1 µs.
+
+def _zeros(force):
+    return np.zeros(force.shape[0])
+
+
+@njit(cache=True)
+def _holonomic_law(force, vel, mass, damping, lo, hi, out):
+    scaled = mass != 1.0 or damping != 0.0
+    for i in range(force.shape[0]):
+        for j in range(2):
+            u = force[i, j]
+            if scaled:
+                u = u * mass + damping * vel[i, j]
+            out[i, j] = min(max(u, lo[i, j]), hi[i, j])
+    return out
 
 @njit(cache=True)
 def _joint_scale(u0, u1, lo0, hi0, lo1, hi1):
@@ -167,12 +207,12 @@ class DifferentialDriveAdapter:
         self.track = float(sites[0, 1] - sites[1, 1])
         if not self.track > 0:
             raise ValueError(f"differential adapter: the 'left' wheel site must be left of the 'right' one (track {self.track:g})")
-        self.lo = np.ascontiguousarray(np.broadcast_to(self.lo, (n_agents, 2)))
-        self.hi = np.ascontiguousarray(np.broadcast_to(self.hi, (n_agents, 2)))
+        self.law = _law(DIFFERENTIAL, np.broadcast_to(self.lo, (n_agents, 2)), np.broadcast_to(self.hi, (n_agents, 2)),
+                        mass=self.mass, damping=self.damping, inertia=self.inertia, yaw_damping=self.yaw_damping,
+                        d=self.d, track=self.track)
 
     def __call__(self, force, vel, yaw, yaw_rate, out):
-        return _differential_law(force, vel, yaw, yaw_rate, self.mass, self.inertia, self.damping, self.yaw_damping,
-                                 self.d, self.track, self.lo, self.hi, out)
+        return adapt(self.law, force, vel, yaw, yaw_rate, out)
 
 
 class HovercraftAdapter:
@@ -210,12 +250,24 @@ class HovercraftAdapter:
         self.inertia = float(params["yaw_inertia"])
         self.yaw_damping = float(params.get("yaw_damping", 0.0))
         self.kp, self.kd = self.wn ** 2, 2.0 * self.wn
-        self.lo = np.ascontiguousarray(np.broadcast_to(self.lo, (n_agents, 3)))
-        self.hi = np.ascontiguousarray(np.broadcast_to(self.hi, (n_agents, 3)))
+        self.law = _law(HOVERCRAFT, np.broadcast_to(self.lo, (n_agents, 3)), np.broadcast_to(self.hi, (n_agents, 3)),
+                        mass=self.mass, damping=self.damping, inertia=self.inertia, yaw_damping=self.yaw_damping,
+                        kp=self.kp, kd=self.kd, hold_speed=self.hold_speed)
 
     def __call__(self, force, vel, yaw, yaw_rate, out):
-        return _hovercraft_law(force, vel, yaw, yaw_rate, self.mass, self.inertia, self.damping, self.yaw_damping,
-                               self.kp, self.kd, self.hold_speed, self.lo, self.hi, out)
+        return adapt(self.law, force, vel, yaw, yaw_rate, out)
+
+
+@njit(cache=True)
+def adapt(law, force, vel, yaw, yaw_rate, out):
+    """Controls (N, k) of the vehicles of ``law`` for the desired unit-mass forces (N, 2), into ``out``."""
+    if law.kind == DIFFERENTIAL:
+        return _differential_law(force, vel, yaw, yaw_rate, law.mass, law.inertia, law.damping, law.yaw_damping,
+                                 law.d, law.track, law.lo, law.hi, out)
+    if law.kind == HOVERCRAFT:
+        return _hovercraft_law(force, vel, yaw, yaw_rate, law.mass, law.inertia, law.damping, law.yaw_damping,
+                               law.kp, law.kd, law.hold_speed, law.lo, law.hi, out)
+    return _holonomic_law(force, vel, law.mass, law.damping, law.lo, law.hi, out)
 
 
 ADAPTERS = {"holonomic": HolonomicAdapter, "differential": DifferentialDriveAdapter, "hovercraft": HovercraftAdapter}

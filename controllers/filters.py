@@ -1,10 +1,13 @@
-"""Per-agent sensor filters of Section 2: the scalar Kalman filter (Eq. 2-3) and
-the two-sided CUSUM threshold check (Eq. 7-9).
+"""Per-agent sensor processing of Sections 2 and 4: Eq. 20 (the registered targets'
+model signal subtracted), the scalar Kalman filter (Eq. 2-3) and the two-sided CUSUM
+threshold check (Eq. 7-9).
 
-Both run every sensing step for every agent, so they work on whole-swarm state
-arrays of shape (N,) and update them in place. A reading may be missing (sensor
-dropout, failed agent): pass ``valid=False`` for it, or give a non-finite value.
-A missing reading is never treated as a zero reading.
+Each equation has a readable numpy function (the specification and test oracle:
+:func:`subtract_registered`, :func:`kalman_step`, :func:`cusum_step`); the control step
+runs :func:`filter_agents`, one compiled pass over the agents doing all three.
+They work on whole-fleet state arrays of shape (N,), in place. A reading may be
+missing (sensor dropout, failed agent): pass ``valid=False`` for it, or give a
+non-finite value. A missing reading is never treated as a zero reading.
 """
 
 from __future__ import annotations
@@ -14,7 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.signal_model import noise_sigma_from_psnr
+from numba import njit
+
+from controllers.signal_model import CUT_GAUSSIAN, g_sq, max_slope, noise_sigma_from_psnr, signal
 
 # Paper Fig. 1: B = 0.1 at peak 1. It sits below the disc-edge value
 # peak * exp(-2) = 0.135 (width = r_s / 2), so a reading anywhere inside the
@@ -26,6 +31,17 @@ BASELINE_FRACTION_OF_PEAK = 0.1
 # exp(lambda) and only weakly on B/sigma, which is why the rule scales this way.
 ENTRY_THRESHOLD_LLR = 8.0
 EXIT_THRESHOLD_LLR = 4.5
+
+
+def subtract_registered(positions: np.ndarray, readings: np.ndarray, registered: np.ndarray, peak: float,
+                        width: float, sensing_radius: float, profile: int = CUT_GAUSSIAN) -> np.ndarray:
+    """Eq. 20: the readings (N,) less the model signal g of every registered target (M', 2)."""
+    out = np.array(readings, dtype=float)
+    if len(registered):
+        diff = positions[:, None, :] - registered[None, :, :]
+        r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        out -= signal(r, peak, width, sensing_radius, profile).sum(axis=1)
+    return out
 
 
 def _missing_mask(s: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
@@ -164,6 +180,8 @@ class FilterParams:
         peak: float = 1.0,
         width: float = 0.5,
         step_length: float = 0.05,
+        sensing_radius: float | None = None,
+        profile: int = CUT_GAUSSIAN,
     ) -> "FilterParams":
         """Derive the parameters from the noise level and the signal model.
 
@@ -175,19 +193,71 @@ class FilterParams:
           with x = B/sigma, whose maximum over all sigma is ~7e-5 per
           agent-step (x ~ 0.86); measured 6.7e-5 at sigma = 0.117, 3.4e-5 at
           0.2985, 1.2e-5 at 0.6. The entry delay grows with sigma^2 instead.
-        - Q = (max |g'| * step_length)^2 with max |g'| = peak exp(-1/2)/width:
-          the square of the largest change of the signal between two readings
-          (Section 2.1), ``step_length`` = speed * sensing interval.
+        - Q = (max |g'| * step_length)^2 (max |g'| = peak exp(-1/2)/width for the
+          cut Gaussian; ``signal_model.max_slope`` for any profile): the square of the
+          largest change of the signal between two readings (Section 2.1),
+          ``step_length`` = speed * sensing interval. ``sensing_radius`` defaults to
+          2 width.
         """
         if not (sigma > 0 and peak > 0 and width > 0 and step_length > 0):
             raise ValueError("sigma, peak, width and step_length must be positive")
         B = BASELINE_FRACTION_OF_PEAK * peak
         llr_unit = sigma**2 / (2.0 * B)
-        max_slope = peak * math.exp(-0.5) / width
+        slope = max_slope(peak, width, 2.0 * width if sensing_radius is None else sensing_radius, profile)
         return cls(
             B=B,
             U_bar=ENTRY_THRESHOLD_LLR * llr_unit,
             L_bar=-EXIT_THRESHOLD_LLR * llr_unit,
-            Q=(max_slope * step_length) ** 2,
+            Q=(slope * step_length) ** 2,
             R=sigma**2,
         )
+
+
+@njit(cache=True)
+def filter_agents(positions, readings, valid, working, registered, n_registered, sig, Q, R, B, U_bar, L_bar,
+                  kalman_f, kalman_P, cusum_U, cusum_L, status_b, corrected):
+    """Eq. 20, 2-3 and 7-9 for every agent in one pass, in place (the control step's filters).
+
+    ``corrected`` gets the reading less the model signal of the first ``n_registered`` rows of
+    ``registered`` (Eq. 20); then Eq. 2-3 on ``kalman_f``/``kalman_P`` and Eq. 7-9 on
+    ``cusum_U``/``cusum_L``/``status_b``, exactly as :func:`kalman_step` and
+    :func:`cusum_step` define them (a reading is missing where ``valid`` is False or the
+    corrected value is not finite, and for every agent not ``working``: prediction only,
+    CUSUM unchanged).
+    """
+    for i in range(positions.shape[0]):
+        s = readings[i]
+        px = positions[i, 0]
+        py = positions[i, 1]
+        for k in range(n_registered):
+            dx = px - registered[k, 0]
+            dy = py - registered[k, 1]
+            d2 = dx * dx + dy * dy
+            if d2 < sig.rs_sq or d2 != d2:
+                s -= g_sq(d2, sig)
+        corrected[i] = s
+        usable = valid[i] and working[i] and math.isfinite(s)
+        p = kalman_P[i]
+        if usable:
+            p = p * R / (p + R)
+        p += Q
+        kalman_P[i] = p
+        u = cusum_U[i]
+        lo = cusum_L[i]
+        if usable:
+            f = kalman_f[i]
+            kalman_f[i] = f + (s - f) * (p / (p + R))
+            excess = s - B
+            u = max(0.0, u + excess)
+            lo = min(0.0, lo + excess)
+            if status_b[i] == 0:
+                if u > U_bar:
+                    status_b[i] = 1
+                    u = 0.0
+                    lo = 0.0
+            elif lo < L_bar:
+                status_b[i] = 0
+                u = 0.0
+                lo = 0.0
+        cusum_U[i] = u
+        cusum_L[i] = lo

@@ -4,6 +4,9 @@ A searching swarm flies along a commanded heading; after a flight time drawn fro
 P(dt) ~ dt^-mu (Eq. 13) it turns by a uniformly random angle. A swarm whose centre
 comes within a margin of its region's boundary while heading outward has that heading
 component reflected, so it turns back inward before any agent reaches a wall.
+
+The numpy functions are the readable specification; :func:`steer_searching` is the
+compiled steering of one control step.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 
 def levy_flight_times(rng: np.random.Generator, mu: float, min_flight: float, size: int | None = None) -> np.ndarray | float:
@@ -20,8 +24,13 @@ def levy_flight_times(rng: np.random.Generator, mu: float, min_flight: float, si
     """
     if not 1.0 < mu < 3.0:
         raise ValueError(f"mu must be in (1, 3), got {mu}")
-    u = 1.0 - rng.random(size)  # in (0, 1]: never divides by zero
-    return min_flight * u ** (-1.0 / (mu - 1.0))
+    return levy_flight_times_of(rng.random(size), mu, min_flight)
+
+
+def levy_flight_times_of(u, mu: float, min_flight: float):
+    """The flight times of uniform doubles ``u`` in [0, 1): t_min (1 - u)^(-1 / (mu - 1))
+    (1 - u is in (0, 1], so it never divides by zero)."""
+    return min_flight * (1.0 - np.asarray(u, dtype=float)) ** (-1.0 / (mu - 1.0))
 
 
 def fit_tail_exponent(samples: np.ndarray, min_flight: float) -> float:
@@ -103,3 +112,55 @@ def turn_back_inward(heading: np.ndarray, centre: np.ndarray, regions: np.ndarra
     flip = (low & (heading < 0)) | (high & (heading > 0))
     np.negative(heading, out=heading, where=flip)
     return flip.any(axis=1)
+
+
+@njit(cache=True, inline="always")
+def levy_flight(u, mu, min_flight):
+    """:func:`levy_flight_times` of one uniform double ``u`` in [0, 1) (Eq. 13, inverse CDF)."""
+    return min_flight * (1.0 - u) ** (-1.0 / (mu - 1.0))
+
+
+@njit(cache=True)
+def steer_searching(t, phase, next_turn, heading, centre, radius, regions, wall_side, wall_margin, region_margin,
+                    mu, min_flight, rand, rand_pos):
+    """The searching swarms' steering of one control step, in place.
+
+    Eq. 13: every searching swarm whose flight is over (``t >= next_turn``) turns by a
+    uniform random angle in [-pi, pi) and draws its next flight time (first all the angles,
+    then all the flight times, from the uniform doubles ``rand`` at ``rand_pos[0]``, as
+    :func:`rotate_headings` and :func:`levy_flight_times` draw them). Then each swarm's
+    heading components that point out of its region near an edge are reflected
+    (:func:`turn_back_inward` with the margins of :func:`edge_margins`; a swarm that is not
+    searching has margin 0).
+    """
+    n_swarms = phase.shape[0]
+    p = rand_pos[0]
+    for s in range(n_swarms):
+        if phase[s] == 0 and t >= next_turn[s]:
+            angle = -math.pi + 2.0 * math.pi * rand[p]
+            p += 1
+            c = math.cos(angle)
+            sn = math.sin(angle)
+            hx = heading[s, 0]
+            hy = heading[s, 1]
+            heading[s, 0] = c * hx - sn * hy
+            heading[s, 1] = sn * hx + c * hy
+    for s in range(n_swarms):
+        if phase[s] == 0 and t >= next_turn[s]:
+            next_turn[s] = t + levy_flight(rand[p], mu, min_flight)
+            p += 1
+    rand_pos[0] = p
+    for s in range(n_swarms):
+        cap = 0.3 * min(regions[s, 2] - regions[s, 0], regions[s, 3] - regions[s, 1])
+        at_wall = min(wall_margin + radius[s], cap)
+        inside = min(region_margin, cap)
+        for k in range(2):
+            m_low = 0.0
+            m_high = 0.0
+            if phase[s] == 0:
+                m_low = at_wall if wall_side[s, k] else inside
+                m_high = at_wall if wall_side[s, k + 2] else inside
+            h = heading[s, k]
+            if (centre[s, k] < regions[s, k] + m_low and h < 0.0) or (centre[s, k] > regions[s, k + 2] - m_high
+                                                                        and h > 0.0):
+                heading[s, k] = -h

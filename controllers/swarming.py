@@ -1,9 +1,10 @@
 """The swarming force law of Section 3: Eq. 11-12 (searching) and 14-16 (locating).
 
 Each term is one named function on plain arrays, written with numpy for reading and
-testing. :func:`swarm_forces` fuses them into one numba kernel for the per-step loop
-(numpy's per-call overhead dominates at N = 32; see README, "Performance"); a test
-holds the two to 1e-12.
+testing (:func:`swarm_forces_numpy` sums them: the specification and test oracle).
+:func:`swarm_forces` is the compiled force law the control step runs (numpy's per-call
+overhead dominates at N = 32; see README, "Performance"); tests hold it to the numpy
+sum to a relative 1e-12 of the largest term.
 
 Agents interact through the potential and the alignment only within their own swarm;
 ``swarm_of_agent`` names each agent's swarm and per-swarm arrays carry the phase:
@@ -11,6 +12,8 @@ alpha = C_o = 0 and C_c > 0 in the locating phase (Eq. 15-16).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -93,8 +96,18 @@ def locating_energy(pos: np.ndarray, vel: np.ndarray, mass: np.ndarray | float, 
 
 
 def swarm_forces_numpy(pos, vel, swarm_of_agent, alpha, C_o, C_c, estimate, heading, steer_gain, brake_gain,
-                       beta, C_r, l_r, C_a, l_a, speed):
-    """Reference sum of every term above; per-swarm arrays (S,) / (S, 2) are indexed by swarm."""
+                       beta, C_r, l_r, C_a, l_a, speed, working=None):
+    """Reference sum of every term above; per-swarm arrays (S,) / (S, 2) are indexed by swarm.
+
+    ``working`` (N,) bool: only working agents interact (a failed agent's broadcast state is
+    no longer received), and a failed agent's force is zero.
+    """
+    if working is not None and not np.all(working):
+        out = np.zeros_like(np.asarray(pos, dtype=float))
+        w = np.asarray(working, dtype=bool)
+        out[w] = swarm_forces_numpy(pos[w], vel[w], swarm_of_agent[w], alpha, C_o, C_c, estimate, heading,
+                                    steer_gain, brake_gain, beta, C_r, l_r, C_a, l_a, speed)
+        return out
     s = swarm_of_agent
     return (self_propulsion_force(vel, alpha[s], beta)
             + interaction_force(pos, s, C_r, l_r, C_a, l_a)
@@ -104,56 +117,102 @@ def swarm_forces_numpy(pos, vel, swarm_of_agent, alpha, C_o, C_c, estimate, head
             + halt_force(vel, brake_gain[s]))
 
 
-@njit(cache=True, fastmath=False)
-def swarm_forces(pos, vel, swarm_start, alpha, C_o, C_c, estimate, heading, steer_gain, brake_gain,
+@njit(cache=True)
+def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, steer_gain, brake_gain,
                  beta, C_r, l_r, C_a, l_a, speed, out):
-    """Fused numba kernel of :func:`swarm_forces_numpy`, writing the (N, 2) forces into ``out``.
+    """The force law of :func:`swarm_forces_numpy` for every agent, into ``out`` (N, 2).
 
-    Agents of swarm s are the contiguous rows swarm_start[s] : swarm_start[s + 1], so the
-    pair loop visits only swarm-mates, each pair once (Newton's third law).
+    Agents of swarm s are the contiguous rows starts[s] : starts[s + 1], so the pair loop
+    visits only swarm-mates, each pair once (Newton's third law). Agents with ``working``
+    False get zero force and exert none.
     """
-    n_swarms = swarm_start.shape[0] - 1
     inv_lr = 1.0 / l_r
     inv_la = 1.0 / l_a
     kr = C_r / l_r
     ka = C_a / l_a
-    for s in range(n_swarms):
-        a = swarm_start[s]
-        b = swarm_start[s + 1]
-        n = b - a
+    for s in range(starts.shape[0] - 1):
+        a = starts[s]
+        b = starts[s + 1]
+        n = 0
         sum_vx = 0.0
         sum_vy = 0.0
         for i in range(a, b):
-            sum_vx += vel[i, 0]
-            sum_vy += vel[i, 1]
+            if working[i]:
+                n += 1
+                sum_vx += vel[i, 0]
+                sum_vy += vel[i, 1]
         hx = speed * heading[s, 0]
         hy = speed * heading[s, 1]
         for i in range(a, b):
+            if not working[i]:
+                out[i, 0] = 0.0
+                out[i, 1] = 0.0
+                continue
             vx = vel[i, 0]
             vy = vel[i, 1]
             prop = alpha[s] - beta * (vx * vx + vy * vy)
-            fx = prop * vx
-            fy = prop * vy
-            fx += C_o[s] * (sum_vx - n * vx)
-            fy += C_o[s] * (sum_vy - n * vy)
-            fx -= C_c[s] * (pos[i, 0] - estimate[s, 0])
-            fy -= C_c[s] * (pos[i, 1] - estimate[s, 1])
-            fx += steer_gain[s] * (hx - vx) - brake_gain[s] * vx
-            fy += steer_gain[s] * (hy - vy) - brake_gain[s] * vy
-            out[i, 0] = fx
-            out[i, 1] = fy
+            fx = prop * vx + C_o[s] * (sum_vx - n * vx) - C_c[s] * (pos[i, 0] - estimate[s, 0])
+            fy = prop * vy + C_o[s] * (sum_vy - n * vy) - C_c[s] * (pos[i, 1] - estimate[s, 1])
+            out[i, 0] = fx + steer_gain[s] * (hx - vx) - brake_gain[s] * vx
+            out[i, 1] = fy + steer_gain[s] * (hy - vy) - brake_gain[s] * vy
         for i in range(a, b):
+            if not working[i]:
+                continue
             for j in range(i + 1, b):
+                if not working[j]:
+                    continue
                 dx = pos[i, 0] - pos[j, 0]
                 dy = pos[i, 1] - pos[j, 1]
-                r = np.sqrt(dx * dx + dy * dy)
+                r = math.sqrt(dx * dx + dy * dy)
                 if r > 0.0:
-                    m = (kr * np.exp(-r * inv_lr) - ka * np.exp(-r * inv_la)) / r
+                    m = (kr * math.exp(-r * inv_lr) - ka * math.exp(-r * inv_la)) / r
                     out[i, 0] += m * dx
                     out[i, 1] += m * dy
                     out[j, 0] -= m * dx
                     out[j, 1] -= m * dy
     return out
+
+
+@njit(cache=True)
+def swarm_geometry(pos, starts, working, status_b, centre, radius, count):
+    """Each swarm's centre (mean of its working agents), radius (largest distance of a working
+    agent from the centre) and count of agents at b = 1, in place."""
+    for s in range(starts.shape[0] - 1):
+        a = starts[s]
+        b = starts[s + 1]
+        n = 0
+        cx = 0.0
+        cy = 0.0
+        c = 0
+        for i in range(a, b):
+            if working[i]:
+                n += 1
+                cx += pos[i, 0]
+                cy += pos[i, 1]
+                c += status_b[i]
+        cx /= max(n, 1)
+        cy /= max(n, 1)
+        m = 0.0
+        for i in range(a, b):
+            if working[i]:
+                ox = pos[i, 0] - cx
+                oy = pos[i, 1] - cy
+                m = max(m, ox * ox + oy * oy)
+        centre[s, 0] = cx
+        centre[s, 1] = cy
+        radius[s] = math.sqrt(m)
+        count[s] = c
+
+
+def swarm_geometry_numpy(pos, swarm_of_agent, working, status_b, n_swarms):
+    """Reference of :func:`swarm_geometry`: (centre (S, 2), radius (S,), count (S,))."""
+    centre, radius, count = np.zeros((n_swarms, 2)), np.zeros(n_swarms), np.zeros(n_swarms, dtype=np.int64)
+    for s in range(n_swarms):
+        members = (swarm_of_agent == s) & working
+        centre[s] = pos[members].mean(axis=0)
+        radius[s] = np.max(np.linalg.norm(pos[members] - centre[s], axis=1))
+        count[s] = int(np.sum(status_b[members]))
+    return centre, radius, count
 
 
 def swarm_starts(swarm_of_agent: np.ndarray) -> np.ndarray:

@@ -19,7 +19,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-SOLVERS = ("kernel", "scipy")
+SOLVERS = ("kernel",)
+SIGNAL_PROFILES = ("cut-gaussian", "tapered-gaussian")
 POLICIES = ("divide", "roam")
 
 
@@ -95,6 +96,9 @@ class SensorParams:
     width_factor: Gaussian width of g as a fraction of r_s. 0.5 puts the cut-off at two
         widths, where g has fallen to exp(-2) = 0.135 of its peak: smooth inside, small jump.
     target_margin: targets are drawn uniformly in [margin, L - margin]^2; 0 = the whole arena.
+    profile: the form of g (``controllers.signal_model``): "cut-gaussian", the Gaussian cut to 0
+        at r_s (a jump of 0.135 peak there), or "tapered-gaussian", the Gaussian less its
+        first-order expansion at r_s, renormalised: smooth, reaching 0 at r_s with zero slope.
     """
 
     rs: float = 1.0
@@ -102,6 +106,7 @@ class SensorParams:
     peak: float = 1.0
     width_factor: float = 0.5
     target_margin: float = 0.0
+    profile: str = "cut-gaussian"
 
     @property
     def width(self) -> float:
@@ -292,6 +297,7 @@ class SimConfig:
             (self.sensor.rs > 0 and math.isfinite(self.sensor.rs), "rs", "a finite number > 0"),
             (math.isfinite(self.sensor.psnr_db), "psnr", "a finite number (dB)"),
             (self.sensor.width_factor > 0, "width_factor", "a number > 0"),
+            (self.sensor.profile in SIGNAL_PROFILES, "profile", "one of " + ", ".join(SIGNAL_PROFILES)),
             (0 <= self.sensor.target_margin < self.arena_size / 2, "target_margin", "a number in [0, arena_size/2)"),
             (self.locating.solver in SOLVERS, "solver", "one of " + ", ".join(SOLVERS)),
             (0 < self.locating.consensus <= 1, "consensus", "a fraction in (0, 1] (percent in (0, 100] on the CLI)"),

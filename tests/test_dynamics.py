@@ -99,7 +99,7 @@ def _mujoco_run(dt: float) -> tuple[np.ndarray, float, float]:
     for _ in range(round(DURATION / dt)):
         world.read_positions(pos)
         world.read_velocities(vel)
-        swarm_forces(pos, vel, starts, alpha, C_o, C_c, estimate, heading, steer, brake,
+        swarm_forces(pos, vel, starts, np.ones(len(pos), dtype=bool), alpha, C_o, C_c, estimate, heading, steer, brake,
                      P.beta, P.C_r, P.l_r, P.C_a, P.l_a, P.cruise_speed, force)
         max_force = max(max_force, float(np.abs(force).max()))
         world.write_controls(force)
@@ -150,7 +150,8 @@ def test_numba_kernel_equals_numpy_reference():
         expected = swarm_forces_numpy(pos, vel, swarm_of_agent, alpha, C_o, C_c, estimate, heading, steer, brake,
                                       beta, C_r, l_r, C_a, l_a, speed)
         out = np.full((n, 2), np.nan)
-        got = swarm_forces(pos, vel, swarm_starts(swarm_of_agent), alpha, C_o, C_c, estimate, heading, steer, brake,
+        got = swarm_forces(pos, vel, swarm_starts(swarm_of_agent), np.ones(n, dtype=bool), alpha, C_o, C_c, estimate,
+                           heading, steer, brake,
                            beta, C_r, l_r, C_a, l_a, speed, out)
         assert got is out
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12, err_msg=f"trial {trial}")

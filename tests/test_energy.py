@@ -27,7 +27,7 @@ def test_energy_non_increasing_for_halted_swarm_around_fixed_estimate():
         world.read_velocities(vel)
         energies.append(locating_energy(pos, vel, mass, estimate, p.C_c, p.C_r, p.l_r, p.C_a, p.l_a))
         # Eq. 15-16: alpha = C_o = 0, the target potential on, no steering or brake.
-        swarm_forces(pos, vel, starts, zero, zero, p.C_c * one, estimate[None, :], np.zeros((1, 2)),
+        swarm_forces(pos, vel, starts, np.ones(len(pos), dtype=bool), zero, zero, p.C_c * one, estimate[None, :], np.zeros((1, 2)),
                      zero, zero, p.beta, p.C_r, p.l_r, p.C_a, p.l_a, 0.0, force)
         world.write_controls(force)
         mujoco.mj_step(world.model, world.data)

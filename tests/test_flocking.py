@@ -60,7 +60,7 @@ def _flock(n: int, seed: int, params: SwarmParams) -> dict:
     for k in range(n_steps):
         world.read_positions(pos)
         world.read_velocities(vel)
-        swarm_forces(pos, vel, starts, np.array([p.alpha]), np.array([p.C_o]), np.zeros(1), np.zeros((1, 2)),
+        swarm_forces(pos, vel, starts, np.ones(len(pos), dtype=bool), np.array([p.alpha]), np.array([p.C_o]), np.zeros(1), np.zeros((1, 2)),
                      heading, np.array([p.heading_gain]), np.zeros(1), p.beta, p.C_r, p.l_r, p.C_a, p.l_a,
                      p.cruise_speed, force)
         max_force = max(max_force, float(np.abs(force).max()))

@@ -1,4 +1,9 @@
-"""Register, least-squares estimate (Eq. 19) and stabilisation rule of controllers.locating."""
+"""Register, least-squares estimate (Eq. 19) and stabilisation rule of controllers.locating.
+
+The estimate's tests run on both implementations of Eq. 19: the readable reference
+(``estimate_target``, scipy's least_squares) and the compiled ``fit_target`` the control
+step runs.
+"""
 
 import numpy as np
 import pytest
@@ -7,13 +12,23 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from controllers.locating import (
-    LocatingVerdict,
-    ReadingRegister,
-    StabilisationMonitor,
+    CONTINUE,
+    LOCATED,
+    LOST,
+    MIN_SPREAD_FRACTION,
+    TIMED_OUT,
     StabilisationRule,
+    append_sensing,
+    append_sensing_numpy,
     estimate_target,
+    fit_target,
+    latest_estimate,
+    locating_verdict,
+    record_estimate,
+    record_estimate_kernel,
+    verdict_kernel,
 )
-from controllers.signal_model import gaussian_signal, noise_sigma_from_psnr
+from controllers.signal_model import gaussian_signal, make_signal, noise_sigma_from_psnr
 
 PEAK, WIDTH, RS = 1.0, 0.5, 1.0
 SIGMA = noise_sigma_from_psnr(PEAK, 10.5)
@@ -27,30 +42,41 @@ def _disc_samples(target, n, rng, noise=SIGMA / 3):
     return positions, values
 
 
-def test_register_grows_and_keeps_contents():
-    register = ReadingRegister(capacity=4)
+def kernel_estimate(positions, values, peak, width, rs, start=None):
+    """``estimate_target``'s interface over the compiled ``fit_target``."""
+    positions = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(-1, 2))
+    values = np.ascontiguousarray(np.asarray(values, dtype=float).reshape(-1))
+    if positions.shape[0] != values.shape[0]:
+        return np.zeros(2), False
+    has = start is not None
+    s0, s1 = (float(start[0]), float(start[1])) if has else (0.0, 0.0)
+    ok, y0, y1, f0, f1 = fit_target(positions, values, values.shape[0], make_signal(peak, width, rs), has, s0, s1,
+                                    MIN_SPREAD_FRACTION, np.empty(10))
+    return (np.array([y0, y1]), bool(ok)) if ok else (np.array([f0, f1]), False)
+
+
+FITS = pytest.mark.parametrize("estimate_target", [estimate_target, kernel_estimate], ids=["scipy", "kernel"])
+
+
+def test_register_appends_sensing_agents_finite_rows_only():
     rng = np.random.default_rng(0)
     positions, values = rng.normal(size=(10, 2)), rng.normal(size=10)
-    for start in range(0, 10, 3):
-        register.append(positions[start : start + 3], values[start : start + 3])
-    assert len(register) == 10 and register.capacity == 16
-    np.testing.assert_array_equal(register.positions, positions)
-    np.testing.assert_array_equal(register.values, values)
-    register.clear()
-    assert len(register) == 0 and register.positions.shape == (0, 2)
+    positions[3, 1] = np.nan
+    values[5] = np.inf
+    status = np.array([1, 0, 1, 1, 0, 1, 1, 0, 0, 1], dtype=np.int8)
+    for append in (append_sensing_numpy, append_sensing):
+        reg_pos, reg_val, contributed = np.zeros((20, 2)), np.zeros(20), np.zeros(10, dtype=bool)
+        n_sensing, size = append(status, 2, 8, positions, values, reg_pos, reg_val, 4, contributed)
+        assert n_sensing == 3 + 1  # agents 2, 3, 5, 6 are at b = 1
+        assert size == 4 + 2       # 3 (NaN position) and 5 (infinite value) add no sample
+        np.testing.assert_array_equal(reg_pos[4:6], positions[[2, 6]])
+        np.testing.assert_array_equal(reg_val[4:6], values[[2, 6]])
+        np.testing.assert_array_equal(np.flatnonzero(contributed), [2, 3, 5, 6])
 
 
-def test_register_drops_non_finite_rows_and_checks_shapes():
-    register = ReadingRegister()
-    stored = register.append([[0, 0], [np.nan, 1], [2, 2], [3, 3]], [1.0, 1.0, np.inf, 0.5])
-    assert stored == 2 and len(register) == 2
-    np.testing.assert_array_equal(register.values, [1.0, 0.5])
-    with pytest.raises(ValueError):
-        register.append(np.zeros((3, 2)), np.zeros(2))
-
-
+@FITS
 @pytest.mark.parametrize("seed", range(5))
-def test_least_squares_recovers_target(seed):
+def test_least_squares_recovers_target(seed, estimate_target):
     rng = np.random.default_rng(seed)
     target = rng.uniform(-5, 5, 2)
     positions, values = _disc_samples(target, 200, rng)
@@ -60,7 +86,8 @@ def test_least_squares_recovers_target(seed):
     assert np.linalg.norm(estimate - target) < 0.1
 
 
-def test_least_squares_from_one_side_of_the_target():
+@FITS
+def test_least_squares_from_one_side_of_the_target(estimate_target):
     rng = np.random.default_rng(7)
     positions, values = _disc_samples(np.zeros(2), 300, rng)
     east = positions[:, 0] > 0.0  # a swarm arriving from one side only
@@ -68,7 +95,8 @@ def test_least_squares_from_one_side_of_the_target():
     assert ok and np.linalg.norm(estimate) < 0.1
 
 
-def test_degenerate_registers_fail_cleanly():
+@FITS
+def test_degenerate_registers_fail_cleanly(estimate_target):
     rng = np.random.default_rng(1)
     positions, values = _disc_samples(np.zeros(2), 50, rng)
     one_point = np.tile([0.3, 0.2], (50, 1))
@@ -103,7 +131,12 @@ finite_or_not = st.floats(allow_nan=True, allow_infinity=True, width=64)
 )
 def test_estimate_never_returns_nan(positions, data):
     values = data.draw(arrays(np.float64, positions.shape[0], elements=finite_or_not))
-    estimate, ok = estimate_target(positions, values, PEAK, WIDTH, RS)
+    for fit in (estimate_target, kernel_estimate):
+        _check_estimate(fit, positions, values)
+
+
+def _check_estimate(fit, positions, values):
+    estimate, ok = fit(positions, values, PEAK, WIDTH, RS)
     assert estimate.shape == (2,) and np.all(np.isfinite(estimate))
     assert isinstance(ok, bool)
     if ok:
@@ -117,50 +150,75 @@ def test_estimate_never_returns_nan(positions, data):
     values=arrays(np.float64, 20, elements=st.floats(-1, 2)),
 )
 def test_estimate_on_arbitrary_bounded_registers_is_finite(positions, values):
-    estimate, ok = estimate_target(positions, values, PEAK, WIDTH, RS)
-    assert np.all(np.isfinite(estimate))
-    if ok:
-        assert np.min(np.linalg.norm(positions - estimate, axis=1)) < RS
+    for fit in (estimate_target, kernel_estimate):
+        estimate, ok = fit(positions, values, PEAK, WIDTH, RS)
+        assert np.all(np.isfinite(estimate))
+        if ok:
+            assert np.min(np.linalg.norm(positions - estimate, axis=1)) < RS
 
 
-def test_stabilises_after_window_of_agreeing_estimates():
-    rule = StabilisationRule(min_samples=30, window=5, tolerance=0.05, estimate_interval=0.1,
-                             lost_timeout=1.0, max_duration=10.0)
-    monitor = StabilisationMonitor(rule)
-    monitor.start(0.0)
+RULE = StabilisationRule(min_samples=30, window=5, tolerance=0.05, estimate_interval=0.1, lost_timeout=1.0,
+                         max_duration=10.0)
+
+
+class Monitor:
+    """One swarm's monitor arrays (swarm 0 of 1), with the numpy or the compiled functions."""
+
+    def __init__(self, compiled: bool, start: float = 0.0):
+        self.recent, self.count = np.zeros((1, RULE.window, 2)), np.zeros(1, dtype=np.int64)
+        self.next, self.start, self.compiled = np.zeros(1, dtype=np.int64), start, compiled
+
+    def record(self, y, ok):
+        if self.compiled:
+            record_estimate_kernel(self.recent, self.count, self.next, 0, float(y[0]), float(y[1]), ok)
+        else:
+            record_estimate(self.recent, self.count, self.next, 0, np.asarray(y, dtype=float), ok)
+
+    def verdict(self, t, size, last_seen):
+        if self.compiled:
+            return verdict_kernel(t, size, self.recent, self.count, 0, last_seen, self.start, RULE.min_samples,
+                                  RULE.tolerance, RULE.lost_timeout, RULE.max_duration)
+        return locating_verdict(t, size, self.recent[0], int(self.count[0]), last_seen, self.start, RULE)
+
+    def latest(self):
+        return latest_estimate(self.recent, self.count, self.next, 0)
+
+
+MONITORS = pytest.mark.parametrize("compiled", [False, True], ids=["numpy", "kernel"])
+
+
+@MONITORS
+def test_stabilises_after_window_of_agreeing_estimates(compiled):
+    monitor = Monitor(compiled)
     rng = np.random.default_rng(0)
     t = 0.0
-    for i in range(rule.window):
-        assert monitor.verdict(t, 100, t) is LocatingVerdict.CONTINUE
+    for i in range(RULE.window):
+        assert monitor.verdict(t, 100, t) == CONTINUE
         monitor.record(np.array([2.0, 3.0]) + rng.uniform(-0.01, 0.01, 2), True)
-        t += rule.estimate_interval
-    assert monitor.verdict(t, 100, t) is LocatingVerdict.LOCATED
-    assert monitor.verdict(t, rule.min_samples - 1, t) is LocatingVerdict.CONTINUE
+        t += RULE.estimate_interval
+    assert monitor.verdict(t, 100, t) == LOCATED
+    assert monitor.verdict(t, RULE.min_samples - 1, t) == CONTINUE
     np.testing.assert_allclose(monitor.latest(), [2.0, 3.0], atol=0.01)
 
 
-def test_wandering_or_failed_estimates_do_not_stabilise():
-    rule = StabilisationRule(min_samples=30, window=5, tolerance=0.05, estimate_interval=0.1,
-                             lost_timeout=1.0, max_duration=10.0)
-    monitor = StabilisationMonitor(rule)
-    monitor.start(0.0)
-    for i in range(2 * rule.window):
+@MONITORS
+def test_wandering_or_failed_estimates_do_not_stabilise(compiled):
+    monitor = Monitor(compiled)
+    for i in range(2 * RULE.window):
         monitor.record(np.array([0.1 * i, 0.0]), True)  # moves 0.1 per estimate
-    assert not monitor.stabilised(100)
-    for _ in range(rule.window - 1):
+    assert monitor.verdict(0.0, 100, 0.0) == CONTINUE
+    for _ in range(RULE.window - 1):
         monitor.record(np.zeros(2), True)
     monitor.record(np.zeros(2), False)  # a failure breaks the run
-    assert not monitor.stabilised(100) and monitor.latest() is None
-    for _ in range(rule.window):
+    assert monitor.verdict(0.0, 100, 0.0) == CONTINUE and monitor.latest() is None
+    for _ in range(RULE.window):
         monitor.record(np.zeros(2), True)
-    assert monitor.stabilised(100)
+    assert monitor.verdict(0.0, 100, 0.0) == LOCATED
 
 
-def test_lost_and_timed_out():
-    rule = StabilisationRule(min_samples=30, window=5, tolerance=0.05, estimate_interval=0.1,
-                             lost_timeout=1.0, max_duration=10.0)
-    monitor = StabilisationMonitor(rule)
-    monitor.start(5.0)
-    assert monitor.verdict(5.0 + rule.lost_timeout, 100, 5.0) is LocatingVerdict.LOST
-    assert monitor.verdict(5.0 + rule.max_duration, 100, 5.0 + rule.max_duration) is LocatingVerdict.TIMED_OUT
-    assert monitor.verdict(6.0, 100, 5.9) is LocatingVerdict.CONTINUE
+@MONITORS
+def test_lost_and_timed_out(compiled):
+    monitor = Monitor(compiled, start=5.0)
+    assert monitor.verdict(5.0 + RULE.lost_timeout, 100, 5.0) == LOST
+    assert monitor.verdict(5.0 + RULE.max_duration, 100, 5.0 + RULE.max_duration) == TIMED_OUT
+    assert monitor.verdict(6.0, 100, 5.9) == CONTINUE

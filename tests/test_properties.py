@@ -8,9 +8,10 @@ Eq. 9 allows; least squares never returns NaN. Here:
   agents at or beyond the walls, in the numba kernel and the numpy reference alike, and the
   two agree (to rounding: 1e-9 of the largest force);
 - the whole controller's forces are finite for such positions and any readings, including
-  NaN and missing ones, on both paths, and the two paths give the same bits;
-- the fused filter kernel is the numpy Kalman filter and CUSUM on any stream with missing
-  readings, so the properties proved for those hold on the fast path too;
+  NaN and missing ones, and the compiled step agrees with the numpy reference step
+  (``controllers.reference``) to 1e-9 of the largest force from the same state;
+- the compiled filter kernel is the numpy Kalman filter and CUSUM on any stream with missing
+  readings (to 1e-12), so the properties proved for those hold for it too;
 - least squares reports failure, with a finite estimate, for every degenerate register:
   all samples on one line (any direction) or at one point.
 """
@@ -22,12 +23,15 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from controllers import fused
 from controllers.controller import SwarmController
-from controllers.filters import FilterParams, cusum_step, kalman_step
+from controllers.filters import FilterParams, cusum_step, filter_agents, kalman_step
 from controllers.locating import estimate_target
+from controllers.reference import reference_step
+from controllers.signal_model import make_signal
+from controllers.state import state_copy
 from controllers.swarming import swarm_forces, swarm_forces_numpy, swarm_starts
 from swarmsim.config import SimConfig
+from test_locating import kernel_estimate
 
 L = 20.0
 #: Wall coordinates (the arena is [0, L]^2; contacts may push an agent slightly past a wall).
@@ -72,8 +76,8 @@ def test_forces_are_finite_for_any_positions_and_kernel_equals_numpy(fleet, data
     alpha, C_o, C_c, estimate, heading, steer, brake = _per_swarm(data.draw, s)
     ref = swarm_forces_numpy(pos, vel, soa, alpha, C_o, C_c, estimate, heading, steer, brake,
                              beta, C_r, l_r, C_a, l_a, 2.0)
-    got = swarm_forces(pos, vel, swarm_starts(soa), alpha, C_o, C_c, estimate, heading, steer, brake,
-                       beta, C_r, l_r, C_a, l_a, 2.0, np.empty_like(pos))
+    got = swarm_forces(pos, vel, swarm_starts(soa), np.ones(len(soa), dtype=bool), alpha, C_o, C_c, estimate,
+                       heading, steer, brake, beta, C_r, l_r, C_a, l_a, 2.0, np.empty_like(pos))
     assert np.all(np.isfinite(ref)) and np.all(np.isfinite(got))
     scale = 1.0 + np.abs(ref).max()
     np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9 * scale)
@@ -81,26 +85,30 @@ def test_forces_are_finite_for_any_positions_and_kernel_equals_numpy(fleet, data
 
 @settings(max_examples=60, deadline=None)
 @given(fleet=fleets(max_swarms=2, max_per=6), steps=st.integers(1, 6), data=st.data())
-def test_controller_forces_finite_with_any_readings_and_paths_agree(fleet, steps, data):
+def test_controller_forces_finite_with_any_readings_and_step_equals_reference(fleet, steps, data):
     pos, vel, soa = fleet
     pos = np.clip(pos, -1.0, L + 1.0)  # inside the tracker's view: the controller flies in the arena
     n, s = len(soa), int(soa.max()) + 1
     cfg = SimConfig()
     regions = np.tile([0.0, 0.0, L, L], (s, 1))
-    ctrls = [SwarmController(soa, regions, cfg.swarm, cfg.search, cfg.locating, FilterParams(), 1.0, 0.5, 1.0,
-                             np.random.default_rng(0), fast=fast) for fast in (True, False)]
-    for c in ctrls:
-        c.reset(0.0)
+    ctl = SwarmController(soa, regions, cfg.swarm, cfg.search, cfg.locating, FilterParams(), 1.0, 0.5, 1.0,
+                          np.random.default_rng(0))
+    ctl.reset(0.0)
     reading = st.one_of(st.floats(-3.0, 3.0), st.just(np.nan), st.just(np.inf))
     for k in range(steps):
         readings = data.draw(arrays(np.float64, n, elements=reading))
         valid = data.draw(st.one_of(st.none(), arrays(np.bool_, n)))
-        forces = [c.compute_action(0.05 * k, pos, vel, readings, valid).copy() for c in ctrls]
-        for f in forces:
-            assert np.all(np.isfinite(f))
-        np.testing.assert_array_equal(forces[0], forces[1])
-        for name in ("kalman_f", "kalman_P", "cusum_U", "cusum_L", "status_b", "centre", "radius"):
-            np.testing.assert_array_equal(getattr(ctrls[0], name), getattr(ctrls[1], name))
+        ctl.ensure_room()
+        before = state_copy(ctl.state)
+        forces = ctl.compute_action(0.05 * k, pos, vel, readings, valid).copy()
+        assert np.all(np.isfinite(forces))
+        ref_forces = np.zeros_like(forces)
+        reference_step(0.05 * k, pos, vel, readings, np.ones(n, dtype=bool) if valid is None else valid, ctl.params,
+                       before, ref_forces, fit=lambda x, f, p: kernel_estimate(x, f, 1.0, 0.5, 1.0))
+        np.testing.assert_allclose(forces, ref_forces, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(ref_forces).max()))
+        for name in ("kalman_f", "kalman_P", "cusum_U", "cusum_L", "centre", "radius"):
+            np.testing.assert_allclose(getattr(ctl.state, name), getattr(before, name), rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(ctl.state.status_b, before.status_b)
 
 
 @settings(max_examples=150, deadline=None)
@@ -111,20 +119,16 @@ def test_controller_forces_finite_with_any_readings_and_paths_agree(fleet, steps
     Q=st.floats(1e-6, 1.0), R=st.floats(1e-6, 10.0), B=st.floats(0.0, 1.0),
     U_bar=st.floats(0.01, 5.0), L_bar=st.floats(-5.0, -0.01),
 )
-def test_fused_filters_are_the_numpy_filters_on_any_stream(readings, valid, Q, R, B, U_bar, L_bar):
+def test_compiled_filters_are_the_numpy_filters_on_any_stream(readings, valid, Q, R, B, U_bar, L_bar):
     n = 4
-    starts = swarm_starts(np.zeros(n, dtype=np.int64))
     ref = [np.zeros(n), np.full(n, R), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int8)]
     fast = [a.copy() for a in ref]
-    out = dict(scratch=np.empty(4), corrected=np.empty(n), centre=np.empty((1, 2)), radius=np.empty(1),
-               count=np.empty(1, dtype=np.int64))
-    positions = np.zeros((n, 2))
+    positions, corrected, sig = np.zeros((n, 2)), np.empty(n), make_signal(1.0, 0.5, 1.0)
     for s, ok in zip(readings, valid):
         kalman_step(ref[0], ref[1], s, Q, R, ok)
         cusum_step(ref[2], ref[3], ref[4], s, B, U_bar, L_bar, ok)
-        fused.filter_step(positions, s, np.zeros((0, 2)), 1.0, 0.5, 1.0, *fast, Q, R, B, U_bar, L_bar, ok, starts,
-                          np.zeros(1, dtype=np.int8), np.ones(1, dtype=np.int64), out["scratch"], out["corrected"],
-                          out["centre"], out["radius"], out["count"])
+        filter_agents(positions, s, ok, np.ones(n, dtype=bool), np.zeros((0, 2)), 0, sig, Q, R, B, U_bar, L_bar,
+                      *fast, corrected)
         for a, b in zip(fast, ref):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
         assert np.all(fast[1] > 0) and np.all(np.isfinite(fast[1]))
@@ -145,7 +149,7 @@ def test_least_squares_reports_failure_for_degenerate_registers(origin, angle, o
     positions = np.ascontiguousarray(np.broadcast_to(positions, (len(offsets), 2)))
     assume(np.ptp(positions, axis=0).max() < 1e3)
     f = values.draw(arrays(np.float64, len(offsets), elements=st.floats(-1.0, 2.0)))
-    for fast in (True, False):
-        estimate, ok = estimate_target(positions, f, 1.0, 0.5, 1.0, fast=fast)
+    for fit in (estimate_target, kernel_estimate):
+        estimate, ok = fit(positions, f, 1.0, 0.5, 1.0)
         assert ok is False
         assert estimate.shape == (2,) and np.all(np.isfinite(estimate))

@@ -1,7 +1,8 @@
 """Fault injection, numerical guards and exact replay (issue 8).
 
 - Faults (``config.FaultParams``): failed agents, sensor dropout, Student-t and Laplace
-  noise; each validated, each identical on the fast and the reference path, and the
+  noise; each validated, each run by the one compiled loop (tests/test_one_path.py and
+  tests/test_oracle.py hold it to itself and to the numpy reference), and the
   algorithm still finds targets with each of them in the end-to-end scenario of
   tests/test_search_e2e.py (one swarm of 8, arena 10, 3 targets, 100 time units).
 - The numerical guard (``swarmsim.loop.guards``): a NaN or a MuJoCo warning stops the run with a
@@ -29,9 +30,9 @@ from controllers.filters import FilterParams
 from swarmsim.config import ConfigError, FaultParams, SimConfig, StartParams, with_overrides
 from swarmsim.loop.guards import NumericalError
 from swarmsim.loop.simulation import Simulation
-from swarmsim.world.sensing import GaussianNoise, LaplaceNoise, SensorModel, StudentTNoise, TargetField, make_noise
-from swarmsim.world.assembly import World
-from test_fast_paths import EXACT, _kernel_fit_everywhere
+from swarmsim.world.noise import GaussianNoise, LaplaceNoise, StudentTNoise, make_noise
+from swarmsim.world.sensing import SensorModel
+from swarmsim.world.targets import TargetField
 
 REPO = Path(__file__).resolve().parent.parent
 E2E = SimConfig(arena_size=10.0, n_agents=8, n_swarms=1, n_targets=3, duration=100.0)
@@ -87,32 +88,14 @@ def test_student_t_needs_nu_above_2_and_make_noise_knows_the_families():
         make_noise("cauchy", 0.3)
 
 
-@pytest.mark.parametrize("noise", [GaussianNoise(0.3), StudentTNoise(0.3, 3.0), LaplaceNoise(0.3)],
-                         ids=["gaussian", "t3", "laplace"])
-@pytest.mark.parametrize("dropout", [0.0, 0.2])
-def test_sensor_fast_path_equals_reference_for_every_family_and_dropout(noise, dropout):
-    rng = np.random.default_rng(3)
-    field = TargetField(rng.uniform(0, 5, (6, 2)), 1.0, 0.5, 1.0)
-    fast = SensorModel(field, noise, np.random.default_rng(7), fast=True, dropout=dropout)
-    ref = SensorModel(field, noise, np.random.default_rng(7), fast=False, dropout=dropout)
-    assert fast.fast and not ref.fast
-    for _ in range(600):  # more than two noise blocks
-        pos = rng.uniform(0, 5, (16, 2))
-        np.testing.assert_array_equal(fast.read(pos), ref.read(pos))
-        np.testing.assert_array_equal(fast.true_signal, ref.true_signal)
-        assert (fast.valid is None) == (dropout == 0) and (ref.valid is None) == (dropout == 0)
-        if dropout:
-            np.testing.assert_array_equal(fast.valid, ref.valid)
-
-
 def test_dropout_loses_readings_at_rate_p_and_keeps_the_noise_stream():
     field = TargetField(np.array([[2.0, 2.0]]), 1.0, 0.5, 1.0)
-    plain = SensorModel(field, GaussianNoise(0.3), np.random.default_rng(5))
-    lossy = SensorModel(field, GaussianNoise(0.3), np.random.default_rng(5), dropout=0.2)
+    plain = SensorModel(field, GaussianNoise(0.3), np.random.default_rng(5), n_agents=32)
+    lossy = SensorModel(field, GaussianNoise(0.3), np.random.default_rng(5), dropout=0.2, n_agents=32)
     lost, total = 0, 0
     pos = np.random.default_rng(6).uniform(0, 4, (32, 2))
     for _ in range(2000):
-        a, b = plain.read(pos), lossy.read(pos)
+        a, b = plain.read(pos).copy(), lossy.read(pos).copy()
         assert np.all(np.isnan(b) == ~lossy.valid)        # a lost reading has no value ...
         np.testing.assert_array_equal(b[lossy.valid], a[lossy.valid])  # ... the others are unchanged
         lost += int((~lossy.valid).sum())
@@ -123,19 +106,18 @@ def test_dropout_loses_readings_at_rate_p_and_keeps_the_noise_stream():
 
 
 # -- the controller with missing readings and failed agents -----------------------------------
-def _controller(fast: bool, n_swarms: int = 2, per: int = 6) -> SwarmController:
+def _controller(n_swarms: int = 2, per: int = 6) -> SwarmController:
     cfg = SimConfig()
     soa = np.repeat(np.arange(n_swarms), per)
     regions = np.tile([0.0, 0.0, 20.0, 20.0], (n_swarms, 1))
     c = SwarmController(soa, regions, cfg.swarm, cfg.search, cfg.locating, FilterParams(), 1.0, 0.5, 1.0,
-                        np.random.default_rng(0), fast=fast)
+                        np.random.default_rng(0))
     c.reset(0.0)
     return c
 
 
-@pytest.mark.parametrize("fast", [True, False])
-def test_missing_readings_are_not_zero_readings(fast):
-    c = _controller(fast)
+def test_missing_readings_are_not_zero_readings():
+    c = _controller()
     rng = np.random.default_rng(1)
     pos, vel = rng.uniform(5, 15, (12, 2)), rng.standard_normal((12, 2))
     for _ in range(50):
@@ -151,9 +133,8 @@ def test_missing_readings_are_not_zero_readings(fast):
     assert np.all(c.kalman_f[:3] < f_before[:3])  # the real zero readings pull f down
 
 
-@pytest.mark.parametrize("fast", [True, False])
-def test_failed_agents_are_excluded_from_everything(fast):
-    c = _controller(fast)
+def test_failed_agents_are_excluded_from_everything():
+    c = _controller()
     rng = np.random.default_rng(2)
     pos, vel = rng.uniform(5, 15, (12, 2)), rng.standard_normal((12, 2))
     for _ in range(60):  # every agent on a strong signal: all at b = 1
@@ -171,7 +152,7 @@ def test_failed_agents_are_excluded_from_everything(fast):
     # The others' forces do not depend on where the failed agents are (no interaction).
     moved = pos.copy()
     moved[failed] += rng.uniform(-0.5, 0.5, (4, 2))
-    c2 = _controller(fast)
+    c2 = _controller()
     for _ in range(60):
         c2.compute_action(0.0, pos, vel, np.full(12, 0.9))
     c2.fail_agents(failed)
@@ -180,42 +161,9 @@ def test_failed_agents_are_excluded_from_everything(fast):
         c.fail_agents(np.arange(12) < 6)  # swarm 0 would have no working agent left
 
 
-def _run(cfg: SimConfig, seed: int, fast: bool = True):
-    sim = Simulation(cfg, seed, fast=fast)
+def _run(cfg: SimConfig, seed: int):
+    sim = Simulation(cfg, seed)
     return sim, sim.run()
-
-
-LOCATING = dataclasses.replace(
-    SimConfig(), duration=8.0, n_targets=4,
-    start=StartParams(centres=((5.0, 5.0), (15.0, 5.0), (5.0, 15.0), (15.0, 15.0)),
-                      targets=((5.2, 5.1), (14.8, 5.2), (5.1, 14.9), (15.2, 14.8))))
-FAULT_CASES = {
-    "all-faults": _with_faults(LOCATING, fail_agents=3, fail_time=1.0, sensor_dropout=0.3, noise="student-t",
-                               noise_nu=3.5),
-    "dropout-laplace": _with_faults(LOCATING, sensor_dropout=0.2, noise="laplace"),
-    "fail-at-start": _with_faults(LOCATING, fail_agents=2, fail_time=0.0),
-    "fail-case1": _with_faults(dataclasses.replace(SimConfig(), duration=5.0), fail_agents=2, fail_time=2.0),
-}
-
-
-@pytest.mark.parametrize("case", sorted(FAULT_CASES))
-def test_fast_path_equals_reference_with_faults(case, monkeypatch):
-    """Everything but the solver of Eq. 19 to the bit (as tests/test_fast_paths.py)."""
-    if not EXACT:  # pragma: no cover
-        pytest.skip("numpy's exp is not libm's here: trajectories differ in the last bits")
-    _kernel_fit_everywhere(monkeypatch)
-    cfg = FAULT_CASES[case]
-    sim_f, res_f = _run(cfg, 1, fast=True)
-    sim_r, res_r = _run(cfg, 1, fast=False)
-    assert res_f.sim_steps == res_r.sim_steps
-    np.testing.assert_array_equal(res_f.final_positions, res_r.final_positions)
-    assert [(r.time, r.swarm, r.x, r.y) for r in res_f.registrations] == \
-           [(r.time, r.swarm, r.x, r.y) for r in res_r.registrations]
-    for name in ("kalman_f", "kalman_P", "cusum_U", "cusum_L", "status_b", "heading", "estimate", "phase", "centre",
-                 "radius", "working"):
-        np.testing.assert_array_equal(getattr(sim_f.controller, name), getattr(sim_r.controller, name))
-    if case == "all-faults":
-        assert len(res_f.registrations) >= 2  # the locating path ran under every fault at once
 
 
 def test_failed_agents_stop_dead_and_stay_as_obstacles():
@@ -271,15 +219,17 @@ def test_end_to_end_finds_targets_under_dropout_and_heavy_tails(faults):
 
 # -- the numerical guard --------------------------------------------------------------------
 def _nan_after(monkeypatch, when: float, dof: int, where: str = "qvel") -> None:
-    """Make World.step write a NaN into qvel (or qpos) of ``dof`` once MuJoCo's time passes ``when``."""
-    original = World.step
+    """After each call of the compiled loop, write a NaN into qvel (or qpos) of ``dof`` once MuJoCo's
+    time has passed ``when`` (one control step per call when the run is recorded or stepped)."""
+    original = Simulation._advance
 
-    def step(self, nstep):
-        original(self, nstep)
-        if self.data.time > when:
-            getattr(self.data, where)[dof] = np.nan
+    def advance(self, n_steps, early_end):
+        reason = original(self, n_steps, early_end)
+        if self.world.data.time > when:
+            getattr(self.world.data, where)[dof] = np.nan
+        return reason
 
-    monkeypatch.setattr(World, "step", step)
+    monkeypatch.setattr(Simulation, "_advance", advance)
 
 
 def test_guard_names_quantity_agent_and_time(monkeypatch):
@@ -287,8 +237,7 @@ def test_guard_names_quantity_agent_and_time(monkeypatch):
     sim = Simulation(cfg, 0)
     _nan_after(monkeypatch, 1.02, int(sim.world.qvel_xy[2 * 3 + 1]))  # agent 3, joint y
     with pytest.raises(NumericalError) as info:
-        sim.run(compiled=False)  # World.step patched: the compiled loop calls mj_step itself (its test:
-        # tests/test_compiled_loop.py::test_bad_numbers_raise_the_same_error)
+        sim.run(on_step=lambda s, r: None)  # one control step per compiled call
     err = info.value
     assert re.fullmatch(r"non-finite qvel of agent 3 \(joint y\) at t=1\.05", str(err)), str(err)
     assert (err.agent, err.quantity) == (3, "qvel") and err.time == pytest.approx(1.05)

@@ -3,7 +3,8 @@
 - every vehicle loads through ``Vehicle.load``, and its scene (and a world of 8 of it)
   steps 1 s of random controls without a MuJoCo warning;
 - every vehicle passes the end-to-end search of ``tests/test_search_e2e.py`` (one swarm of
-  8, arena 10, 3 targets, 100 time units, seed 0) within its stated tolerance, and no
+  8, arena 10, 3 targets, 100 time units, seed 0; here with one physics step per control
+  step, so every physics step can be watched) within its stated tolerance, and no
   adapter output ever leaves its actuator's ctrlrange;
 - the microcar is nonholonomic by physics: its axle's sideways velocity stays below
   ``LATERAL_BOUND`` = 0.05 x cruise speed at every physics step of that run except within
@@ -104,7 +105,8 @@ def lateral_velocity(world) -> np.ndarray:
 # End to end, instrumented: every adapter output checked, and the car's physics step by step.
 
 class _Probe:
-    """Wraps a simulation: checks each adapter output and records every physics step."""
+    """Watches a run after every control step: the adapter's controls against the actuator limits,
+    and each car's sideways velocity at the axle and whether it touches anything."""
 
     def __init__(self, sim: Simulation):
         self.sim = sim
@@ -115,44 +117,36 @@ class _Probe:
         self.worst_excess = 0.0
         self.lateral: list[np.ndarray] = []
         self.touched: list[np.ndarray] = []
-        n = sim.cfg.n_agents
         self.agent_of_body = -np.ones(m.nbody, dtype=int)
-        for i in range(n):
+        for i in range(sim.cfg.n_agents):
             self.agent_of_body[m.body(f"agent{i}/base").id] = i
-        adapter = sim.adapter
 
-        def checked(force, vel, yaw, yaw_rate, out):
-            adapter(force, vel, yaw, yaw_rate, out)
-            self.worst_excess = max(self.worst_excess, float(np.max(out - self.hi)), float(np.max(self.lo - out)))
-            return out
-
-        sim.adapter = checked
-        if world.yaw_qpos is not None:
-            world.step = self._step
-
-    def _step(self, nstep: int) -> None:
-        world = self.sim.world
+    def __call__(self, sim: Simulation, record) -> None:
+        out = sim.controls
+        self.worst_excess = max(self.worst_excess, float(np.max(out - self.hi)), float(np.max(self.lo - out)))
+        world = sim.world
+        if world.yaw_qpos is None:
+            return
         m, d = world.model, world.data
-        for _ in range(nstep):
-            mujoco.mj_step(m, d)
-            touched = np.zeros(self.sim.cfg.n_agents, dtype=bool)
-            if d.ncon:
-                bodies = m.geom_bodyid[d.contact.geom[:d.ncon]]
-                agents = self.agent_of_body[bodies.ravel()]
-                touched[agents[agents >= 0]] = True
-            self.lateral.append(np.abs(lateral_velocity(world)))
-            self.touched.append(touched)
+        touched = np.zeros(sim.cfg.n_agents, dtype=bool)
+        if d.ncon:
+            bodies = m.geom_bodyid[d.contact.geom[:d.ncon]]
+            agents = self.agent_of_body[bodies.ravel()]
+            touched[agents[agents >= 0]] = True
+        self.lateral.append(np.abs(lateral_velocity(world)))
+        self.touched.append(touched)
 
 
 @pytest.fixture(scope="module")
 def e2e_runs() -> dict:
     out = {}
     for name in VEHICLES:
+        # One physics step per control step, so the probe sees every physics step of the car.
         cfg = SimConfig(**{**{f: getattr(E2E, f) for f in ("arena_size", "n_agents", "n_swarms", "n_targets", "duration")},
-                           "vehicle": name})
+                           "vehicle": name, "control_interval": 1})
         sim = Simulation(cfg, seed=0)
         probe = _Probe(sim)
-        out[name] = (sim.run(), probe)
+        out[name] = (sim.run(on_step=probe), probe)
     return out
 
 

@@ -63,8 +63,8 @@ class NumericsGuard:
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, controls: np.ndarray):
         self.model, self.data = model, data
-        self._warnings = data.warning.number           # a live view: MuJoCo increments it in place
-        self._seen = self._warnings.copy()
+        self.warnings = data.warning.number           # a live view: MuJoCo increments it in place
+        self.seen = self.warnings.copy()
         self._qpos, self._qvel = data.qpos, data.qvel  # MjData's arrays never move
         self._controls = controls.reshape(-1)          # a view of the caller's (N, k) control buffer
         self._n_controls = controls.shape[1] if controls.ndim == 2 else 1
@@ -72,7 +72,7 @@ class NumericsGuard:
     def check(self, t: float, controls: bool = True) -> None:
         """Raise :class:`NumericalError` if anything is bad now (the state at time ``t``, the
         controls about to be written unless ``controls`` is False, warnings since the last check)."""
-        code, index = first_bad(self._warnings, self._seen, self._qpos, self._qvel,
+        code, index = first_bad(self.warnings, self.seen, self._qpos, self._qvel,
                                 self._controls if controls else self._controls[:0])
         if code != OK:
             raise self._error(code, index, t)
@@ -90,7 +90,7 @@ class NumericsGuard:
         where = f"at t={t:.2f}"
         if code == BAD_WARNING:
             info = int(self.data.warning.lastinfo[index])
-            self._seen[:] = self._warnings
+            self.seen[:] = self.warnings
             kind = mujoco.mjtWarning(index)
             text = mujoco.mju_warningText(kind, info).rstrip(".")
             agent, part = None, None

@@ -16,12 +16,16 @@ from controllers.adapters import ADAPTERS
 from controllers.controller import SwarmController
 from controllers.filters import FilterParams
 from controllers.search import divide_regions, roam_regions
-from swarmsim.loop import stepper as compiled_loop
-from swarmsim.config import SimConfig
+from controllers.signal_model import PROFILES
 from swarmsim.analysis.metrics import Metrics, compute_metrics
+from swarmsim.config import SimConfig
+from swarmsim.loop import stepper
 from swarmsim.loop.guards import NumericalError, NumericsGuard  # noqa: F401  (NumericalError: re-exported)
-from swarmsim.world.sensing import SensorModel, TargetField, make_noise, place_targets
+from swarmsim.loop.stepper import LoopArrays, LoopSettings
 from swarmsim.world.assembly import World, build_world
+from swarmsim.world.noise import make_noise
+from swarmsim.world.sensing import SensorModel
+from swarmsim.world.targets import TargetField, place_targets
 
 #: Subsystems that each get their own child of the run's SeedSequence, in this order.
 RNG_STREAMS = ("targets", "initial_state", "sensor_noise", "controller")
@@ -33,10 +37,16 @@ def make_rngs(seed: int) -> dict[str, np.random.Generator]:
     return {name: np.random.default_rng(child) for name, child in zip(RNG_STREAMS, children)}
 
 
+def signal_profile(cfg: SimConfig) -> int:
+    """The code of the config's signal profile g(r) (``controllers.signal_model.PROFILES``)."""
+    return PROFILES[getattr(cfg.sensor, "profile", "cut-gaussian")]
+
+
 def filter_params(cfg: SimConfig) -> FilterParams:
     """Filter settings derived from the noise level, with any explicit override from the config."""
     derived = FilterParams.for_noise(cfg.sensor.sigma, peak=cfg.sensor.peak, width=cfg.sensor.width,
-                                     step_length=cfg.swarm.cruise_speed * cfg.control_dt)
+                                     step_length=cfg.swarm.cruise_speed * cfg.control_dt,
+                                     sensing_radius=cfg.sensor.rs, profile=signal_profile(cfg))
     overrides = {k: v for k, v in vars(cfg.filters).items() if v is not None}
     return FilterParams(**{**vars(derived), **overrides}) if overrides else derived
 
@@ -101,15 +111,22 @@ class RunResult:
 class Simulation:
     """One trial: build the world from a config and a seed, then step it."""
 
-    def __init__(self, cfg: SimConfig, seed: int, world: World | None = None, fast: bool = True,
-                 guard: bool = True):
-        """``fast=False`` runs the readable numpy reference of every fused kernel (same results).
+    #: Control steps per compiled call of :meth:`run` (a few hundredths of a second: Ctrl-C is answered promptly).
+    CHUNK = 1000
 
-        ``guard`` (default): :class:`swarmsim.loop.guards.NumericsGuard` checks MuJoCo's state, the
-        controls and MuJoCo's warnings every control step and raises
+    def __init__(self, cfg: SimConfig, seed: int, world: World | None = None, guard: bool = True,
+                 controller=None):
+        """``guard`` (default): the numerical guard (:mod:`swarmsim.loop.guards`) checks MuJoCo's
+        state, the controls and MuJoCo's warnings every control step and raises
         :class:`~swarmsim.loop.guards.NumericalError` (one line: quantity, agent, time) on the first
         bad number. Faults (``cfg.faults``): a failure modifies the world's model (the failed
         agents' joint damping), so a ``world`` passed in is for this one simulation.
+
+        ``controller``: an object with :class:`controllers.controller.SwarmController`'s
+        interface (``compute_action``, ``registrations``, ``fail_agents``) that runs elsewhere,
+        e.g. in another process; each control step then calls it between the compiled sensing
+        and actuation halves. By default the controller is this process's own, and the whole
+        step loop is compiled.
         """
         cfg.validate()
         self.cfg = cfg
@@ -123,71 +140,150 @@ class Simulation:
             self.targets = np.array(cfg.start.targets, dtype=float).reshape(-1, 2)
         else:
             self.targets = place_targets(self.rngs["targets"], cfg.n_targets, cfg.arena_size, sensor.target_margin)
-        self.field = TargetField(self.targets, sensor.peak, sensor.width, sensor.rs)
+        profile = signal_profile(cfg)
+        self.field = TargetField(self.targets, sensor.peak, sensor.width, sensor.rs, profile)
         faults = cfg.faults
         noise = make_noise(faults.noise, sensor.sigma, faults.noise_nu)
-        self.sensor = SensorModel(self.field, noise, self.rngs["sensor_noise"], fast=fast,
-                                  dropout=faults.sensor_dropout)
+        n = cfg.n_agents
+        self.sensor = SensorModel(self.field, noise, self.rngs["sensor_noise"], dropout=faults.sensor_dropout,
+                                  n_agents=n)
         self.filters = filter_params(cfg)
-        self.controller = SwarmController(
+        self.own_controller = SwarmController(
             self.swarm_of_agent, self.regions, cfg.swarm, cfg.search, cfg.locating, self.filters,
-            sensor.peak, sensor.width, sensor.rs, self.rngs["controller"], fast=fast)
-        self.adapter = ADAPTERS[self.world.vehicle.adapter](cfg.n_agents, self.world.adapter_params())
+            sensor.peak, sensor.width, sensor.rs, self.rngs["controller"], signal_profile=profile)
+        self.controller = self.own_controller if controller is None else controller
+        self.adapter = ADAPTERS[self.world.vehicle.adapter](n, self.world.adapter_params())
         pos0, vel0 = initial_swarm_state(cfg, self.regions, self.rngs["initial_state"])
         # A vehicle with a heading starts facing along its initial velocity (a car cannot move sideways).
         yaw0 = np.arctan2(vel0[:, 1], vel0[:, 0]) if self.world.vehicle.has_yaw else None
         self.world.set_planar_state(pos0, vel0, yaw0)
         heading = cfg.start.heading_deg
         self.controller.reset(0.0, None if heading is None else math.radians(heading))
-        n = cfg.n_agents
-        self.positions = np.zeros((n, 2))
-        self.velocities = np.zeros((n, 2))
-        self.controls = np.zeros((n, self.world.n_controls))
-        self.guard = NumericsGuard(self.world.model, self.world.data, self.controls) if guard else None
+        self.loop = LoopArrays(
+            positions=np.zeros((n, 2)), velocities=np.zeros((n, 2)), yaw=np.zeros(n), yaw_rate=np.zeros(n),
+            forces=np.zeros((n, 2)), controls=np.zeros((n, self.world.n_controls)), failed=np.zeros(n, dtype=bool),
+            found=np.zeros(len(self.targets), dtype=bool), targets=np.ascontiguousarray(self.targets, dtype=float),
+            sim_steps=np.zeros(1, dtype=np.int64), detected_at=np.full(1, np.nan))
+        self.guard = NumericsGuard(self.world.model, self.world.data, self.loop.controls) if guard else None
         # fail_agents: the last K agents of every swarm fail at fail_time (see config.FaultParams).
-        self.failed = np.zeros(n, dtype=bool)
         self.failure_pending = faults.fail_agents > 0
-        self.time = 0.0
-        self.sim_steps = 0
         self.n_control_steps = math.ceil(round(cfg.duration / cfg.control_dt, 9))
+        self._steps_done = 0
+
+    # -- views -------------------------------------------------------------------------------
+    @property
+    def sim_steps(self) -> int:
+        return int(self.loop.sim_steps[0])
+
+    @property
+    def time(self) -> float:
+        return self.sim_steps * self.cfg.timestep
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self.loop.positions
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return self.loop.velocities
+
+    @property
+    def controls(self) -> np.ndarray:
+        return self.loop.controls
+
+    @property
+    def failed(self) -> np.ndarray:
+        return self.loop.failed
+
+    # -- stepping ------------------------------------------------------------------------------
+    def _settings(self, early_end: bool) -> LoopSettings:
+        cfg = self.cfg
+        fail_time = cfg.faults.fail_time if self.failure_pending else math.inf
+        return LoopSettings(timestep=cfg.timestep, interval=cfg.control_interval, rs=cfg.sensor.rs,
+                            early_end=early_end, stop_at_detection=cfg.start.stop_at_detection,
+                            guard=self.guard is not None, fail_time=fail_time)
+
+    def _advance(self, n_steps: int, early_end: bool) -> int:
+        """Up to ``n_steps`` control steps through the compiled loop; returns the reason it stopped."""
+        world, sensor, la = self.world, self.sensor, self.loop
+        guard = self.guard
+        warnings, seen = (guard.warnings, guard.seen) if guard is not None else (np.zeros(0, np.int32),) * 2
+        done = 0
+        while done < n_steps:
+            if self.controller is self.own_controller:
+                ctl = self.own_controller
+                reason, k = stepper.run_steps(
+                    n_steps - done, world.model._address, world.data._address, world.data.qpos, world.data.qvel,
+                    world.data.ctrl, warnings, seen, world.index, sensor.z, sensor.drop, sensor.row, sensor.sig,
+                    sensor.sigma, sensor.dropout, sensor.disabled, sensor.true_signal, sensor.readings, sensor.valid,
+                    ctl.params, ctl.state, self.adapter.law, la, self._settings(early_end))
+            else:
+                reason, k = self._external_step(early_end)
+            done += k
+            self._steps_done += k
+            if reason == stepper.NEED_NOISE:
+                sensor.refill()
+            elif reason == stepper.NEED_ROOM:
+                self.controller.ensure_room()
+            elif reason == stepper.FAILURE_DUE:
+                self.fail_agents()
+            elif reason == stepper.BAD_NUMBER:
+                guard.check(self.time)  # raises NumericalError, naming the quantity, agent and time
+                raise RuntimeError("the compiled loop's guard and NumericsGuard disagree")  # pragma: no cover
+            elif reason != stepper.DONE:
+                return reason
+        return stepper.DONE
+
+    def _external_step(self, early_end: bool) -> tuple[int, int]:
+        """One control step around a controller that runs elsewhere: compiled sensing, the
+        controller's ``compute_action``, compiled actuation (the same halves as run_steps)."""
+        world, sensor, la, ctl = self.world, self.sensor, self.loop, self.controller
+        settings = self._settings(early_end)
+        t = self.time
+        if t >= settings.fail_time - 1e-9:
+            return stepper.FAILURE_DUE, 0
+        if sensor.row[0] >= sensor.z.shape[0]:
+            return stepper.NEED_NOISE, 0
+        stepper.sense_phase(world.data.qpos, world.data.qvel, world.index, sensor.z, sensor.drop, int(sensor.row[0]),
+                            la.targets, sensor.sig, sensor.sigma, sensor.dropout, sensor.disabled, sensor.true_signal,
+                            sensor.readings, sensor.valid, la)
+        sensor.row[0] += 1
+        before = len(ctl.registrations)
+        la.forces[:] = ctl.compute_action(t, la.positions, la.velocities, sensor.readings, sensor.valid)
+        regs = ctl.registrations
+        registered = np.array([[r.x, r.y] for r in regs], dtype=float).reshape(-1, 2)
+        guard = self.guard
+        warnings, seen = (guard.warnings, guard.seen) if guard is not None else (np.zeros(0, np.int32),) * 2
+        reason = stepper.actuate_phase(world.model._address, world.data._address, world.data.qpos, world.data.qvel,
+                                       world.data.ctrl, warnings, seen, world.index, self.adapter.law, la, settings,
+                                       registered, before, len(regs))
+        if reason == stepper.BAD_NUMBER:
+            return reason, 0
+        if settings.stop_at_detection and np.any(np.asarray(ctl.phase) != 0):
+            la.detected_at[0] = t
+            return stepper.DETECTED, 1
+        return reason, 1
 
     def step(self) -> StepRecord:
-        """One control step: read state, sense, decide, actuate, integrate."""
-        world, cfg = self.world, self.cfg
-        if self.failure_pending and self.time >= cfg.faults.fail_time - 1e-9:
-            self.fail_agents()
-        world.read_positions(self.positions)                       # MjData -> plain arrays
-        world.read_velocities(self.velocities)
-        readings = self.sensor.read(self.positions)                # Eq. 1 with noise; sensor.valid: not lost
-        forces = self.controller.compute_action(self.time, self.positions, self.velocities, readings,
-                                                self.sensor.valid)
-        self.adapter(forces, self.velocities, world.read_yaw(), world.read_yaw_rate(), self.controls)  # force -> controls
-        if self.controller.any_failed:
-            self.controls[self.failed] = 0.0                       # a failed agent's actuators are dead
-        if self.guard is not None:
-            self.guard.check(self.time)                            # state, controls, MuJoCo warnings
-        world.write_controls(self.controls)
-        world.step(cfg.control_interval)                           # MuJoCo integrates
-        self.sim_steps += cfg.control_interval
-        record = StepRecord(self.time, self.positions, readings, self.sensor.true_signal)
-        self.time = self.sim_steps * cfg.timestep
-        return record
+        """One control step: read state, sense, decide, actuate, integrate (the compiled loop's step)."""
+        t = self.time
+        self._advance(1, early_end=False)
+        return StepRecord(t, self.loop.positions, self.sensor.readings, self.sensor.true_signal)
 
     def fail_agents(self) -> None:
         """The failure of ``cfg.faults``: the last ``fail_agents`` agents of every swarm stop for good.
 
-        Zero actuation from now on (``step``), no readings (the sensor's ``disabled``), and
-        the controller drops them (:meth:`SwarmController.fail_agents`). Their planar joints
-        get the passive drag ``fail_damping`` x mass (a yaw hinge ``fail_damping`` x its
-        inertia), so they come to rest; they keep their collision geometry, an obstacle for
-        the others.
+        Zero actuation from now on, no readings (the sensor's ``disabled``), and the controller
+        drops them (:meth:`SwarmController.fail_agents`). Their planar joints get the passive
+        drag ``fail_damping`` x mass (a yaw hinge ``fail_damping`` x its inertia), so they come
+        to rest; they keep their collision geometry, an obstacle for the others.
         """
         faults, per = self.cfg.faults, self.cfg.agents_per_swarm
         failed = (np.arange(self.cfg.n_agents) % per) >= per - faults.fail_agents
-        self.failed = failed
+        self.loop.failed[:] = failed
         self.failure_pending = False
         self.controller.fail_agents(failed)
-        self.sensor.disabled = failed.copy()
+        self.sensor.disabled[:] = failed
         model = self.world.model
         if faults.fail_damping > 0:
             mass = float(model.body_subtreemass[model.body("agent0/base").id])
@@ -200,53 +296,40 @@ class Simulation:
 
     def all_found(self) -> bool:
         """Every target has been truly registered (the paper's early end of a run)."""
-        if len(self.targets) == 0 or not self.controller.registrations:
-            return False
-        found = compute_metrics(self.controller.registrations, self.targets, self.cfg.sensor.rs).true_found
-        return found == len(self.targets)
+        return bool(len(self.targets)) and bool(self.loop.found.all())
 
-    def run(self, on_step=None, progress=None, compiled: bool | None = None) -> RunResult:
+    def run(self, on_step=None, progress=None) -> RunResult:
         """Step until the duration is up or every target is registered (or, with
         ``start.stop_at_detection``, until the first consensus switch).
 
-        ``compiled`` (default: whenever it can, i.e. no ``on_step`` and
-        ``swarmsim.loop.stepper.supports``): the whole loop in one compiled function
-        (``swarmsim.loop.stepper``), the same numbers as :meth:`step` repeated; False:
-        :meth:`step` repeated.
+        ``on_step(sim, record)`` is called after every control step (e.g. a recording);
+        ``progress(done, total)`` after every call of the compiled loop. Either way the steps
+        are the compiled loop's, so the results are the same bits.
         """
         start = time.perf_counter()
-        if compiled is None:
-            compiled = on_step is None and compiled_loop.supports(self)
-        if compiled:
+        total = self.n_control_steps
+        while self._steps_done < total:
             if on_step is not None:
-                raise ValueError("the compiled loop has no per-step callback (on_step)")
-            return self._result(start, compiled_loop.run_compiled(self, progress=progress))
-        n_registered = 0
-        detection_time = float("nan")
-        stop_at_detection = self.cfg.start.stop_at_detection
-        for k in range(self.n_control_steps):
-            record = self.step()
-            if on_step is not None:
-                on_step(self, record)
+                t = self.time
+                reason = self._advance(1, early_end=True)
+                on_step(self, StepRecord(t, self.loop.positions, self.sensor.readings, self.sensor.true_signal))
+            else:
+                reason = self._advance(min(self.CHUNK, total - self._steps_done), early_end=True)
             if progress is not None:
-                progress(k + 1, self.n_control_steps)
-            if stop_at_detection and self.controller.phase.any():
-                detection_time = record.time
+                progress(self._steps_done, total)
+            if reason in (stepper.ALL_FOUND, stepper.DETECTED):
                 break
-            if len(self.controller.registrations) != n_registered:
-                n_registered = len(self.controller.registrations)
-                if self.all_found():
-                    break
-        return self._result(start, detection_time)
+        return self._result(start, float(self.loop.detected_at[0]))
 
     def _result(self, start: float, detection_time: float) -> RunResult:
         if self.guard is not None:
             self.guard.check(self.time, controls=False)  # the state the last step left
         wall = time.perf_counter() - start
-        self.world.read_positions(self.positions)
+        final = np.zeros((self.cfg.n_agents, 2))
+        self.world.read_positions(final)
         return RunResult(
             config=self.cfg, seed=self.seed, sim_steps=self.sim_steps, sim_time=self.time, wall_seconds=wall,
-            final_positions=self.positions.copy(), swarm_of_agent=self.swarm_of_agent, targets=self.targets,
+            final_positions=final, swarm_of_agent=self.swarm_of_agent, targets=self.targets,
             metrics=compute_metrics(self.controller.registrations, self.targets, self.cfg.sensor.rs, self.time),
             registrations=list(self.controller.registrations), detection_time=detection_time)
 

@@ -14,6 +14,7 @@ import math
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -40,30 +41,66 @@ ADAPTER_NEEDS_YAW = frozenset({"differential", "hovercraft"})
 DESCRIPTION_TEXT = "swarmsim_description"
 
 
-@njit(cache=True)
-def _site_positions(qpos, qpos_xy, yaw_qpos, offset, out):
-    """World positions of sensor sites off the yaw axis: root (x, y) + R(yaw) offset, (N, 2).
+class WorldIndex(NamedTuple):
+    """Where each agent's planar state and controls live in MjData (what the compiled loop reads)."""
 
-    One compiled call instead of ~12 numpy calls (~25 µs at N = 32; see World.read_positions).
+    qpos_x: np.ndarray      # (N,) qpos address of joint x
+    qpos_y: np.ndarray
+    qvel_x: np.ndarray      # (N,) dof address of joint x
+    qvel_y: np.ndarray
+    yaw_qpos: np.ndarray    # (N,) qpos address of the hinge yaw, -1 without one
+    yaw_dof: np.ndarray     # (N,) its dof address, -1 without one
+    offset: np.ndarray      # (N, 2) the sensor site's planar offset on the root body
+    actuators: np.ndarray   # (N, k) actuator ids, in the adapter's order
+    ctrl_lo: np.ndarray     # (N, k) ctrlrange (-inf/inf where not limited)
+    ctrl_hi: np.ndarray
+
+
+@njit(cache=True)
+def read_planar_state(qpos, qvel, index, positions, velocities, yaw, yaw_rate):
+    """Sensor-site positions and velocities (N, 2), headings and yaw rates (N,) from MjData's qpos, qvel.
+
+    The site sits on the root body at a fixed planar offset o: position root (x, y) + R(yaw) o,
+    velocity root (vx, vy) + w x R(yaw) o (w the yaw rate), so that the positions and
+    velocities the controller is given belong to the same point. Vehicles without a yaw
+    hinge have yaw and yaw rate 0. It reads qpos, not site_xpos: after mj_step, site_xpos
+    still holds the kinematics of the state before the step, while qpos and qvel are current.
     """
-    for i in range(out.shape[0]):
-        c, s = math.cos(qpos[yaw_qpos[i]]), math.sin(qpos[yaw_qpos[i]])
-        ox, oy = offset[i, 0], offset[i, 1]
-        out[i, 0] = qpos[qpos_xy[i, 0]] + (c * ox - s * oy)
-        out[i, 1] = qpos[qpos_xy[i, 1]] + (s * ox + c * oy)
-    return out
+    for i in range(positions.shape[0]):
+        x = qpos[index.qpos_x[i]]
+        y = qpos[index.qpos_y[i]]
+        vx = qvel[index.qvel_x[i]]
+        vy = qvel[index.qvel_y[i]]
+        heading = 0.0
+        w = 0.0
+        if index.yaw_qpos[i] >= 0:
+            heading = qpos[index.yaw_qpos[i]]
+            w = qvel[index.yaw_dof[i]]
+        ox = index.offset[i, 0]
+        oy = index.offset[i, 1]
+        if ox != 0.0 or oy != 0.0:
+            c = math.cos(heading)
+            s = math.sin(heading)
+            rx = c * ox - s * oy
+            ry = s * ox + c * oy
+            x += rx
+            y += ry
+            vx -= w * ry
+            vy += w * rx
+        positions[i, 0] = x
+        positions[i, 1] = y
+        velocities[i, 0] = vx
+        velocities[i, 1] = vy
+        yaw[i] = heading
+        yaw_rate[i] = w
 
 
 @njit(cache=True)
-def _site_velocities(qpos, qvel, qvel_xy, yaw_qpos, yaw_dof, offset, out):
-    """Planar velocities of sensor sites off the yaw axis: root (vx, vy) + w x R(yaw) offset, (N, 2)."""
-    for i in range(out.shape[0]):
-        c, s = math.cos(qpos[yaw_qpos[i]]), math.sin(qpos[yaw_qpos[i]])
-        ox, oy = offset[i, 0], offset[i, 1]
-        w = qvel[yaw_dof[i]]
-        out[i, 0] = qvel[qvel_xy[2 * i]] - w * (s * ox + c * oy)
-        out[i, 1] = qvel[qvel_xy[2 * i + 1]] + w * (c * ox - s * oy)
-    return out
+def write_controls(ctrl, index, controls):
+    """Actuator controls (N, k) into MjData's ctrl, clipped to each actuator's ctrlrange."""
+    for i in range(controls.shape[0]):
+        for j in range(controls.shape[1]):
+            ctrl[index.actuators[i, j]] = min(max(controls[i, j], index.ctrl_lo[i, j]), index.ctrl_hi[i, j])
 
 
 def _file_key(path: Path) -> tuple:
@@ -254,31 +291,19 @@ class World:
         limited = model.actuator_ctrllimited[self.actuator_ids].astype(bool)
         self.ctrl_lo = np.where(limited, self.ctrl_lo, -np.inf)
         self.ctrl_hi = np.where(limited, self.ctrl_hi, np.inf)
-        # Agents occupy consecutive qpos/qvel/ctrl rows when the vehicle is the point mass:
-        # then plain reshaped views replace gathers in the loop.
-        self._contiguous = (np.array_equal(self.qpos_xy.ravel(), np.arange(2 * n_agents) + self.qpos_xy[0, 0])
-                            and np.array_equal(self.qvel_xy, np.arange(2 * n_agents) + self.qvel_xy[0])
-                            and np.array_equal(self.actuator_ids.ravel(), np.arange(self.actuator_ids.size)))
-        # The sensor site sits on the root body at a fixed planar offset. Its world position
-        # is computed from qpos, not read from site_xpos: after mj_step, site_xpos still
-        # holds the kinematics of the state *before* the step, while qpos/qvel are current.
         self.sensor_offset = model.site_pos[self.site_ids, :2].copy()
-        self._offset_free = not np.any(self.sensor_offset)
-        self._qpos_flat = self.qpos_xy.reshape(-1)
-        self._ctrl_buf = np.zeros(self.actuator_ids.shape)
-        self._ctrl_idx = self.actuator_ids.reshape(-1)
-        self._yaw_buf = np.zeros(n_agents)
-        self._yaw_rate_buf = np.zeros(n_agents)
-        self._cos = np.zeros(n_agents)
-        self._sin = np.zeros(n_agents)
-        # Contiguous agents: (N, 2) views into MjData (whose arrays never move) replace the
-        # gathers and the scatter of the loop.
-        self._qpos_view = self._qvel_view = self._ctrl_view = None
-        if n_agents and self._contiguous:
-            q0, v0, c0 = self.qpos_xy[0, 0], self.qvel_xy[0], self.actuator_ids[0, 0]
-            self._qpos_view = self.data.qpos[q0:q0 + 2 * n_agents].reshape(n_agents, 2)
-            self._qvel_view = self.data.qvel[v0:v0 + 2 * n_agents].reshape(n_agents, 2)
-            self._ctrl_view = self.data.ctrl[c0:c0 + self.actuator_ids.size].reshape(self.actuator_ids.shape)
+        no_yaw = np.full(n_agents, -1, dtype=np.int64)
+        self.index = WorldIndex(
+            qpos_x=self.qpos_xy[:, 0].astype(np.int64), qpos_y=self.qpos_xy[:, 1].astype(np.int64),
+            qvel_x=self.qvel_xy[0::2].astype(np.int64), qvel_y=self.qvel_xy[1::2].astype(np.int64),
+            yaw_qpos=no_yaw if self.yaw_qpos is None else self.yaw_qpos.astype(np.int64),
+            yaw_dof=no_yaw if self.yaw_qpos is None else self.yaw_dof.astype(np.int64),
+            offset=np.ascontiguousarray(self.sensor_offset), actuators=self.actuator_ids.astype(np.int64),
+            ctrl_lo=np.ascontiguousarray(self.ctrl_lo, dtype=float), ctrl_hi=np.ascontiguousarray(self.ctrl_hi, dtype=float))
+        self.yaw = np.zeros(n_agents)
+        self.yaw_rate = np.zeros(n_agents)
+        self._velocities = np.zeros((n_agents, 2))
+        self._positions = np.zeros((n_agents, 2))
 
     @property
     def n_controls(self) -> int:
@@ -293,7 +318,7 @@ class World:
         """
         mujoco.mj_resetData(self.model, self.data)
         base = np.array(positions, dtype=float)
-        if not self._offset_free:
+        if np.any(self.sensor_offset):
             heading = np.zeros(self.n_agents) if yaw is None or self.yaw_qpos is None else np.asarray(yaw, dtype=float)
             c, s = np.cos(heading), np.sin(heading)
             ox, oy = self.sensor_offset[:, 0], self.sensor_offset[:, 1]
@@ -306,51 +331,33 @@ class World:
             self.data.qpos[self.yaw_qpos] = yaw
         mujoco.mj_forward(self.model, self.data)
 
+    def read_state(self, positions: np.ndarray, velocities: np.ndarray) -> None:
+        """Sensor-site positions and velocities (N, 2) into the given arrays, and :attr:`yaw`,
+        :attr:`yaw_rate` (current state; :func:`read_planar_state`)."""
+        read_planar_state(self.data.qpos, self.data.qvel, self.index, positions, velocities, self.yaw, self.yaw_rate)
+
     def read_positions(self, out: np.ndarray) -> np.ndarray:
         """Sensor-site positions in the plane, (N, 2), copied into ``out`` (current state)."""
-        if not self._offset_free and self.yaw_qpos is not None:
-            return _site_positions(self.data.qpos, self.qpos_xy, self.yaw_qpos, self.sensor_offset, out)
-        if self._qpos_view is not None:
-            np.copyto(out, self._qpos_view)
-        else:
-            np.take(self.data.qpos, self._qpos_flat, out=out.reshape(-1))
-        if not self._offset_free:
-            yaw = self._yaw_buf
-            if self.yaw_qpos is not None:
-                np.take(self.data.qpos, self.yaw_qpos, out=yaw)
-            np.cos(yaw, out=self._cos)
-            np.sin(yaw, out=self._sin)
-            ox, oy = self.sensor_offset[:, 0], self.sensor_offset[:, 1]
-            out[:, 0] += self._cos * ox - self._sin * oy
-            out[:, 1] += self._sin * ox + self._cos * oy
+        self.read_state(out, self._velocities)
         return out
 
     def read_velocities(self, out: np.ndarray) -> np.ndarray:
-        """Sensor-site velocities in the plane, (N, 2), copied into ``out`` (current state).
-
-        The qvel of the slide joints ``x``, ``y``, plus yaw_rate x (the site's rotated planar
-        offset) for a vehicle whose sensor site is off its yaw axis, so that positions and
-        velocities the controller is given belong to the same point.
-        """
-        if not self._offset_free and self.yaw_qpos is not None:
-            return _site_velocities(self.data.qpos, self.data.qvel, self.qvel_xy, self.yaw_qpos, self.yaw_dof,
-                                    self.sensor_offset, out)
-        if self._qvel_view is not None:
-            np.copyto(out, self._qvel_view)
-        else:
-            np.take(self.data.qvel, self.qvel_xy, out=out.reshape(-1))
+        """Sensor-site velocities in the plane, (N, 2), copied into ``out`` (current state)."""
+        self.read_state(self._positions, out)
         return out
 
     def read_yaw(self) -> np.ndarray | None:
         """Headings (N,) of vehicles with a yaw hinge, else None."""
         if self.yaw_qpos is None:
             return None
-        return np.take(self.data.qpos, self.yaw_qpos, out=self._yaw_buf)
+        self.read_state(self._positions, self._velocities)
+        return self.yaw
 
     def read_yaw_rate(self) -> np.ndarray | None:
         if self.yaw_qpos is None:
             return None
-        return np.take(self.data.qvel, self.yaw_dof, out=self._yaw_rate_buf)
+        self.read_state(self._positions, self._velocities)
+        return self.yaw_rate
 
     def adapter_params(self) -> dict:
         """Plain numbers from the model for the vehicle's adapter (see controllers/adapters.py)."""
@@ -388,11 +395,7 @@ class World:
 
     def write_controls(self, controls: np.ndarray) -> None:
         """Actuator controls (N, n_controls), clipped to each actuator's ctrlrange."""
-        if self._ctrl_view is not None:  # np.clip's value, at a third of its call overhead
-            np.minimum(np.maximum(controls, self.ctrl_lo, out=self._ctrl_view), self.ctrl_hi, out=self._ctrl_view)
-            return
-        np.clip(controls, self.ctrl_lo, self.ctrl_hi, out=self._ctrl_buf)
-        self.data.ctrl[self._ctrl_idx] = self._ctrl_buf.reshape(-1)
+        write_controls(self.data.ctrl, self.index, np.ascontiguousarray(controls, dtype=float))
 
     def step(self, nstep: int) -> None:
         mujoco.mj_step(self.model, self.data, nstep=nstep)

@@ -1,180 +1,106 @@
-"""Targets, their signal field and the sensor noise: the world side of Eq. 1.
+"""The agents' sensors: raw readings s_i(t_k) of Eq. 1, some of them lost.
 
-Targets sit at uniformly random positions (overlaps allowed); every target emits the
-same signal g(r) of ``controllers.signal_model`` (the agents know its form, Section 4).
-Noise is a pluggable ``corrupt(value, rng)`` so other noise families drop in: Gaussian
-(the paper's), Student-t and Laplace, all with the variance sigma^2 the PSNR prescribes
-(:func:`make_noise`). The sensor may also lose readings (``dropout``, issue 8).
+A reading is the true field (``targets.TargetField``) plus noise ``sigma * z``
+(``noise.ScaledNoise``). :class:`SensorModel` draws the noise ahead in blocks of
+``NOISE_BLOCK`` sensing steps from the sensor's Generator (a Generator fills a (K, N)
+block with the numbers of K draws of (N,)), and the compiled :func:`sense` evaluates the
+field and adds the noise. The simulation loop runs :func:`sense` inside its compiled
+loop; :meth:`SensorModel.read` runs it one step at a time.
+
+``dropout`` P: each reading is lost with probability P, independently per agent per
+step, from a child Generator of the sensor's (``rng.spawn(1)``, which draws nothing from
+``rng``), so the noise stream, and with it every reading that is not lost, is the same as
+without dropout. ``disabled`` (N,) bool: agents (failed ones) that give no reading at
+all. A lost reading is NaN and ``valid`` False.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
-
 import math
 
 import numpy as np
+from numba import njit
 
-from controllers.fused import sense
-from controllers.signal_model import gaussian_signal
-
-
-class Noise(Protocol):
-    def corrupt(self, value: np.ndarray, rng: np.random.Generator) -> np.ndarray: ...
+from controllers.signal_model import Signal, g_sq, make_signal
+from swarmsim.world.noise import ScaledNoise
+from swarmsim.world.targets import TargetField
 
 
-class ScaledNoise:
-    """Noise ``sigma * z`` with z drawn i.i.d. of zero mean and unit variance by :meth:`standard`.
-
-    Every family below is one: ``corrupt`` adds ``sigma * standard(rng, shape)``, and the
-    sensor's fast path draws the same z in blocks (a Generator fills a (K, N) block with the
-    numbers of K draws of (N,), element by element) and adds ``sigma * z`` in its kernel: the
-    same operations, so the same bits as ``corrupt``.
-    """
-
-    sigma: float
-
-    def standard(self, rng: np.random.Generator, shape) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def corrupt(self, value: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Add the noise to ``value`` in place and return it."""
-        value += self.sigma * self.standard(rng, value.shape)
-        return value
+@njit(cache=True)
+def field_at(px, py, targets, sig):
+    """sum_j g(|p - y_j|) over the targets (Eq. 1 without noise); targets beyond r_s add 0."""
+    total = 0.0
+    for j in range(targets.shape[0]):
+        dx = px - targets[j, 0]
+        dy = py - targets[j, 1]
+        d2 = dx * dx + dy * dy
+        if d2 < sig.rs_sq or d2 != d2:
+            total += g_sq(d2, sig)
+    return total
 
 
-@dataclass(frozen=True)
-class GaussianNoise(ScaledNoise):
-    """Independent Gaussian white noise n_i(t_k) of Eq. 1, per agent per sensing step."""
-
-    sigma: float
-
-    def standard(self, rng: np.random.Generator, shape) -> np.ndarray:
-        return rng.standard_normal(shape)
-
-
-@dataclass(frozen=True)
-class StudentTNoise(ScaledNoise):
-    """Heavy-tailed noise: Student-t with ``nu`` > 2 degrees of freedom, scaled to variance sigma^2.
-
-    A t variate has variance nu / (nu - 2); z = sqrt((nu - 2) / nu) t has unit variance.
-    """
-
-    sigma: float
-    nu: float
-
-    def __post_init__(self):
-        if not (self.nu > 2 and math.isfinite(self.nu)):
-            raise ValueError(f"Student-t noise needs a finite nu > 2 for a finite variance (got {self.nu!r})")
-
-    def standard(self, rng: np.random.Generator, shape) -> np.ndarray:
-        return math.sqrt((self.nu - 2.0) / self.nu) * rng.standard_t(self.nu, shape)
-
-
-@dataclass(frozen=True)
-class LaplaceNoise(ScaledNoise):
-    """Laplace (double-exponential) noise with variance sigma^2: scale sigma / sqrt(2)."""
-
-    sigma: float
-
-    def standard(self, rng: np.random.Generator, shape) -> np.ndarray:
-        return rng.laplace(0.0, 1.0 / math.sqrt(2.0), shape)
-
-
-def make_noise(family: str, sigma: float, nu: float = 3.0) -> ScaledNoise:
-    """The noise of ``FaultParams.noise``: "gaussian", "student-t" (with ``nu``) or "laplace"."""
-    if family == "gaussian":
-        return GaussianNoise(sigma)
-    if family == "student-t":
-        return StudentTNoise(sigma, nu)
-    if family == "laplace":
-        return LaplaceNoise(sigma)
-    raise ValueError(f"unknown noise family {family!r}; allowed: gaussian, student-t, laplace")
-
-
-def place_targets(rng: np.random.Generator, n_targets: int, arena_size: float, margin: float = 0.0) -> np.ndarray:
-    """M target positions uniform in [margin, L - margin]^2, (M, 2)."""
-    return rng.uniform(margin, arena_size - margin, size=(n_targets, 2))
-
-
-class TargetField:
-    """The true signal field: the sum over targets in range of g(|y_j - x|) (Eq. 1 without noise)."""
-
-    def __init__(self, targets: np.ndarray, peak: float, width: float, sensing_radius: float):
-        self.targets = np.asarray(targets, dtype=float).reshape(-1, 2)
-        self.peak, self.width, self.rs = peak, width, sensing_radius
-
-    def signal(self, positions: np.ndarray) -> np.ndarray:
-        """Noise-free signal (N,) at each position (N, 2)."""
-        if len(self.targets) == 0:
-            return np.zeros(len(positions))
-        diff = positions[:, None, :] - self.targets[None, :, :]
-        r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        return gaussian_signal(r, self.peak, self.width, self.rs).sum(axis=1)
+@njit(cache=True)
+def sense(positions, targets, sig, sigma, z, drop, dropout, disabled, true_out, readings_out, valid_out):
+    """Eq. 1 for every agent: the true field into ``true_out``, plus ``sigma * z`` into
+    ``readings_out``; ``valid_out`` False (and the reading NaN) where the agent is
+    ``disabled`` or its dropout draw ``drop[i]`` is below ``dropout``."""
+    for i in range(positions.shape[0]):
+        field = field_at(positions[i, 0], positions[i, 1], targets, sig)
+        true_out[i] = field
+        ok = not disabled[i] and (dropout == 0.0 or drop[i] >= dropout)
+        valid_out[i] = ok
+        readings_out[i] = field + sigma * z[i] if ok else math.nan
 
 
 class SensorModel:
-    """Raw readings s_i(t_k) of Eq. 1: true field plus noise, some of them lost.
+    """Raw readings of every agent (see the module docstring)."""
 
-    ``dropout`` P: each reading is lost with probability P, independently per agent per
-    step; ``disabled`` (N,) bool, settable: agents (failed ones) that give no reading at all.
-    After :meth:`read`, ``valid`` (N,) says which readings exist; a lost reading is NaN in
-    the returned array as well (it has no value), and the controller is passed ``valid``.
-    The dropout draws come from ``dropout_rng``, a child of the sensor's Generator
-    (``rng.spawn(1)``, which draws nothing from ``rng``), so the noise stream, and with it
-    every reading that is not lost, is the same as without dropout, on both paths.
-    """
-
-    #: Sensing steps of noise drawn at once on the fast path.
+    #: Sensing steps of noise drawn at once.
     NOISE_BLOCK = 256
 
-    def __init__(self, field: TargetField, noise: Noise, rng: np.random.Generator, fast: bool = True,
-                 dropout: float = 0.0):
+    def __init__(self, field: TargetField, noise: ScaledNoise, rng: np.random.Generator, dropout: float = 0.0,
+                 n_agents: int | None = None):
         if not 0.0 <= dropout < 1.0:
             raise ValueError(f"dropout must be a probability in [0, 1) (got {dropout!r})")
+        if not isinstance(noise, ScaledNoise):
+            raise TypeError("the sensor's noise must be a ScaledNoise (sigma * z, z of unit variance)")
         self.field, self.noise, self.rng = field, noise, rng
-        self.true_signal = np.zeros(0)
+        self.sig: Signal = make_signal(field.peak, field.width, field.rs, field.profile)
+        self.targets = np.ascontiguousarray(field.targets, dtype=float).reshape(-1, 2)
+        self.sigma = float(noise.sigma)
         self.dropout = float(dropout)
         self.dropout_rng = rng.spawn(1)[0] if dropout > 0 else None
-        self.disabled: np.ndarray | None = None
-        self.valid: np.ndarray | None = None  # None: every reading of the last step exists
-        # Fast path (noise sigma * z with a `standard` z, i.e. every ScaledNoise): one numba
-        # kernel for the field and the noise, with z drawn NOISE_BLOCK steps at a time. A
-        # Generator fills a (K, N) block with the same numbers as K draws of (N,), so the
-        # readings are the same bits as the reference's.
-        self.fast = fast and isinstance(noise, ScaledNoise)
-        self._z = np.zeros((0, 0))
-        self._z_row = 0
-        self._scratch = np.zeros(max(1, len(field.targets)))
+        n = 0 if n_agents is None else int(n_agents)
+        self.disabled = np.zeros(n, dtype=bool)
+        self.z = np.zeros((0, n))
+        self.drop = np.zeros((0, n))
+        self.row = np.zeros(1, dtype=np.int64)  # next row of the blocks
+        self.true_signal = np.zeros(n)
+        self.readings = np.zeros(n)
+        self.valid = np.ones(n, dtype=bool)
+
+    def _size(self, n: int) -> None:
+        if self.disabled.shape[0] != n:
+            self.disabled = np.zeros(n, dtype=bool)
+            self.true_signal, self.readings, self.valid = np.zeros(n), np.zeros(n), np.ones(n, dtype=bool)
+            self.z, self.drop, self.row[0] = np.zeros((0, n)), np.zeros((0, n)), 0
+
+    def refill(self) -> None:
+        """The next blocks of noise (and dropout draws), from row 0."""
+        n = self.disabled.shape[0]
+        self.z = self.noise.standard(self.rng, (self.NOISE_BLOCK, n))
+        self.drop = self.dropout_rng.random((self.NOISE_BLOCK, n)) if self.dropout_rng is not None \
+            else np.zeros((self.NOISE_BLOCK, n))
+        self.row[0] = 0
 
     def read(self, positions: np.ndarray) -> np.ndarray:
-        if self.fast:
-            readings = self._read_fast(positions)
-        else:
-            self.true_signal = self.field.signal(positions)
-            readings = self.noise.corrupt(self.true_signal.copy(), self.rng)
-        if self.dropout_rng is None and self.disabled is None:
-            self.valid = None
-            return readings
-        valid = np.ones(positions.shape[0], dtype=bool)
-        if self.dropout_rng is not None:
-            np.greater_equal(self.dropout_rng.random(positions.shape[0]), self.dropout, out=valid)
-        if self.disabled is not None:
-            valid &= ~self.disabled
-        readings[~valid] = np.nan
-        self.valid = valid
-        return readings
-
-    def _read_fast(self, positions: np.ndarray) -> np.ndarray:
-        n = positions.shape[0]
-        if self._z_row >= self._z.shape[0] or self._z.shape[1] != n:
-            self._z = self.noise.standard(self.rng, (self.NOISE_BLOCK, n))
-            self._z_row = 0
-        z = self._z[self._z_row]
-        self._z_row += 1
-        f = self.field
-        self.true_signal = np.empty(n)
-        readings = np.empty(n)
-        sense(positions, f.targets, f.peak, f.width, f.rs, self.noise.sigma, z, self._scratch, self.true_signal, readings)
-        return readings
+        """One sensing step: the readings (N,) at ``positions``; ``valid`` and ``true_signal`` are set too."""
+        positions = np.ascontiguousarray(positions, dtype=float)
+        self._size(positions.shape[0])
+        if self.row[0] >= self.z.shape[0]:
+            self.refill()
+        k = int(self.row[0])
+        sense(positions, self.targets, self.sig, self.sigma, self.z[k], self.drop[k], self.dropout, self.disabled,
+              self.true_signal, self.readings, self.valid)
+        self.row[0] = k + 1
+        return self.readings

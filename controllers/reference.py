@@ -1,0 +1,155 @@
+"""The control step in readable numpy: the specification of ``controllers.step`` and its oracle.
+
+:func:`reference_step` walks Figure 3's flowchart on the same :class:`ControlState` as the
+compiled :func:`controllers.step.control_step`, with one small numpy function per equation
+(``filters.subtract_registered`` Eq. 20, ``filters.kalman_step`` Eq. 2-3,
+``filters.cusum_step`` Eq. 7-9, ``locating.estimate_target`` Eq. 19,
+``search.levy_flight_times_of`` Eq. 13, ``swarming.swarm_forces_numpy`` Eq. 11-16). It
+takes its random numbers from the same block in the same order, so from the same state the
+two steps agree to rounding (tests/test_oracle.py states the tolerances). It is not a
+production path: nothing but the tests and a reader runs it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.filters import cusum_step, kalman_step, subtract_registered
+from controllers.locating import (CONTINUE, LOCATED, append_sensing_numpy, estimate_target, latest_estimate,
+                                  locating_verdict, record_estimate)
+from controllers.search import edge_margins, levy_flight_times_of, rotate_headings, turn_back_inward
+from controllers.state import LOCATING, SEARCHING, ControlParams, ControlState
+from controllers.swarming import swarm_forces_numpy, swarm_geometry_numpy
+
+
+def _uniforms(st: ControlState, k: int) -> np.ndarray:
+    """The next ``k`` uniform doubles of the controller's block."""
+    start = int(st.rand_pos[0])
+    st.rand_pos[0] = start + k
+    return st.rand[start:start + k]
+
+
+def _angles(u: np.ndarray) -> np.ndarray:
+    """Uniform angles in [-pi, pi) from uniform doubles (numpy's ``uniform(-pi, pi)``)."""
+    return -np.pi + 2.0 * np.pi * u
+
+
+def swarm_of_agent(p: ControlParams) -> np.ndarray:
+    return np.repeat(np.arange(p.n_swarms), np.diff(p.starts))
+
+
+def scipy_fit(positions, values, p: ControlParams):
+    """Eq. 19 by ``locating.estimate_target`` (scipy's least_squares), the reference solver."""
+    sig = p.sig
+    return estimate_target(positions, values, sig.peak, sig.width, sig.rs, profile=sig.profile)
+
+
+def _stand_in_estimate(s: int, positions: np.ndarray, p: ControlParams, st: ControlState) -> None:
+    a, b = p.starts[s], p.starts[s + 1]
+    sensing = st.status_b[a:b] == 1
+    st.estimate[s] = positions[a:b][sensing].mean(axis=0) if sensing.any() else st.centre[s]
+
+
+def _start_locating(s: int, t: float, positions: np.ndarray, p: ControlParams, st: ControlState) -> None:
+    st.phase[s] = LOCATING
+    st.alpha[s], st.C_o[s], st.steer_gain[s] = 0.0, 0.0, 0.0
+    st.C_c[s], st.brake_gain[s] = p.C_c, p.halt_gain
+    st.phase_start[s] = st.last_seen[s] = st.mon_start[s] = t
+    st.next_estimate[s] = t + p.estimate_interval
+    st.mon_count[s] = st.mon_next[s] = st.reg_size[s] = 0
+    st.contributed[p.starts[s]:p.starts[s + 1]] = False
+    _stand_in_estimate(s, positions, p, st)
+
+
+def _register(s: int, t: float, y: np.ndarray, p: ControlParams, st: ControlState) -> int:
+    n = int(st.n_registered[0])
+    if n and np.min(np.linalg.norm(st.registered[:n] - y, axis=1)) < p.duplicate_radius:
+        return 0
+    st.registered[n], st.reg_time[n], st.reg_swarm[n] = y, t, s
+    st.n_registered[0] = n + 1
+    return 1
+
+
+def _return_to_search(s: int, t: float, p: ControlParams, st: ControlState) -> None:
+    a, b = p.starts[s], p.starts[s + 1]
+    st.phase[s] = SEARCHING
+    st.alpha[s], st.C_o[s], st.steer_gain[s] = p.alpha, p.C_o, p.heading_gain
+    st.C_c[s] = st.brake_gain[s] = 0.0
+    st.estimate[s] = np.nan
+    st.reg_size[s] = 0
+    st.cusum_U[a:b] = st.cusum_L[a:b] = 0.0
+    st.status_b[a:b] = 0
+    u = _uniforms(st, 2)
+    angle = _angles(u[0])
+    st.heading[s] = np.cos(angle), np.sin(angle)
+    st.next_turn[s] = t + levy_flight_times_of(u[1], p.mu, p.min_flight)
+
+
+def _locate(s: int, t: float, positions: np.ndarray, p: ControlParams, st: ControlState, fit) -> int:
+    a, b = p.starts[s], p.starts[s + 1]
+    if t - st.phase_start[s] >= p.halt_time:
+        st.brake_gain[s] = 0.0
+    n_sensing, size = append_sensing_numpy(st.status_b, a, b, positions, st.kalman_f, st.reg_pos[s], st.reg_val[s],
+                                           int(st.reg_size[s]), st.contributed)
+    st.reg_size[s] = size
+    if n_sensing:
+        st.last_seen[s] = t
+    if t >= st.next_estimate[s]:
+        st.next_estimate[s] = t + p.estimate_interval
+        had_latest = st.mon_count[s] > 0
+        if size >= 3:
+            y, ok = fit(st.reg_pos[s, :size], st.reg_val[s, :size], p)
+            record_estimate(st.mon_recent, st.mon_count, st.mon_next, s, y, ok)
+            if ok:
+                st.estimate[s] = y
+        if not had_latest and st.mon_count[s] == 0:
+            _stand_in_estimate(s, positions, p, st)
+    verdict = locating_verdict(t, size, st.mon_recent[s], int(st.mon_count[s]), st.last_seen[s], st.mon_start[s], p)
+    if verdict == LOCATED and np.count_nonzero(st.contributed[a:b]) < st.min_contributors[s]:
+        verdict = CONTINUE
+    made = 0
+    if verdict == LOCATED:
+        made = _register(s, t, latest_estimate(st.mon_recent, st.mon_count, st.mon_next, s), p, st)
+    if verdict != CONTINUE:
+        _return_to_search(s, t, p, st)
+    return made
+
+
+def _steer_searching(t: float, p: ControlParams, st: ControlState) -> None:
+    searching = st.phase == SEARCHING
+    due = np.flatnonzero(searching & (t >= st.next_turn))
+    if len(due):
+        angles = _angles(_uniforms(st, len(due)))
+        st.heading[due] = rotate_headings(st.heading[due], angles)
+        st.next_turn[due] = t + levy_flight_times_of(_uniforms(st, len(due)), p.mu, p.min_flight)
+    margin = edge_margins(p.regions, p.wall_side, st.radius, p.wall_margin, p.region_margin)
+    margin[~searching] = 0.0
+    turn_back_inward(st.heading, st.centre, p.regions, margin)
+
+
+def reference_step(t: float, positions: np.ndarray, velocities: np.ndarray, readings: np.ndarray, valid: np.ndarray,
+                   p: ControlParams, st: ControlState, forces: np.ndarray, fit=scipy_fit) -> int:
+    """``controllers.step.control_step`` in numpy (the same arguments; ``fit(positions,
+    values, p) -> (y, ok)`` solves Eq. 19, by default with scipy). Returns the number of
+    registrations made."""
+    sig = p.sig
+    usable = np.asarray(valid, dtype=bool) & st.working
+    n_reg = int(st.n_registered[0])
+    st.corrected[:] = subtract_registered(positions, readings, st.registered[:n_reg], sig.peak, sig.width, sig.rs,
+                                          sig.profile)
+    kalman_step(st.kalman_f, st.kalman_P, st.corrected, p.Q, p.R, usable)
+    cusum_step(st.cusum_U, st.cusum_L, st.status_b, st.corrected, p.B, p.U_bar, p.L_bar, usable)
+    members = swarm_of_agent(p)
+    st.centre[:], st.radius[:], st.count[:] = swarm_geometry_numpy(positions, members, st.working, st.status_b,
+                                                                   p.n_swarms)
+    for s in np.flatnonzero((st.phase == SEARCHING) & (st.count >= st.consensus_count)):
+        _start_locating(int(s), t, positions, p, st)
+    made = 0
+    for s in np.flatnonzero(st.phase == LOCATING):
+        made += _locate(int(s), t, positions, p, st, fit)
+    _steer_searching(t, p, st)
+    st.estimate_for_force[:] = np.where(np.isfinite(st.estimate), st.estimate, 0.0)
+    forces[:] = swarm_forces_numpy(positions, velocities, members, st.alpha, st.C_o, st.C_c, st.estimate_for_force,
+                                   st.heading, st.steer_gain, st.brake_gain, p.beta, p.C_r, p.l_r, p.C_a, p.l_a,
+                                   p.speed, working=st.working)
+    return made

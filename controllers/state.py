@@ -1,0 +1,303 @@
+"""The controller's parameters and state as named structures of plain numbers and arrays.
+
+:class:`ControlParams` holds every number the control step reads, built once from the
+configuration (:func:`make_params`; a testbed rebuilds it from a message with
+:func:`params_from_message`). :class:`ControlState` holds everything the control step
+changes, one named array per quantity, each updated in place. Both are NamedTuples,
+which the compiled step (``controllers.step``) takes as they are, and which a plain
+Python loop can read and copy (``state_copy``) with no simulator around.
+
+Capacities: the common registers, the list of registered targets and the block of
+uniform random numbers have a fixed size in the state. Before each step the caller asks
+:func:`room_for_step` whether one more step fits and, if not, :func:`grow_state` makes a
+larger state (the same numbers, more room). Every random number the controller uses is a
+uniform double of the block ``rand``, drawn ahead from the controller's Generator
+(``rng.random(K)``) and used in order from ``rand_pos[0]``; a refill keeps the unused
+tail first, so the stream is the same however the steps are grouped.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from controllers.locating import MIN_SPREAD_FRACTION
+from controllers.search import outer_sides
+from controllers.signal_model import CUT_GAUSSIAN, Signal, make_signal
+from controllers.swarming import swarm_starts
+
+#: Uniform doubles one control step can take at most, per swarm: a return to search
+#: (heading and flight time) and a Lévy turn (angle and flight time).
+RANDOM_PER_SWARM_STEP = 4
+#: Phases of a swarm.
+SEARCHING, LOCATING = 0, 1
+
+
+class ControlParams(NamedTuple):
+    """Every parameter of the control step (see ``swarmsim.config`` for each value's reason)."""
+
+    sig: Signal              # g of Eq. 1 (the agents' model of the signal)
+    Q: float                 # Kalman, Eq. 2-3
+    R: float
+    B: float                 # CUSUM, Eq. 7-9
+    U_bar: float
+    L_bar: float
+    alpha: float             # force law, Eq. 11-16
+    beta: float
+    C_r: float
+    l_r: float
+    C_a: float
+    l_a: float
+    C_o: float
+    C_c: float
+    heading_gain: float
+    halt_gain: float
+    halt_time: float
+    speed: float
+    mu: float                # search, Eq. 13
+    min_flight: float
+    wall_margin: float
+    region_margin: float
+    consensus: float         # consensus switch and locating, Section 3.3 and 4
+    min_samples: int
+    window: int
+    tolerance: float
+    estimate_interval: float
+    lost_timeout: float
+    max_duration: float
+    duplicate_radius: float
+    min_agents: int
+    min_spread_fraction: float
+    starts: np.ndarray       # (S + 1,) first agent of each swarm (agents of a swarm are contiguous)
+    regions: np.ndarray      # (S, 4) each swarm's region [xmin, ymin, xmax, ymax]
+    wall_side: np.ndarray    # (S, 4) which region sides are arena walls
+
+    @property
+    def n_swarms(self) -> int:
+        return self.starts.shape[0] - 1
+
+    @property
+    def n_agents(self) -> int:
+        return int(self.starts[-1])
+
+
+class ControlState(NamedTuple):
+    """Everything the control step changes (N agents, S swarms; each array updated in place)."""
+
+    # per agent (N,)
+    kalman_f: np.ndarray        # Kalman output f, Eq. 3
+    kalman_P: np.ndarray        # its variance P, Eq. 2
+    cusum_U: np.ndarray         # Eq. 7
+    cusum_L: np.ndarray         # Eq. 8
+    status_b: np.ndarray        # int8, Eq. 9
+    corrected: np.ndarray       # this step's reading after Eq. 20
+    contributed: np.ndarray     # bool: gave samples to its swarm's register this locating phase
+    working: np.ndarray         # bool: False once the agent has failed
+    # per swarm (S,) or (S, 2)
+    phase: np.ndarray           # int8: SEARCHING or LOCATING
+    heading: np.ndarray         # commanded unit heading of a searching swarm
+    next_turn: np.ndarray       # time of the next Lévy turn
+    alpha: np.ndarray           # the force law's per-swarm coefficients (Eq. 11 / 15)
+    C_o: np.ndarray
+    C_c: np.ndarray
+    steer_gain: np.ndarray
+    brake_gain: np.ndarray
+    estimate: np.ndarray        # current estimate y of a locating swarm (NaN when none)
+    estimate_for_force: np.ndarray  # the same with NaN -> 0 (Eq. 14's y)
+    phase_start: np.ndarray
+    last_seen: np.ndarray       # last time an agent of a locating swarm was at b = 1
+    next_estimate: np.ndarray   # time of the next solution of Eq. 19
+    centre: np.ndarray          # mean position of the swarm's working agents
+    radius: np.ndarray          # largest distance of a working agent from the centre
+    count: np.ndarray           # int64: agents at b = 1
+    consensus_count: np.ndarray  # int64: agents at b = 1 that start locating
+    min_contributors: np.ndarray  # int64: distinct agents a registration needs
+    # stabilisation monitor (controllers.locating)
+    mon_recent: np.ndarray      # (S, window, 2)
+    mon_count: np.ndarray       # int64
+    mon_next: np.ndarray        # int64
+    mon_start: np.ndarray
+    # common registers
+    reg_pos: np.ndarray         # (S, capacity, 2)
+    reg_val: np.ndarray         # (S, capacity)
+    reg_size: np.ndarray        # int64 (S,)
+    # registrations (the first n_registered[0] rows)
+    registered: np.ndarray      # (capacity, 2)
+    reg_time: np.ndarray
+    reg_swarm: np.ndarray       # int64
+    n_registered: np.ndarray    # int64 (1,)
+    # random numbers and scratch
+    rand: np.ndarray            # uniform doubles in [0, 1)
+    rand_pos: np.ndarray        # int64 (1,): the next one to use
+    lm_work: np.ndarray         # (10,) Levenberg-Marquardt work buffer
+
+
+def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signal_peak: float, signal_width: float,
+                sensing_radius: float, signal_profile: int = CUT_GAUSSIAN) -> ControlParams:
+    """The control step's parameters from parameter objects read by attribute.
+
+    ``swarm``: the fields of ``swarmsim.config.SwarmParams`` (alpha, beta, C_r, l_r, C_a, l_a,
+    C_o, C_c, heading_gain, halt_gain, halt_time); ``search``: mu, min_flight, wall_margin,
+    region_margin; ``locating``: consensus, min_samples, window, tolerance,
+    estimate_interval, lost_timeout, max_duration, duplicate_radius, min_agents;
+    ``filters``: Q, R, B, U_bar, L_bar.
+    """
+    starts = swarm_starts(np.asarray(swarm_of_agent, dtype=np.int64))
+    regions = np.ascontiguousarray(regions, dtype=float).reshape(-1, 4)
+    if regions.shape[0] != starts.shape[0] - 1:
+        raise ValueError(f"{regions.shape[0]} regions for {starts.shape[0] - 1} swarms")
+    if int(locating.window) < 1:
+        raise ValueError("locating.window must be >= 1")
+    return ControlParams(
+        sig=make_signal(signal_peak, signal_width, sensing_radius, signal_profile),
+        Q=float(filters.Q), R=float(filters.R), B=float(filters.B), U_bar=float(filters.U_bar),
+        L_bar=float(filters.L_bar),
+        alpha=float(swarm.alpha), beta=float(swarm.beta), C_r=float(swarm.C_r), l_r=float(swarm.l_r),
+        C_a=float(swarm.C_a), l_a=float(swarm.l_a), C_o=float(swarm.C_o), C_c=float(swarm.C_c),
+        heading_gain=float(swarm.heading_gain), halt_gain=float(swarm.halt_gain), halt_time=float(swarm.halt_time),
+        speed=math.sqrt(swarm.alpha / swarm.beta),
+        mu=float(search.mu), min_flight=float(search.min_flight), wall_margin=float(search.wall_margin),
+        region_margin=float(search.region_margin),
+        consensus=float(locating.consensus), min_samples=int(locating.min_samples), window=int(locating.window),
+        tolerance=float(locating.tolerance), estimate_interval=float(locating.estimate_interval),
+        lost_timeout=float(locating.lost_timeout), max_duration=float(locating.max_duration),
+        duplicate_radius=float(locating.duplicate_radius), min_agents=int(locating.min_agents),
+        min_spread_fraction=float(MIN_SPREAD_FRACTION),
+        starts=starts, regions=regions, wall_side=np.ascontiguousarray(outer_sides(regions)))
+
+
+def params_to_message(params: ControlParams) -> dict:
+    """The parameters as plain JSON-able numbers and lists (for a controller in another process)."""
+    out = {}
+    for name, value in params._asdict().items():
+        if isinstance(value, Signal):
+            value = value._asdict()
+        elif isinstance(value, np.ndarray):
+            value = value.tolist()
+        out[name] = value
+    return out
+
+
+def params_from_message(message: dict) -> ControlParams:
+    """Inverse of :func:`params_to_message` (raises KeyError/TypeError/ValueError on a bad message)."""
+    fields = dict(message)
+    sig = fields["sig"]
+    fields["sig"] = Signal(float(sig["peak"]), float(sig["width"]), float(sig["rs"]), int(sig["profile"]),
+                           float(sig["h"]), float(sig["rs_sq"]), float(sig["e_s"]), float(sig["scale"]))
+    fields["starts"] = np.asarray(fields["starts"], dtype=np.int64)
+    fields["regions"] = np.ascontiguousarray(fields["regions"], dtype=float).reshape(-1, 4)
+    fields["wall_side"] = np.ascontiguousarray(fields["wall_side"], dtype=bool).reshape(-1, 4)
+    typed = {}
+    for name, hint in ControlParams.__annotations__.items():
+        value = fields[name]
+        typed[name] = int(value) if hint == "int" else float(value) if hint == "float" else value
+    return ControlParams(**typed)
+
+
+def _consensus_counts(params: ControlParams, working: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Agents at b = 1 that start locating (the fraction p of each swarm's working agents,
+    at least 1) and the distinct contributors a registration needs (min_agents, or the
+    working swarm if smaller)."""
+    counts = np.add.reduceat(working.astype(np.int64), params.starts[:-1])
+    need = np.maximum(np.ceil(params.consensus * counts - 1e-9), 1).astype(np.int64)
+    return need, np.minimum(params.min_agents, counts).astype(np.int64)
+
+
+def new_state(params: ControlParams, register_capacity: int = 1024, registered_capacity: int = 64) -> ControlState:
+    """A fresh state: every swarm searching, filters at rest (P = R), no register, no registration.
+
+    Headings and flight times are set by :func:`controllers.step.reset_swarms`, which takes
+    them from the random block.
+    """
+    n, s, w = params.n_agents, params.n_swarms, params.window
+    working = np.ones(n, dtype=bool)
+    consensus_count, min_contributors = _consensus_counts(params, working)
+    per_swarm = int(np.diff(params.starts).max()) if s else 0
+    capacity = max(register_capacity, 2 * per_swarm)
+    return ControlState(
+        kalman_f=np.zeros(n), kalman_P=np.full(n, params.R), cusum_U=np.zeros(n), cusum_L=np.zeros(n),
+        status_b=np.zeros(n, dtype=np.int8), corrected=np.zeros(n), contributed=np.zeros(n, dtype=bool),
+        working=working,
+        phase=np.zeros(s, dtype=np.int8), heading=np.zeros((s, 2)), next_turn=np.zeros(s),
+        alpha=np.full(s, params.alpha), C_o=np.full(s, params.C_o), C_c=np.zeros(s),
+        steer_gain=np.full(s, params.heading_gain), brake_gain=np.zeros(s),
+        estimate=np.full((s, 2), np.nan), estimate_for_force=np.zeros((s, 2)), phase_start=np.zeros(s),
+        last_seen=np.zeros(s), next_estimate=np.zeros(s), centre=np.zeros((s, 2)), radius=np.zeros(s),
+        count=np.zeros(s, dtype=np.int64), consensus_count=consensus_count, min_contributors=min_contributors,
+        mon_recent=np.zeros((s, w, 2)), mon_count=np.zeros(s, dtype=np.int64), mon_next=np.zeros(s, dtype=np.int64),
+        mon_start=np.zeros(s),
+        reg_pos=np.zeros((s, capacity, 2)), reg_val=np.zeros((s, capacity)), reg_size=np.zeros(s, dtype=np.int64),
+        registered=np.zeros((registered_capacity, 2)), reg_time=np.zeros(registered_capacity),
+        reg_swarm=np.zeros(registered_capacity, dtype=np.int64), n_registered=np.zeros(1, dtype=np.int64),
+        rand=np.zeros(0), rand_pos=np.zeros(1, dtype=np.int64), lm_work=np.zeros(10))
+
+
+def state_copy(state: ControlState) -> ControlState:
+    """A deep copy (every array copied)."""
+    return ControlState(*(np.array(a, copy=True) for a in state))
+
+
+#: What :func:`room_for_step` can ask for.
+ROOM_OK, NEED_RANDOM, NEED_REGISTER, NEED_REGISTERED = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def room_for_step(params, state):
+    """ROOM_OK if one more control step has every resource it may need, else what to grow."""
+    n_swarms = state.phase.shape[0]
+    if state.rand_pos[0] + RANDOM_PER_SWARM_STEP * n_swarms > state.rand.shape[0]:
+        return NEED_RANDOM
+    capacity = state.reg_pos.shape[1]
+    for s in range(n_swarms):
+        if state.reg_size[s] + (params.starts[s + 1] - params.starts[s]) > capacity:
+            return NEED_REGISTER
+    if state.n_registered[0] + n_swarms > state.registered.shape[0]:
+        return NEED_REGISTERED
+    return ROOM_OK
+
+
+def grow_state(state: ControlState, need: int, rng: np.random.Generator, random_block: int = 4096) -> ControlState:
+    """A state with what :func:`room_for_step` said is missing (``need``); the same numbers."""
+    if need == NEED_RANDOM:
+        tail = state.rand[state.rand_pos[0]:]
+        state.rand_pos[0] = 0
+        return state._replace(rand=np.concatenate([tail, rng.random(random_block)]))
+    if need == NEED_REGISTER:
+        s, capacity = state.reg_pos.shape[0], 2 * state.reg_pos.shape[1]
+        pos, val = np.zeros((s, capacity, 2)), np.zeros((s, capacity))
+        pos[:, :state.reg_pos.shape[1]] = state.reg_pos
+        val[:, :state.reg_val.shape[1]] = state.reg_val
+        return state._replace(reg_pos=pos, reg_val=val)
+    if need == NEED_REGISTERED:
+        grown = {}
+        for name in ("registered", "reg_time", "reg_swarm"):
+            old = getattr(state, name)
+            new = np.zeros((2 * old.shape[0],) + old.shape[1:], dtype=old.dtype)
+            new[:old.shape[0]] = old
+            grown[name] = new
+        return state._replace(**grown)
+    return state
+
+
+def fail_agents(params: ControlParams, state: ControlState, failed: np.ndarray) -> None:
+    """Agents where ``failed`` (N,) is True stop for good, in place.
+
+    They give no readings and their status drops to b = 0 (no vote); the consensus threshold
+    and the contributor minimum are recomputed from each swarm's working agents; they are
+    left out of their swarm's centre, radius and force law. Every swarm must keep at least
+    one working agent. Samples a failed agent added to a register before it failed stay.
+    """
+    working = state.working & ~np.asarray(failed, dtype=bool)
+    counts = np.add.reduceat(working.astype(np.int64), params.starts[:-1])
+    if np.any(counts < 1):
+        raise ValueError("every swarm must keep at least one working agent")
+    state.working[:] = working
+    state.status_b[~working] = 0
+    state.cusum_U[~working] = 0.0
+    state.cusum_L[~working] = 0.0
+    need, contributors = _consensus_counts(params, working)
+    state.consensus_count[:] = need
+    state.min_contributors[:] = contributors

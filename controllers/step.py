@@ -1,0 +1,216 @@
+"""The control step: Figure 3's flowchart for every swarm of a fleet, compiled, in one call.
+
+:func:`control_step` is the only production copy of the algorithm. The simulator's loop
+calls it inside its own compiled loop (``swarmsim.loop.stepper``), a testbed's planner
+calls it from plain Python (``controllers.controller.SwarmController``), and both run the
+same machine code. Per call, in order:
+
+ 1. Eq. 20, 2-3, 7-9: every working agent's reading less the registered targets' model
+    signal, its Kalman filter and its CUSUM (``filters.filter_agents``);
+ 2. each swarm's centre, radius and count of agents at b = 1 (``swarming.swarm_geometry``);
+ 3. consensus (Section 3.3): a searching swarm with at least its ``consensus_count``
+    agents at b = 1 halts and starts locating (Eq. 15-16 coefficients);
+ 4. locating swarms (Section 4): the common register grows, Eq. 19 is solved every
+    ``estimate_interval``, the stabilisation monitor decides; a stabilised estimate is
+    registered (unless within ``duplicate_radius`` of one already registered); the swarm
+    returns to search when located, lost or timed out;
+ 5. searching swarms: Lévy turns (Eq. 13) and turns back inward at region edges
+    (``search.steer_searching``);
+ 6. the force law of Eq. 11-12 / 15-16 with per-swarm phase coefficients
+    (``swarming.swarm_forces``).
+
+``controllers.reference.reference_step`` is the same flowchart in readable numpy, the
+test oracle (tests/test_oracle.py compares the two per kernel and per control step).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from controllers.filters import filter_agents
+from controllers.locating import (LOCATED, CONTINUE, append_sensing, fit_target, record_estimate_kernel,
+                                  verdict_kernel)
+from controllers.search import levy_flight, steer_searching
+from controllers.state import LOCATING, SEARCHING
+from controllers.swarming import swarm_forces, swarm_geometry
+
+
+@njit(cache=True)
+def reset_swarms(t, heading_angle, has_heading, p, st):
+    """Every swarm starts searching along a random heading (or ``heading_angle`` for all, if
+    ``has_heading``) with a fresh flight time: the S angles first, then the S flight times."""
+    n_swarms = st.phase.shape[0]
+    k = st.rand_pos[0]
+    for s in range(n_swarms):
+        angle = -math.pi + 2.0 * math.pi * st.rand[k]
+        k += 1
+        if has_heading:
+            angle = heading_angle
+        st.heading[s, 0] = math.cos(angle)
+        st.heading[s, 1] = math.sin(angle)
+    for s in range(n_swarms):
+        st.next_turn[s] = t + levy_flight(st.rand[k], p.mu, p.min_flight)
+        k += 1
+    st.rand_pos[0] = k
+
+
+@njit(cache=True)
+def _stand_in_estimate(s, positions, p, st):
+    """Before Eq. 19 has a solution: the mean position of the swarm's agents at b = 1
+    (the swarm's centre if none)."""
+    k = 0
+    sx = 0.0
+    sy = 0.0
+    for i in range(p.starts[s], p.starts[s + 1]):
+        if st.status_b[i] == 1:
+            sx += positions[i, 0]
+            sy += positions[i, 1]
+            k += 1
+    if k > 0:
+        st.estimate[s, 0] = sx / k
+        st.estimate[s, 1] = sy / k
+    else:
+        st.estimate[s, 0] = st.centre[s, 0]
+        st.estimate[s, 1] = st.centre[s, 1]
+
+
+@njit(cache=True)
+def start_locating(s, t, positions, p, st):
+    """Swarm s halts and enters the locating phase: alpha = C_o = 0, the target potential on,
+    the halt brake for ``halt_time`` (Section 3.3); an empty register and monitor."""
+    st.phase[s] = LOCATING
+    st.alpha[s] = 0.0
+    st.C_o[s] = 0.0
+    st.steer_gain[s] = 0.0
+    st.C_c[s] = p.C_c
+    st.brake_gain[s] = p.halt_gain
+    st.phase_start[s] = t
+    st.last_seen[s] = t
+    st.next_estimate[s] = t + p.estimate_interval
+    st.mon_count[s] = 0
+    st.mon_next[s] = 0
+    st.mon_start[s] = t
+    st.reg_size[s] = 0
+    for i in range(p.starts[s], p.starts[s + 1]):
+        st.contributed[i] = False
+    _stand_in_estimate(s, positions, p, st)
+
+
+@njit(cache=True)
+def register_estimate(s, t, y0, y1, p, st):
+    """Registers (y0, y1) for swarm s unless it lies within ``duplicate_radius`` of a target
+    already registered. Returns 1 if registered, else 0."""
+    n = st.n_registered[0]
+    for k in range(n):
+        if math.hypot(st.registered[k, 0] - y0, st.registered[k, 1] - y1) < p.duplicate_radius:
+            return 0
+    st.registered[n, 0] = y0
+    st.registered[n, 1] = y1
+    st.reg_time[n] = t
+    st.reg_swarm[n] = s
+    st.n_registered[0] = n + 1
+    return 1
+
+
+@njit(cache=True)
+def return_to_search(s, t, p, st):
+    """Swarm s leaves the locating phase: Eq. 11 restored, its agents' CUSUM reset (they still
+    read the residual of the target just left, and would trip the consensus again at once),
+    a new random heading and flight time."""
+    st.phase[s] = SEARCHING
+    st.alpha[s] = p.alpha
+    st.C_o[s] = p.C_o
+    st.steer_gain[s] = p.heading_gain
+    st.C_c[s] = 0.0
+    st.brake_gain[s] = 0.0
+    st.estimate[s, 0] = math.nan
+    st.estimate[s, 1] = math.nan
+    st.reg_size[s] = 0
+    for i in range(p.starts[s], p.starts[s + 1]):
+        st.cusum_U[i] = 0.0
+        st.cusum_L[i] = 0.0
+        st.status_b[i] = 0
+    k = st.rand_pos[0]
+    angle = -math.pi + 2.0 * math.pi * st.rand[k]
+    st.heading[s, 0] = math.cos(angle)
+    st.heading[s, 1] = math.sin(angle)
+    st.next_turn[s] = t + levy_flight(st.rand[k + 1], p.mu, p.min_flight)
+    st.rand_pos[0] = k + 2
+
+
+@njit(cache=True)
+def locate(s, t, positions, p, st):
+    """One control step of locating swarm s (Section 4). Returns 1 if it registered a target."""
+    a = p.starts[s]
+    b = p.starts[s + 1]
+    if t - st.phase_start[s] >= p.halt_time:
+        st.brake_gain[s] = 0.0
+    n_sensing, size = append_sensing(st.status_b, a, b, positions, st.kalman_f, st.reg_pos[s], st.reg_val[s],
+                                     st.reg_size[s], st.contributed)
+    st.reg_size[s] = size
+    if n_sensing:
+        st.last_seen[s] = t
+    if t >= st.next_estimate[s]:
+        st.next_estimate[s] = t + p.estimate_interval
+        had_latest = st.mon_count[s] > 0
+        if size >= 3:
+            ok, y0, y1, _, _ = fit_target(st.reg_pos[s], st.reg_val[s], size, p.sig, False, 0.0, 0.0,
+                                          p.min_spread_fraction, st.lm_work)
+            record_estimate_kernel(st.mon_recent, st.mon_count, st.mon_next, s, y0, y1, ok)
+            if ok:
+                st.estimate[s, 0] = y0
+                st.estimate[s, 1] = y1
+        if not had_latest and st.mon_count[s] == 0:
+            _stand_in_estimate(s, positions, p, st)
+    verdict = verdict_kernel(t, size, st.mon_recent, st.mon_count, s, st.last_seen[s], st.mon_start[s],
+                             p.min_samples, p.tolerance, p.lost_timeout, p.max_duration)
+    if verdict == LOCATED:
+        contributors = 0
+        for i in range(a, b):
+            if st.contributed[i]:
+                contributors += 1
+        if contributors < st.min_contributors[s]:
+            verdict = CONTINUE  # one or two agents' samples cannot triangulate
+    made = 0
+    if verdict == LOCATED:
+        j = (st.mon_next[s] - 1) % p.window
+        made = register_estimate(s, t, st.mon_recent[s, j, 0], st.mon_recent[s, j, 1], p, st)
+    if verdict != CONTINUE:
+        return_to_search(s, t, p, st)
+    return made
+
+
+@njit(cache=True)
+def control_step(t, positions, velocities, readings, valid, p, st, forces):
+    """One control step of every swarm, in place (see the module docstring).
+
+    ``positions``, ``velocities`` (N, 2): tracked planar state of every agent; ``readings``
+    (N,): raw sensor readings; ``valid`` (N,) bool: False where a reading is missing;
+    ``p``: :class:`controllers.state.ControlParams`; ``st``:
+    :class:`controllers.state.ControlState` (with room for this step:
+    ``controllers.state.room_for_step``). Writes the desired planar force per agent into
+    ``forces`` (N, 2); returns the number of registrations made.
+    """
+    n_reg = st.n_registered[0]
+    filter_agents(positions, readings, valid, st.working, st.registered, n_reg, p.sig, p.Q, p.R, p.B, p.U_bar,
+                  p.L_bar, st.kalman_f, st.kalman_P, st.cusum_U, st.cusum_L, st.status_b, st.corrected)
+    swarm_geometry(positions, p.starts, st.working, st.status_b, st.centre, st.radius, st.count)
+    n_swarms = st.phase.shape[0]
+    for s in range(n_swarms):
+        if st.phase[s] == SEARCHING and st.count[s] >= st.consensus_count[s]:
+            start_locating(s, t, positions, p, st)
+    made = 0
+    for s in range(n_swarms):
+        if st.phase[s] == LOCATING:
+            made += locate(s, t, positions, p, st)
+    steer_searching(t, st.phase, st.next_turn, st.heading, st.centre, st.radius, p.regions, p.wall_side,
+                    p.wall_margin, p.region_margin, p.mu, p.min_flight, st.rand, st.rand_pos)
+    for s in range(n_swarms):
+        for k in range(2):
+            e = st.estimate[s, k]
+            st.estimate_for_force[s, k] = e if math.isfinite(e) else 0.0
+    swarm_forces(positions, velocities, p.starts, st.working, st.alpha, st.C_o, st.C_c, st.estimate_for_force,
+                 st.heading, st.steer_gain, st.brake_gain, p.beta, p.C_r, p.l_r, p.C_a, p.l_a, p.speed, forces)
+    return made
