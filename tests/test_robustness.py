@@ -27,7 +27,7 @@ import pytest
 
 from controllers.controller import SwarmController
 from controllers.filters import FilterParams
-from swarmsim.config import ConfigError, FaultParams, SimConfig, StartParams, with_overrides
+from swarmsim.config import ConfigError, FaultParams, SimConfig, with_overrides
 from swarmsim.loop.guards import NumericalError
 from swarmsim.loop.simulation import Simulation
 from swarmsim.world.noise import GaussianNoise, LaplaceNoise, StudentTNoise, make_noise
