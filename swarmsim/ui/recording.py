@@ -1,11 +1,24 @@
 """Rerun (``.rrd``) recording of one swarm-search simulation run.
 
 One :class:`SwarmRecording` writes one run to one ``.rrd`` file, viewable with
-``rerun FILE.rrd``.  The file carries a default blueprint: a 2-D view of the arena
+``rerun FILE.rrd``.  The file carries a default blueprint: a top-down view of the arena
 (walls, divide regions, targets with sensing circles, agents, trails, swarm headings,
 estimates ȳ and registrations, as in the paper's Figure 2) beside one time-series
 panel per traced agent (raw reading, Kalman output, true signal, CUSUM status ``b``
-and the threshold ``B``, as in the paper's Figure 1).
+and the threshold ``B``, as in the paper's Figure 1) and a key to both.
+
+The arena is y-up, like the paper's figures.  Rerun's 2-D views always point y down, so the
+arena is a *3-D* view (``Spatial3DView``): everything lies in the plane z ≈ 0 at its true
+(x, y), and the eye (``EyeControls3D``) sits straight above the arena looking down with
+``eye_up = +y``.  Rerun 0.41 has no orthographic eye, but a plane seen square-on through a
+perspective camera is only scaled, so the picture is an undistorted map; hovering anything
+shows its true arena coordinates.  The 3-D view has no draw order: layers are separated by
+hundredths of a unit in z (``_Z``; agents at exactly z = 0).
+
+Rerun draws a label centred under its anchor point, on an opaque box.  So labels never sit
+on moving things: axis ticks, axis names and each swarm's phase ("S0 searching") are drawn
+outside the walls, and each region's name sits in the corner of its region farthest from the arena centre.  The plots
+show no legend (Rerun draws it over the data); the key panel names every series instead.
 
 Practice follows the Rerun examples (rerun-sdk 0.41):
 
@@ -13,27 +26,34 @@ Practice follows the Rerun examples (rerun-sdk 0.41):
   default blueprint called before anything is logged;
 * things that never change are logged once with ``static=True``;
 * the bulk scalar series go through ``send_columns`` in buffered batches;
-* one timeline, ``sim_time``, a *duration* timeline in seconds of simulation time.
+* one timeline, ``sim_time``, a *duration* timeline: one second of it is one dimensionless
+  time unit of the simulation (the viewer prints it as "s").
 
-Entity tree::
+Entity tree (positions are (x, y, z) with z the layer, see ``_Z``)::
 
-    arena/walls             Boxes2D, static (filled: see _filled_boxes)
-    arena/regions           Boxes2D outlines + labels, static (only under 'divide')
-    targets                 Points2D, static
-    targets/sensing         LineStrips2D circles of the sensing radius, static
-    agents                  Points2D coloured by swarm, radius agent_radius
+    arena/walls             Boxes3D, solid, static
+    arena/axes              LineStrips3D tick marks, static
+    arena/axes/labels       Points3D tick values and axis names (labels only), static
+    arena/regions           Boxes3D outlines, static (only under 'divide')
+    arena/regions/labels    Points3D "swarm k" inside region k, static
+    targets                 Points3D, static
+    targets/sensing         LineStrips3D circles of the sensing radius, static
+    agents                  Points3D coloured by swarm, radius agent_radius
     agents/locating         white ring behind the agents of swarms in the locating phase
     agents/detecting        yellow halo behind agents with CUSUM status b = 1
-    agents/heading          Arrows2D (only when headings are given)
-    agents/trails           LineStrips2D, last `trail_length` positions per agent
-    swarms/heading          Arrows2D from each swarm centre, labelled with the phase
-    swarms/estimate         Points2D of ȳ for locating swarms (Clear when none)
-    registrations           LineStrips2D crosses (red = false register), growing set
+    agents/heading          Arrows3D (only when headings are given)
+    agents/trails           LineStrips3D, last `trail_length` positions per agent
+    swarms/heading          Arrows3D from each swarm centre
+    swarms/phase            Points3D outside the arena labelled "S<k> searching|locating"
+    swarms/estimate         Points3D of ȳ for locating swarms (Clear when none)
+    registrations           LineStrips3D crosses (red = false register), growing set
     sensors/agent{i}/{raw,kalman,true,b,B}   scalar series
+    key                     TextDocument (markdown) naming every colour, static
 """
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -42,7 +62,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-__all__ = ["SwarmRecording", "SWARM_PALETTE", "swarm_colors"]
+__all__ = ["SwarmRecording", "SWARM_PALETTE", "swarm_colors", "contrast_ratio"]
 
 TIMELINE = "sim_time"
 
@@ -61,12 +81,45 @@ SWARM_PALETTE = np.array(
     ],
     dtype=np.uint8,
 )
-FALSE_REGISTER_COLOR = (230, 20, 20)
+# Backgrounds, set in the blueprint (not left to the theme), so the contrast of every colour
+# against them is known: see contrast_ratio and tests/test_recording.py.
+ARENA_BACKGROUND = (14, 16, 20)
+PLOT_BACKGROUND = (14, 16, 20)
+GRID_COLOR = (255, 255, 255, 28)
+
+FALSE_REGISTER_COLOR = (255, 60, 60)
 DETECT_COLOR = (255, 225, 40)
 LOCATING_RING_COLOR = (255, 255, 255)
-WALL_COLOR = (89, 94, 107)  # models/arena.xml material "wall"
-TARGET_COLOR = (20, 20, 20)
-SENSING_CIRCLE_COLOR = (120, 120, 120)
+WALL_COLOR = (110, 116, 130)  # models/arena.xml material "wall", lightened for the dark background
+TARGET_COLOR = (255, 255, 255)
+SENSING_CIRCLE_COLOR = (150, 150, 150)
+AXIS_COLOR = (170, 170, 170)
+
+# Figure-1 series (the raw reading is drawn in the agent's swarm colour).
+KALMAN_COLOR = (255, 255, 255)
+TRUE_SIGNAL_COLOR = (255, 200, 40)
+CUSUM_COLOR = (255, 70, 70)
+THRESHOLD_COLOR = (120, 150, 255)
+
+LENGTH_UNIT = "dimensionless length units"
+TIME_UNIT = "dimensionless time units"
+
+# Layer heights (the 3-D view has no draw order; the eye looks down from +z).
+_Z = {
+    "walls": -0.10, "regions": -0.09, "axes": -0.09, "sensing": -0.08, "trails": -0.07, "targets": -0.06,
+    "detecting": -0.05, "locating": -0.04, "agents": 0.0, "agent_heading": 0.01, "swarm_heading": 0.02,
+    "estimate": 0.03, "registrations": 0.04,
+}
+# Rerun's default eye field of view (re_view_spatial::Eye::DEFAULT_FOV_Y); EyeControls3D cannot set it.
+EYE_FOV_Y = math.radians(55.0)
+# The arena view's width / height that the eye is framed for (the default layout on a 16:10 or
+# 16:9 screen gives 1.1-1.2; narrower windows lose a little of the right-hand margin first).
+VIEW_ASPECT = 1.1
+
+# A label's box, in units of L/20 in the default layout: Rerun centres it under its anchor, from
+# 5 points below it down to about 30 points (a short label such as "swarm 0" is ~70 points wide).
+LABEL_HALF_WIDTH = 1.0
+LABEL_DEPTH = 0.8
 
 SENSOR_FLUSH_EVERY = 200
 CIRCLE_SEGMENTS = 48
@@ -77,22 +130,22 @@ def swarm_colors(n_swarms: int) -> np.ndarray:
     return SWARM_PALETTE[np.arange(n_swarms) % len(SWARM_PALETTE)]
 
 
-def _filled_boxes(mins: np.ndarray, maxs: np.ndarray) -> rr.Boxes2D:
-    """Boxes2D that render as filled rectangles.
+def _luminance(rgb) -> float:
+    c = np.asarray(rgb[:3], dtype=np.float64) / 255.0
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return float(lin @ [0.2126, 0.7152, 0.0722])
 
-    Boxes2D has no fill mode in 0.41 (only outlines).  A box shrunk by r on every side and
-    outlined with a stroke of radius r = (short half-side)/2 covers the full rectangle.
-    """
-    half = 0.5 * (maxs - mins)
-    centres = 0.5 * (maxs + mins)
-    r = 0.5 * half.min(axis=1)
-    return rr.Boxes2D(
-        centers=centres.astype(np.float32),
-        half_sizes=(half - r[:, None]).astype(np.float32),
-        radii=r.astype(np.float32),
-        colors=WALL_COLOR,
-        draw_order=5.0,
-    )
+
+def contrast_ratio(a, b) -> float:
+    """WCAG 2 contrast ratio of two sRGB colours (1 = none, 21 = black on white)."""
+    la, lb = sorted((_luminance(a), _luminance(b)), reverse=True)
+    return (la + 0.05) / (lb + 0.05)
+
+
+def _xyz(xy: np.ndarray, z: float) -> np.ndarray:
+    """(..., 2) -> (..., 3) float32 at height z."""
+    xy = np.asarray(xy, dtype=np.float32)
+    return np.concatenate([xy, np.full(xy.shape[:-1] + (1,), z, dtype=np.float32)], axis=-1)
 
 
 def _circle_strips(centres: np.ndarray, radius: float, segments: int = CIRCLE_SEGMENTS) -> np.ndarray:
@@ -144,6 +197,9 @@ class SwarmRecording:
         self._swarm_ids = np.arange(self.n_swarms)
         self._heading_len = max(0.05 * self.arena_size, 6.0 * self.agent_radius)
         self._cross_half = 2.5 * self.agent_radius
+        # Labels have a fixed size on screen; margins and offsets are in units of L/20, the
+        # default arena (about 40 screen points per unit in the default layout).
+        self._u = self.arena_size / 20.0
 
         # Trail ring buffer: (trail_length, N, 2); _trail_next is the slot written next.
         self._trail = np.zeros((self.trail_length, self.n_agents, 2), dtype=np.float32)
@@ -167,49 +223,158 @@ class SwarmRecording:
         self._closed = False
         self.rec = rr.RecordingStream(application_id="swarmsim", recording_id=recording_id)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.rec.save(self.path, default_blueprint=self._blueprint())  # before any log call
+        self.blueprint = self._blueprint()
+        self.rec.save(self.path, default_blueprint=self.blueprint)  # before any log call
         self._log_static()
 
-    # ------------------------------------------------------------------ setup
+    # ------------------------------------------------------------------ layout
+    def view_rect(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) the arena view is framed on: walls, axis labels and the
+        phase column right of the arena."""
+        L, w, u = self.arena_size, self.wall_thickness, self._u
+        return (-w - 2.0 * u, -w - 2.4 * u, L + w + 4.6 * u, L + w + 1.7 * u)
+
+    def phase_anchors(self) -> np.ndarray:
+        """(S, 2) anchor of each swarm's phase label, right of the east wall."""
+        L, w, u = self.arena_size, self.wall_thickness, self._u
+        k = np.arange(self.n_swarms)
+        return np.stack([np.full(k.shape, L + w + 2.3 * u), L - 0.3 * u - 1.4 * u * k], axis=1)
+
+    def region_label_anchors(self) -> np.ndarray:
+        """(R, 2) anchor of each region's label, in the region's corner farthest from the arena
+        centre (the corner agents visit least), inset so that the label box Rerun hangs below
+        its anchor (about LABEL_HALF_WIDTH either side, LABEL_DEPTH down) stays in the region."""
+        if self.regions is None:
+            return np.zeros((0, 2))
+        reg, u, c = self.regions, self._u, 0.5 * self.arena_size
+        lo, hi = reg[:, :2], reg[:, 2:]
+        right = (lo[:, 0] + hi[:, 0]) / 2 > c
+        top = (lo[:, 1] + hi[:, 1]) / 2 > c
+        dx, top_in, bottom_in = (LABEL_HALF_WIDTH + 0.3) * u, 0.15 * u, (LABEL_DEPTH + 0.15) * u
+        x = np.where(right, hi[:, 0] - dx, lo[:, 0] + dx)
+        y = np.where(top, hi[:, 1] - top_in, lo[:, 1] + bottom_in)
+        # A region too small for the inset: its centre.
+        x = np.where(hi[:, 0] - lo[:, 0] > 2 * dx, x, 0.5 * (lo[:, 0] + hi[:, 0]))
+        y = np.where(hi[:, 1] - lo[:, 1] > top_in + bottom_in, y, 0.5 * (lo[:, 1] + hi[:, 1]) + 0.5 * LABEL_DEPTH * u)
+        return np.stack([x, y], axis=1)
+
+    def _eye(self) -> rrb.EyeControls3D:
+        x0, y0, x1, y1 = self.view_rect()
+        half_h = 0.5 * max(y1 - y0, (x1 - x0) / VIEW_ASPECT)
+        height = half_h / math.tan(0.5 * EYE_FOV_Y)
+        cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+        return rrb.EyeControls3D(
+            kind=rrb.Eye3DKind.Orbital,
+            position=(cx, cy, height),
+            look_target=(cx, cy, 0.0),
+            eye_up=(0.0, 1.0, 0.0),
+        )
+
     def _blueprint(self) -> rrb.Blueprint:
-        L = self.arena_size
-        arena = rrb.Spatial2DView(
-            name="Arena",
+        arena = rrb.Spatial3DView(
+            name=f"Arena, top-down, y up (x, y in {LENGTH_UNIT})",
             origin="/",
             contents=["+ /arena/**", "+ /targets/**", "+ /agents/**", "+ /swarms/**", "+ /registrations/**"],
-            visual_bounds=rrb.VisualBounds2D(x_range=[0.0, L], y_range=[0.0, L]),
+            background=rrb.Background(kind=rrb.BackgroundKind.SolidColor, color=ARENA_BACKGROUND),
+            line_grid=rrb.LineGrid3D(visible=False),
+            spatial_information=rrb.SpatialInformation.from_fields(show_axes=False, show_bounding_box=False),
+            eye_controls=self._eye(),
         )
+        key = rrb.TextDocumentView(name="Key", origin="/key")
         if self.traced_agents.size == 0:
-            return rrb.Blueprint(arena, collapse_panels=True)
+            return rrb.Blueprint(rrb.Horizontal(arena, key, column_shares=[3, 1]), collapse_panels=True)
         series = [
-            rrb.TimeSeriesView(name=f"Agent {i} sensor (Fig. 1)", origin=f"/sensors/agent{i}")
+            rrb.TimeSeriesView(
+                name=f"Agent {i}: reading, Kalman, b vs time (Fig. 1)",
+                origin=f"/sensors/agent{i}",
+                plot_legend=rrb.PlotLegend(visible=False),
+                background=rrb.archetypes.PlotBackground(color=PLOT_BACKGROUND, show_grid=True),
+            )
             for i in self.traced_agents
         ]
         return rrb.Blueprint(
-            rrb.Horizontal(arena, rrb.Vertical(*series), column_shares=[3, 2]),
+            rrb.Horizontal(
+                arena,
+                rrb.Vertical(*series, key, row_shares=[3] * len(series) + [2.5]),
+                column_shares=[3, 2],
+            ),
             collapse_panels=True,
         )
 
+    def _key_markdown(self) -> str:
+        traced = ", ".join(str(i) for i in self.traced_agents) or "none"
+        return "\n".join([
+            f"**Plots** (paper Fig. 1), agents {traced}: x = simulation time in {TIME_UNIT} (shown as s); "
+            "y = sensor signal (dimensionless) and CUSUM status b (0 or 1).  ",
+            "dots: raw reading (swarm colour) · white: Kalman output · yellow: true signal · "
+            f"red steps: CUSUM b · blue: threshold B = {self.cusum_B:g}",
+            "",
+            f"**Arena** (paper Fig. 2): x, y in {LENGTH_UNIT}, y up.  ",
+            "dots: agents by swarm, with trails · thick arrows: swarm headings · white ring: swarm locating · "
+            "yellow halo: b = 1 · large dot: estimate ȳ · white dot in grey circle: target and its sensing "
+            "radius · cross: registration (red: false) · right of the arena: each swarm's phase",
+        ])
+
     def _log_static(self) -> None:
-        rec, L, w = self.rec, self.arena_size, self.wall_thickness
+        rec, L, w, u = self.rec, self.arena_size, self.wall_thickness, self._u
         # Walls just outside [0, L]^2, as in models/arena.xml (south/north span the corners).
         mins = np.array([[-w, -w], [-w, L], [-w, 0.0], [L, 0.0]])
         maxs = np.array([[L + w, 0.0], [L + w, L + w], [0.0, L], [L + w, L]])
         if w > 0:
-            rec.log("arena/walls", _filled_boxes(mins, maxs), static=True)
+            rec.log(
+                "arena/walls",
+                rr.Boxes3D(
+                    centers=_xyz(0.5 * (mins + maxs), _Z["walls"]),
+                    half_sizes=_xyz(0.5 * (maxs - mins), 0.0),
+                    colors=WALL_COLOR,
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
+
+        # Axes: ticks every L/4 under the south wall and left of the west wall, and the axis names.
+        ticks = np.linspace(0.0, L, 5)
+        tick = 0.35 * u
+        x_marks = [[[t, -w], [t, -w - tick]] for t in ticks]
+        y_marks = [[[-w, t], [-w - tick, t]] for t in ticks]
+        rec.log(
+            "arena/axes",
+            rr.LineStrips3D(_xyz(np.array(x_marks + y_marks), _Z["axes"]), colors=AXIS_COLOR, radii=-1.0),
+            static=True,
+        )
+        label_xy = [[t, -w - tick - 0.1 * u] for t in ticks]  # hangs below its anchor
+        label_xy += [[-w - tick - 0.9 * u, t + 0.35 * u] for t in ticks]  # centred on the tick
+        label_xy += [[0.5 * L, -w - 1.35 * u], [2.0 * u, L + w + 1.55 * u]]
+        labels = [f"{t:g}" for t in ticks] * 2 + [f"x ({LENGTH_UNIT})", f"y ({LENGTH_UNIT})"]
+        rec.log(
+            "arena/axes/labels",
+            rr.Points3D(_xyz(np.array(label_xy), _Z["axes"]), radii=0.0, colors=AXIS_COLOR, labels=labels,
+                        show_labels=True),
+            static=True,
+        )
 
         if self.regions is not None and len(self.regions):
             reg = self.regions
+            colors = self.swarm_color[: len(reg)]
             rec.log(
                 "arena/regions",
-                rr.Boxes2D(
-                    mins=reg[:, :2].astype(np.float32),
-                    sizes=(reg[:, 2:] - reg[:, :2]).astype(np.float32),
-                    colors=self.swarm_color[: len(reg)],
+                rr.Boxes3D(
+                    centers=_xyz(0.5 * (reg[:, :2] + reg[:, 2:]), _Z["regions"]),
+                    half_sizes=_xyz(0.5 * (reg[:, 2:] - reg[:, :2]), 0.0),
+                    colors=colors,
+                    radii=-1.5,  # UI points
+                    fill_mode="majorwireframe",
+                ),
+                static=True,
+            )
+            rec.log(
+                "arena/regions/labels",
+                rr.Points3D(
+                    _xyz(self.region_label_anchors(), _Z["regions"]),
+                    radii=0.0,
+                    colors=colors,
                     labels=[f"swarm {s}" for s in range(len(reg))],
                     show_labels=True,
-                    radii=-1.5,  # UI points
-                    draw_order=6.0,
                 ),
                 static=True,
             )
@@ -217,40 +382,40 @@ class SwarmRecording:
         if len(self.targets):
             rec.log(
                 "targets",
-                rr.Points2D(
-                    self.targets.astype(np.float32),
-                    radii=1.5 * self.agent_radius,
+                rr.Points3D(
+                    _xyz(self.targets, _Z["targets"]),
+                    radii=1.2 * self.agent_radius,
                     colors=TARGET_COLOR,
                     labels=[f"T{j}" for j in range(len(self.targets))],
                     show_labels=False,
-                    draw_order=20.0,
                 ),
                 static=True,
             )
             rec.log(
                 "targets/sensing",
-                rr.LineStrips2D(
-                    _circle_strips(self.targets, self.sensing_radius),
+                rr.LineStrips3D(
+                    _xyz(_circle_strips(self.targets, self.sensing_radius), _Z["sensing"]),
                     radii=-1.0,
                     colors=SENSING_CIRCLE_COLOR,
-                    draw_order=10.0,
                 ),
                 static=True,
             )
+
+        rec.log("key", rr.TextDocument(self._key_markdown(), media_type=rr.MediaType.MARKDOWN), static=True)
 
         # Styling of the Figure-1 series.
         for i in self.traced_agents:
             base = f"sensors/agent{i}"
             c = self.agent_color[i]
             rec.log(f"{base}/raw", rr.SeriesPoints(colors=c, names="raw reading", markers="circle", marker_sizes=1.5), static=True)
-            rec.log(f"{base}/kalman", rr.SeriesLines(colors=(30, 30, 30), names="Kalman", widths=2.0), static=True)
-            rec.log(f"{base}/true", rr.SeriesLines(colors=(150, 150, 150), names="true signal", widths=0.75), static=True)
+            rec.log(f"{base}/kalman", rr.SeriesLines(colors=KALMAN_COLOR, names="Kalman", widths=1.0), static=True)
+            rec.log(f"{base}/true", rr.SeriesLines(colors=TRUE_SIGNAL_COLOR, names="true signal", widths=2.0), static=True)
             rec.log(
                 f"{base}/b",
-                rr.SeriesLines(colors=(214, 39, 40), names="CUSUM b", widths=2.5, interpolation_mode="StepAfter"),
+                rr.SeriesLines(colors=CUSUM_COLOR, names="CUSUM b", widths=2.5, interpolation_mode="StepAfter"),
                 static=True,
             )
-            rec.log(f"{base}/B", rr.SeriesLines(colors=(90, 90, 200), names=f"B = {self.cusum_B:g}", widths=1.0), static=True)
+            rec.log(f"{base}/B", rr.SeriesLines(colors=THRESHOLD_COLOR, names=f"B = {self.cusum_B:g}", widths=1.0), static=True)
 
     # ------------------------------------------------------------------ per frame
     def _push_trail(self, positions: np.ndarray) -> np.ndarray:
@@ -278,23 +443,24 @@ class SwarmRecording:
         b = np.asarray(status_b).reshape(-1) > 0.5
         rec.set_time(TIMELINE, duration=float(t))
 
-        rec.log("agents", rr.Points2D(pos, radii=r, colors=self.agent_color, draw_order=40.0))
+        rec.log("agents", rr.Points3D(_xyz(pos, _Z["agents"]), radii=r, colors=self.agent_color))
         agent_locating = locating[self.swarm_of_agent] if self.n_agents else np.zeros(0, bool)
         rec.log(
             "agents/locating",
-            rr.Points2D(pos[agent_locating], radii=1.35 * r, colors=LOCATING_RING_COLOR, draw_order=38.0),
+            rr.Points3D(_xyz(pos[agent_locating], _Z["locating"]), radii=1.35 * r, colors=LOCATING_RING_COLOR),
         )
-        rec.log("agents/detecting", rr.Points2D(pos[b], radii=1.8 * r, colors=DETECT_COLOR, draw_order=36.0))
+        rec.log("agents/detecting", rr.Points3D(_xyz(pos[b], _Z["detecting"]), radii=1.8 * r, colors=DETECT_COLOR))
         if headings is not None:
             yaw = np.asarray(headings, dtype=np.float32).reshape(-1)
             vec = (2.5 * r) * np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
             rec.log(
                 "agents/heading",
-                rr.Arrows2D(origins=pos, vectors=vec, colors=self.agent_color, radii=-1.0, draw_order=42.0),
+                rr.Arrows3D(origins=_xyz(pos, _Z["agent_heading"]), vectors=_xyz(vec, 0.0),
+                            colors=self.agent_color, radii=-1.0),
             )
         rec.log(
             "agents/trails",
-            rr.LineStrips2D(self._push_trail(pos), colors=self.agent_color, radii=-1.0, draw_order=30.0),
+            rr.LineStrips3D(_xyz(self._push_trail(pos), _Z["trails"]), colors=self.agent_color, radii=-1.0),
         )
 
         centre = np.asarray(swarm_centre, dtype=np.float32).reshape(-1, 2)
@@ -302,13 +468,21 @@ class SwarmRecording:
         s = centre.shape[0]
         rec.log(
             "swarms/heading",
-            rr.Arrows2D(
-                origins=centre,
-                vectors=self._heading_len * head,
+            rr.Arrows3D(
+                origins=_xyz(centre, _Z["swarm_heading"]),
+                vectors=_xyz(self._heading_len * head, 0.0),
+                colors=self.swarm_color[:s],
+                radii=-2.0,
+            ),
+        )
+        rec.log(
+            "swarms/phase",
+            rr.Points3D(
+                _xyz(self.phase_anchors()[:s], _Z["agents"]),
+                radii=-4.0,
                 colors=self.swarm_color[:s],
                 labels=[f"S{k} {'locating' if locating[k] else 'searching'}" for k in range(s)],
-                radii=-2.0,
-                draw_order=45.0,
+                show_labels=True,
             ),
         )
 
@@ -318,12 +492,12 @@ class SwarmRecording:
             ids = np.flatnonzero(show)
             rec.log(
                 "swarms/estimate",
-                rr.Points2D(
-                    est[ids].astype(np.float32),
+                rr.Points3D(
+                    _xyz(est[ids], _Z["estimate"]),
                     radii=2.0 * r,
                     colors=self.swarm_color[ids],
                     labels=[f"ȳ{k}" for k in ids],
-                    draw_order=46.0,
+                    show_labels=False,
                 ),
             )
         else:
@@ -367,15 +541,17 @@ class SwarmRecording:
         self._reg_strips.append(np.array([[x - h, y - h], [x + h, y + h]], dtype=np.float32))
         self._reg_strips.append(np.array([[x - h, y + h], [x + h, y - h]], dtype=np.float32))
         if false or not (0 <= int(swarm) < self.n_swarms):
-            c = FALSE_REGISTER_COLOR if false else (0, 0, 0)
+            c = FALSE_REGISTER_COLOR if false else (255, 255, 255)
         else:
             c = tuple(int(v) for v in self.swarm_color[int(swarm)])
         self._reg_colors += [c, c]
         self.rec.set_time(TIMELINE, duration=float(t))
         self.rec.log(
             "registrations",
-            rr.LineStrips2D(
-                np.stack(self._reg_strips), colors=np.array(self._reg_colors, dtype=np.uint8), radii=-1.5, draw_order=50.0
+            rr.LineStrips3D(
+                _xyz(np.stack(self._reg_strips), _Z["registrations"]),
+                colors=np.array(self._reg_colors, dtype=np.uint8),
+                radii=-1.5,
             ),
         )
 
