@@ -195,7 +195,7 @@ class SwarmRecording:
         self.swarm_color = swarm_colors(self.n_swarms)
         self.agent_color = self.swarm_color[self.swarm_of_agent] if self.n_agents else np.zeros((0, 3), np.uint8)
         self._swarm_ids = np.arange(self.n_swarms)
-        self._heading_len = max(0.05 * self.arena_size, 6.0 * self.agent_radius)
+        self._heading_len = max(0.075 * self.arena_size, 6.0 * self.agent_radius)
         self._cross_half = 2.5 * self.agent_radius
         # Labels have a fixed size on screen; margins and offsets are in units of L/20, the
         # default arena (about 40 screen points per unit in the default layout).
@@ -472,7 +472,7 @@ class SwarmRecording:
                 origins=_xyz(centre, _Z["swarm_heading"]),
                 vectors=_xyz(self._heading_len * head, 0.0),
                 colors=self.swarm_color[:s],
-                radii=-2.0,
+                radii=-3.0,
             ),
         )
         rec.log(
