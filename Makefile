@@ -1,12 +1,13 @@
 # Two commands do all the set-up on a fresh machine with Python 3.11+ and make:
 #   make run    create .venv on first use, install swarmsim, run python -m swarmsim.run --arena 20
 #   make test   same set-up, then python -m pytest
+#   make screenshot   docs/figures/viewer.png: the viewer on the default run at t = 25 (needs a Vulkan driver)
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test tables scaling bench clean
+.PHONY: run test tables scaling bench screenshot clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +27,9 @@ tables: $(STAMP)
 
 scaling: $(STAMP)
 	$(PY) -m swarmsim.experiments scaling --rs 3 --agents 16 --trials 200 --out results/scaling $(ARGS)
+
+screenshot: $(STAMP)
+	$(PY) -m swarmsim.ui.screenshot $(ARGS)
 
 bench: $(STAMP)
 	$(PY) benchmarks/step_cost.py

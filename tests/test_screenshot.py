@@ -1,0 +1,51 @@
+"""python -m swarmsim.ui.screenshot: one clear line and exit 2 without a Vulkan driver (runs
+everywhere), and a real headless screenshot where one is installed (skipped otherwise, as in CI)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmsim.ui import screenshot
+from swarmsim.ui.recording import SWARM_PALETTE, SwarmRecording
+
+
+def test_without_a_vulkan_driver_it_says_what_to_install(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("VK_ICD_FILENAMES", str(tmp_path / "no-such-driver.json"))
+    rrd = tmp_path / "x.rrd"
+    rrd.write_bytes(b"")
+    assert screenshot.main(["--rrd", str(rrd), "--out", str(tmp_path / "shot.png")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "apt-get install" in err and "mesa-vulkan-drivers" in err
+    assert not (tmp_path / "shot.png").exists()
+
+
+@pytest.mark.skipif(screenshot.missing_graphics() is not None,
+                    reason=f"no headless viewer here: {screenshot.missing_graphics()}")
+def test_screenshot_shows_the_arena_y_up(tmp_path):
+    """A blue agent at the top left and an orange one at the bottom right of a roam arena:
+    in the PNG the blue one is above and left of the orange one (catches a y-down view)."""
+    import matplotlib.image
+
+    rrd = tmp_path / "run.rrd"
+    L = 20.0
+    with SwarmRecording(rrd, L, np.array([0, 1]), None, np.zeros((0, 2)), 1.0, 0.1, traced_agents=(),
+                        agent_radius=1.0) as rec:
+        for k in range(11):
+            pos = np.array([[3.0, 17.0], [17.0, 3.0]])
+            rec.log_frame(0.5 * k, pos, None, np.array([[1.0, 0.0], [1.0, 0.0]]), pos,
+                          np.array([False, False]), np.zeros(2), np.full((2, 2), np.nan))
+    out = tmp_path / "shot.png"
+    assert screenshot.take_screenshot(rrd, out, 4.0, window_size="1000x700") == out.resolve()
+    img = (matplotlib.image.imread(out)[..., :3] * 255).astype(int)
+    assert img.shape[:2] == (700, 1000)
+    arena = img[:, : int(0.72 * img.shape[1])]  # the arena view; the key panel is on the right
+
+    def centroid(rgb):
+        ys, xs = np.nonzero(np.abs(arena - np.asarray(rgb, int)).sum(axis=2) < 40)
+        assert ys.size > 300, f"colour {rgb} barely drawn ({ys.size} px)"
+        return ys.mean(), xs.mean()
+
+    (by, bx), (oy, ox) = centroid(SWARM_PALETTE[0]), centroid(SWARM_PALETTE[1])
+    assert by < oy and bx < ox, ((by, bx), (oy, ox))
