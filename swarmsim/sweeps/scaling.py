@@ -418,13 +418,20 @@ def _nan(x) -> float:
     return math.nan if x is None else float(x)
 
 
+TIME_UNIT = "dimensionless time units"
+LENGTH_UNIT = "dimensionless length units"
+
+
 def figure7(summary: Mapping):
-    """Mean T (95% CI) against measured D, the Eq. 26 curve, and the undetected fraction."""
+    """Mean T (95% CI) against measured D, the Eq. 26 curve, and the undetected fraction; the
+    legend under the panels, off the data."""
+    import textwrap
+
     from matplotlib.figure import Figure
 
     rs, p, area = summary["rs"], summary["p"], summary["field_area"]
     rows = sorted(summary["rows"], key=lambda r: _nan(r["D"]))
-    fig = Figure(figsize=(7.5, 6.5), layout="constrained")
+    fig = Figure(figsize=(7.5, 8.0), layout="constrained")
     ax, ax2 = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1))
     D = np.array([_nan(r["D"]) for r in rows])
     T = np.array([_nan(r["T_mean"]) for r in rows])
@@ -458,21 +465,23 @@ def figure7(summary: Mapping):
                    label=f"simulated D_opt = {summary['D_opt_sim']:.3g} (min mean T)")
     tops = np.concatenate([(T + E)[np.isfinite(T)], Tc[cens & np.isfinite(Tc)]])
     if tops.size:
-        ax.set_ylim(0, 1.45 * float(np.max(tops)))
-    ax.set_ylabel("mean time to detection T̄")
+        ax.set_ylim(0, 1.1 * float(np.max(tops)))
+    ax.set_ylabel(f"mean time to detection T̄ ({TIME_UNIT})")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7.5, loc="upper left")
-    ax.set_title(f"Figure 7: N = {summary['agents']}, r_s = {rs:g}, p = {100 * p:g}%, "
-                 f"A_field = {area:g} ({summary['arena']:g} x {summary['arena']:g} arena, "
-                 f"targets {summary.get('target_margin', 0):g} from the walls), "
-                 f"{summary['trials_per_point']} trials per point", fontsize=9)
+    ax.set_title(textwrap.fill(f"N = {summary['agents']}, r_s = {rs:g}, p = {100 * p:g}%, A_field = {area:g} "
+                               f"({summary['arena']:g} x {summary['arena']:g} arena, targets "
+                               f"{summary.get('target_margin', 0):g} from the walls), "
+                               f"{summary['trials_per_point']} trials per point", 90), fontsize=8.5)
+    fig.suptitle("Figure 7: time to detection against swarm diameter", fontsize=11)
     frac = np.array([r["undetected"] / r["ok"] if r["ok"] else math.nan for r in rows])
     ax2.plot(D, frac, "s-", color="C3", ms=4)
     ax2.axvline(bound, color="k", ls=":", lw=1)
     ax2.set_ylim(-0.03, max(0.1, float(np.nanmax(frac)) * 1.15) if np.isfinite(frac).any() else 1)
-    ax2.set_ylabel(f"undetected\nwithin {summary['cap']:g}", fontsize=8)
-    ax2.set_xlabel("swarm diameter D (measured, Section 6.1)")
+    ax2.set_ylabel(f"fraction undetected\nwithin {summary['cap']:g}", fontsize=8)
+    ax2.set_xlabel(f"swarm diameter D ({LENGTH_UNIT}; measured, Section 6.1)")
     ax2.grid(True, alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=7.5)
     return fig
 
 
@@ -494,9 +503,9 @@ def figure10(summary: Mapping):
         ax.plot(measured, np.zeros(len(measured)), "|", color="C0", ms=12, label="measured D of the sweep")
     ax.set_xlim(0, max([bound * 1.1, *(1.04 * m for m in measured)]))
     ax.set_ylim(bottom=0)
-    ax.set_xlabel("swarm diameter D")
-    ax.set_ylabel("largest detecting distance d_max")
-    ax.set_title(f"Figure 10: r_s = {rs:g}, p = {100 * p:g}%", fontsize=9)
+    ax.set_xlabel(f"swarm diameter D ({LENGTH_UNIT})")
+    ax.set_ylabel(f"largest detecting distance d_max\n({LENGTH_UNIT})")
+    ax.set_title(f"Figure 10: d_max against D, r_s = {rs:g}, p = {100 * p:g}%", fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 0.06))
     return fig

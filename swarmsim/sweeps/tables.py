@@ -190,14 +190,22 @@ def _tables_markdown(summary: list[dict], cases: Sequence[int], trials: int, bas
     return "\n".join(lines) + "\n"
 
 
+TIME_UNIT = "dimensionless time units"
+LENGTH_UNIT = "dimensionless length units"
+
+
 def _figure(summary: list[dict], paper: list[dict], case: int):
+    """Average time and error against agents per swarm for one case (the paper's Figure 4 or 5),
+    ours with 95% CIs beside the paper's values; the legend under both panels, off the data."""
     from matplotlib.figure import Figure
 
     targets, limit = CASES[case]
-    fig = Figure(figsize=(10, 4), layout="constrained")
+    fig = Figure(figsize=(10, 5.2), layout="constrained")
     axes = fig.subplots(1, 2)
     styles = {"divide": ("C0", "-", "o", "divide-and-conquer (*)"), "roam": ("C1", "--", "s", "roam")}
-    for ax, metric, ylabel in ((axes[0], "avg_time", "average time"), (axes[1], "avg_error", "average error")):
+    panels = ((axes[0], "avg_time", f"average time ({TIME_UNIT})"),
+              (axes[1], "avg_error", f"average error ({LENGTH_UNIT})"))
+    for ax, metric, ylabel in panels:
         for policy, (color, ls, marker, name) in styles.items():
             ours = sorted((r for r in summary if r["case"] == case and r["policy"] == policy),
                           key=lambda r: r["agents_per_swarm"])
@@ -212,7 +220,7 @@ def _figure(summary: list[dict], paper: list[dict], case: int):
                     e = [r["time_per_registration_ci95"] if math.isfinite(r["time_per_registration_ci95"])
                          else 0.0 for r in ours]
                     ax.errorbar(x, y, yerr=e, color=color, linestyle=":", marker="x", capsize=2, alpha=0.8,
-                                label=f"ours, time / registration, {name}")
+                                label=f"ours, fleet time / registration, {name}")
             theirs = sorted((r for r in paper if r["case"] == case and r["policy"] == policy),
                             key=lambda r: r["agents_per_swarm"])
             if theirs:
@@ -221,11 +229,14 @@ def _figure(summary: list[dict], paper: list[dict], case: int):
                         markersize=7, label=f"paper, {name}")
         ax.set_xscale("log", base=2)
         ax.set_xticks([2, 4, 8, 16, 32], labels=["2", "4", "8", "16", "32"])
-        ax.set_xlabel("agents per swarm")
+        ax.set_xlabel("agents per swarm (32 agents in all)")
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"Case {case}: {targets} targets, time limit {limit} (Figure {case + 3} of the paper)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=8,
+               title="* = divide-and-conquer (the paper's asterisk); otherwise every swarm roams the arena",
+               title_fontsize=8)
+    fig.suptitle(f"Case {case}: {targets} targets, time limit {limit:g} {TIME_UNIT} (Figure {case + 3} of the paper)")
     return fig
 
 
