@@ -180,17 +180,18 @@ def test_arena_view_is_top_down_with_y_up(tmp_path):
     np.testing.assert_allclose(np.cross(forward, up), [1, 0, 0], atol=1e-9)  # +x to the right, not mirrored
 
 
-def test_view_frames_walls_and_every_label(tmp_path, logged):
+@pytest.mark.parametrize("n_swarms,L", [(4, 20.0), (16, 20.0), (32, 40.0)])
+def test_view_frames_walls_and_every_label(tmp_path, logged, n_swarms, L):
     """The picture (55 degree eye, VIEW_ASPECT) holds the walls, the axis labels and the phase
     column; catches a view clipped at [0, L], like the old 2-D bounds."""
-    rec = _default_like(tmp_path / "a.rrd")
+    rec = _default_like(tmp_path / "a.rrd", n_swarms=n_swarms, L=L)
     rec.close()
     (arena,) = [v for v in _views(rec.blueprint.root_container) if isinstance(v, rrb.Spatial3DView)]
     eye = arena.properties["EyeControls3D"]
     pos, target = _vec(eye.position)[0], _vec(eye.look_target)[0]
     half_h = (pos[2] - target[2]) * math.tan(0.5 * recmod.EYE_FOV_Y)
     half_w = recmod.VIEW_ASPECT * half_h
-    L, w, u = 20.0, 0.2, 1.0
+    w, u = 0.2, L / 20.0
     must_show = [np.array([[-w, -w], [L + w, L + w]])]
     must_show.append(_vec(_last(logged, "arena/axes/labels").positions)[:, :2] + [[0, -LABEL_DEPTH * u]])
     must_show.append(_vec(_last(logged, "swarms/phase").positions)[:, :2] + [[0, -LABEL_DEPTH * u]])

@@ -235,10 +235,13 @@ class SwarmRecording:
         return (-w - 2.0 * u, -w - 2.4 * u, L + w + 4.6 * u, L + w + 1.7 * u)
 
     def phase_anchors(self) -> np.ndarray:
-        """(S, 2) anchor of each swarm's phase label, right of the east wall."""
+        """(S, 2) anchor of each swarm's phase label, a column right of the east wall (closer
+        together when many swarms would run it below the arena's bottom)."""
         L, w, u = self.arena_size, self.wall_thickness, self._u
         k = np.arange(self.n_swarms)
-        return np.stack([np.full(k.shape, L + w + 2.3 * u), L - 0.3 * u - 1.4 * u * k], axis=1)
+        top, bottom = L - 0.3 * u, -w - 1.0 * u
+        step = min(1.4 * u, (top - bottom) / max(self.n_swarms - 1, 1))
+        return np.stack([np.full(k.shape, L + w + 2.3 * u), top - step * k], axis=1)
 
     def region_label_anchors(self) -> np.ndarray:
         """(R, 2) anchor of each region's label, in the region's corner farthest from the arena
