@@ -1,39 +1,30 @@
 """Cost per physics step of the whole simulation loop against the bare MuJoCo floor.
 
-    python benchmarks/step_cost.py                # default world (SimConfig defaults)
-    python benchmarks/step_cost.py --rounds 7 --trials 5
-    python benchmarks/step_cost.py --reference    # the readable numpy reference path
-    python benchmarks/step_cost.py --compare-reference  # fast path, then the reference, same process
-    python benchmarks/step_cost.py --numba-compile  # also numba's first-call compile vs cached
-    python benchmarks/step_cost.py --timestep 0.025 --control-interval 2   # another time discretisation
-    python benchmarks/step_cost.py --no-guard     # without the numerical guard (its cost: the difference)
+    python benchmarks/step_cost.py                          # default world (SimConfig defaults)
+    python benchmarks/step_cost.py --vehicle microcar       # any vehicle, and the run CLI's fault flags:
+    python benchmarks/step_cost.py --fail-agents 2@10 --sensor-dropout 0.2 --noise student-t:3
+    python benchmarks/step_cost.py --rounds 7 --trials 5 --numba-compile
+    python benchmarks/step_cost.py --timestep 0.01 --control-interval 5   # another time discretisation
+    python benchmarks/step_cost.py --no-guard               # without the numerical guard (its cost: the difference)
 
-Measures, for the default 32-agent world and one seed:
+Measures, for one world and one seed:
 
-(a) the floor: ``mj_step`` with zero controls on the same world, from the same initial
-    state, for the same number of physics steps as (b) (one ``nstep`` call; the loop's call
-    pattern of ``control_interval`` steps per call is printed beside it);
-(b) the full loop as the sweeps run it: the compiled loop (``swarmsim.loop.stepper``:
-    read state, sensor field + noise, filters, consensus, locating, steering, force law,
-    adapter, guard, write controls, ``mj_step``) for the whole trial duration, no early
-    end, no Rerun; and beside it the per-step loop, ``Simulation.step`` repeated (what a
-    run with a per-step callback, e.g. a Rerun recording, uses);
+(a) the floor: ``mj_step`` with zero controls on the same world (vehicle included), from the
+    same initial state, for the same number of physics steps as (b), in one ``nstep`` call;
+(b) the full loop as every run uses it: ``Simulation.run`` (the compiled loop of
+    ``swarmsim.loop.stepper``: read state, sensor field + noise + dropout, filters,
+    consensus, locating, steering, force law, adapter, failed agents, guard, controls,
+    ``mj_step``) for the whole duration, no early end, no Rerun; and beside it
+    ``Simulation.step`` repeated (one compiled step per Python call, what a run with a
+    per-step callback such as a Rerun recording does);
 
 each the median of ``--rounds`` rounds from a freshly built simulation, and their ratio, in
-wall-clock time and in this process's CPU time (the machine is shared: CPU time is the
-steadier number). Also the time the loop spends inside ``mj_step`` itself, which exceeds the
-floor when the flocked agents touch.
-Then trials per minute on one core for the paper's case 1 (duration 50, 20 targets) and
-case 2 (duration 200, 5 targets), from ``--trials`` timed ``run_trial`` calls (build
-included, early end included).
-
-Then the same for a batch of ``--batch`` B trials (seeds seed .. seed + B - 1) run together on
-``--threads`` T threads of this process (``swarmsim.loop.batch``: each trial its own MjData, the
-compiled loop releasing the GIL): the floor is those B MjData stepped with zero controls on
-the same T threads, the full loop the B compiled trials; per trial-step = wall (or this
-process's CPU, all threads) / (B x physics steps); trials per minute per process and per
-thread, from ``run_batch`` of B trials per case. ``--batch 0`` skips it. The last line printed
-is JSON.
+wall-clock time and in this process's CPU time (the machine may be shared: CPU time is the
+steadier number). Then trials per minute on one core for the paper's case 1 (duration 50,
+20 targets) and case 2 (duration 200, 5 targets), from ``--trials`` timed ``run_trial`` calls
+(build included, early end included); then a batch of ``--batch`` B trials on ``--threads``
+T threads (``swarmsim.loop.batch``); ``--batch 0`` skips it. The last line printed is JSON
+with at least ``floor_us``, ``loop_us`` and ``ratio``.
 """
 
 from __future__ import annotations
@@ -52,93 +43,94 @@ from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
 
+from swarmsim.config import FaultParams, SimConfig
 from swarmsim.loop.batch import run_batch
-from swarmsim.loop.stepper import run_compiled
-from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import Simulation, run_trial
+from swarmsim.ui.run import _fail_spec, _noise_spec
 
 #: --no-guard: time the loop without the numerical guard (swarmsim.loop.guards), to measure its cost.
 GUARD = True
 
 
-def _fresh(cfg: SimConfig, seed: int, reference: bool) -> Simulation:
-    return Simulation(cfg, seed, fast=not reference, guard=GUARD)
+def _fresh(cfg: SimConfig, seed: int) -> Simulation:
+    return Simulation(cfg, seed, guard=GUARD)
 
 
-def floor_us(cfg: SimConfig, seed: int, n_steps: int, rounds: int, per_call: int | None = None) -> tuple[float, float]:
+def floor_us(cfg: SimConfig, seed: int, n_steps: int, rounds: int) -> tuple[float, float]:
     """Median (wall, CPU) µs per physics step of bare mj_step, zero controls, from the trial's initial state."""
     sim = Simulation(cfg, seed)
     m, d = sim.world.model, sim.world.data
-    qpos, qvel, act_time = d.qpos.copy(), d.qvel.copy(), d.time
+    qpos, qvel, start_time = d.qpos.copy(), d.qvel.copy(), d.time
     out, cpu = [], []
     for _ in range(rounds):
         mujoco.mj_resetData(m, d)
-        d.qpos[:] = qpos
-        d.qvel[:] = qvel
-        d.time = act_time
+        d.qpos[:], d.qvel[:], d.time = qpos, qvel, start_time
         d.ctrl[:] = 0.0
         mujoco.mj_forward(m, d)
         t0, c0 = time.perf_counter(), time.process_time()
-        if per_call is None:
-            mujoco.mj_step(m, d, nstep=n_steps)
-        else:
-            for _ in range(n_steps // per_call):
-                mujoco.mj_step(m, d, nstep=per_call)
+        mujoco.mj_step(m, d, nstep=n_steps)
         out.append((time.perf_counter() - t0) / n_steps * 1e6)
         cpu.append((time.process_time() - c0) / n_steps * 1e6)
     return statistics.median(out), statistics.median(cpu)
 
 
-def compiled_loop_us(cfg: SimConfig, seed: int, rounds: int) -> tuple[float, float, int]:
-    """Median (wall, CPU) µs per physics step of the compiled loop (swarmsim.loop.stepper) over
-    the whole duration (no early end)."""
+def replay_us(cfg: SimConfig, seed: int, rounds: int) -> tuple[float, float]:
+    """Median (wall, CPU) µs per physics step of bare mj_step replaying the loop's own controls from
+    the same initial state: the physics of the loop's trajectory (flocked agents touch more than
+    the floor's idle ones), without any of the algorithm. The same trajectory, bit for bit."""
+    sim = _fresh(cfg, seed)
+    m, d = sim.world.model, sim.world.data
+    qpos, qvel, start_time = d.qpos.copy(), d.qvel.copy(), d.time
+    controls, dampings = [], []  # a failure changes the model's damping mid-run: replayed at its step
+    for _ in range(sim.n_control_steps):
+        sim.step()
+        controls.append(d.ctrl.copy())
+        dampings.append(m.dof_damping.copy())
+    final = d.qpos.copy()
+    out, cpu = [], []
+    for _ in range(rounds):
+        replay = Simulation(cfg, seed)
+        rm, rd = replay.world.model, replay.world.data
+        rd.qpos[:], rd.qvel[:], rd.time = qpos, qvel, start_time
+        mujoco.mj_forward(rm, rd)
+        changes = [k for k in range(len(dampings)) if k == 0 or (dampings[k] != dampings[k - 1]).any()]
+        t0, c0 = time.perf_counter(), time.process_time()
+        for k, ctrl in enumerate(controls):
+            if k in changes:
+                rm.dof_damping[:] = dampings[k]
+            rd.ctrl[:] = ctrl
+            mujoco.mj_step(rm, rd, nstep=cfg.control_interval)
+        out.append((time.perf_counter() - t0) / sim.sim_steps * 1e6)
+        cpu.append((time.process_time() - c0) / sim.sim_steps * 1e6)
+        assert (rd.qpos == final).all(), "the replay left the loop's trajectory"
+    return statistics.median(out), statistics.median(cpu)
+
+
+def loop_us(cfg: SimConfig, seed: int, rounds: int, stepped: bool = False) -> tuple[float, float, int]:
+    """Median (wall, CPU) µs per physics step of the loop over the whole duration (no early end):
+    ``Simulation.run`` in compiled chunks, or with ``stepped`` one ``Simulation.step`` per control step."""
     out, cpu = [], []
     steps = 0
     for _ in range(rounds):
-        sim = _fresh(cfg, seed, False)
+        sim = _fresh(cfg, seed)
         t0, c0 = time.perf_counter(), time.process_time()
-        run_compiled(sim, early_end=False)
+        if stepped:
+            for _ in range(sim.n_control_steps):
+                sim.step()
+        else:
+            sim.run(early_end=False)
         out.append((time.perf_counter() - t0) / sim.sim_steps * 1e6)
         cpu.append((time.process_time() - c0) / sim.sim_steps * 1e6)
         steps = sim.sim_steps
     return statistics.median(out), statistics.median(cpu), steps
 
 
-def loop_us(cfg: SimConfig, seed: int, rounds: int, reference: bool = False) -> tuple[float, float, float, int]:
-    """Median (wall, CPU, wall inside mj_step) µs per physics step of Simulation.step over the
-    whole duration (no early end). The last is the loop's own physics, contacts as they occur."""
-    out, cpu, phys = [], [], []
-    steps = 0
-    for _ in range(rounds):
-        sim = _fresh(cfg, seed, reference)
-        n = sim.n_control_steps
-        world_step, in_step = sim.world.step, [0.0]
-
-        def timed_step(nstep, _step=world_step, _acc=in_step):
-            t = time.perf_counter()
-            _step(nstep)
-            _acc[0] += time.perf_counter() - t
-
-        sim.world.step = timed_step
-        t0, c0 = time.perf_counter(), time.process_time()
-        for _ in range(n):
-            sim.step()
-        out.append((time.perf_counter() - t0) / sim.sim_steps * 1e6)
-        cpu.append((time.process_time() - c0) / sim.sim_steps * 1e6)
-        phys.append(in_step[0] / sim.sim_steps * 1e6)
-        steps = sim.sim_steps
-    return statistics.median(out), statistics.median(cpu), statistics.median(phys), steps
-
-
-def trials_per_minute(cfg: SimConfig, seeds: list[int], reference: bool = False) -> tuple[float, float]:
+def trials_per_minute(cfg: SimConfig, seeds: list[int]) -> tuple[float, float]:
     """(trials per minute on one core, mean seconds per trial) from timed trials, build included."""
     walls = []
     for seed in seeds:
         t0 = time.perf_counter()
-        if reference:
-            _fresh(cfg, seed, True).run()
-        else:
-            run_trial(cfg, seed)
+        run_trial(cfg, seed)
         walls.append(time.perf_counter() - t0)
     mean = statistics.fmean(walls)
     return 60.0 / mean, mean
@@ -152,13 +144,12 @@ def _threaded(fn, items, threads: int) -> tuple[float, float]:
     return time.perf_counter() - t0, time.process_time() - c0
 
 
-def batch_us(cfg: SimConfig, seeds: list[int], rounds: int, threads: int) -> dict:
-    """Median (wall, CPU) µs per trial-step of the floor and of the compiled loop for a batch of
-    trials on ``threads`` threads (see the module docstring)."""
+def measure_batch(cfg: SimConfig, seed: int, rounds: int, batch: int, threads: int) -> dict:
+    """Floor and loop µs per trial-step for B trials on T threads, and trials per minute of run_batch."""
+    seeds = list(range(seed, seed + batch))
     floor, floor_cpu, loop, loop_cpu = [], [], [], []
-    n_steps = 0
     for _ in range(rounds):
-        sims = [_fresh(cfg, seed, False) for seed in seeds]
+        sims = [_fresh(cfg, s) for s in seeds]
         n_steps = sims[0].n_control_steps * cfg.control_interval
         for sim in sims:
             sim.world.data.ctrl[:] = 0.0
@@ -167,46 +158,22 @@ def batch_us(cfg: SimConfig, seeds: list[int], rounds: int, threads: int) -> dic
                          threads)
         floor.append(w / (len(sims) * n_steps) * 1e6)
         floor_cpu.append(c / (len(sims) * n_steps) * 1e6)
-        sims = [_fresh(cfg, seed, False) for seed in seeds]
-        w, c = _threaded(lambda sim: run_compiled(sim, early_end=False), sims, threads)
+        sims = [_fresh(cfg, s) for s in seeds]
+        w, c = _threaded(lambda sim: sim.run(early_end=False), sims, threads)
         steps = sum(sim.sim_steps for sim in sims)
         loop.append(w / steps * 1e6)
         loop_cpu.append(c / steps * 1e6)
     f, fc, lp, lc = (statistics.median(x) for x in (floor, floor_cpu, loop, loop_cpu))
-    return {"floor_us": round(f, 2), "floor_cpu_us": round(fc, 2), "loop_us": round(lp, 2),
-            "loop_cpu_us": round(lc, 2), "ratio": round(lp / f, 3), "ratio_cpu": round(lc / fc, 3)}
-
-
-def batch_trials_per_minute(cfg: SimConfig, seeds: list[int], threads: int) -> float:
-    """Trials per minute of the process running ``run_batch`` of the seeds, build included."""
-    t0 = time.perf_counter()
-    run_batch([(cfg, seed) for seed in seeds], threads=threads)
-    return 60.0 * len(seeds) / (time.perf_counter() - t0)
-
-
-def measure_batch(cfg: SimConfig, seed: int, rounds: int, batch: int, threads: int) -> dict:
-    seeds = list(range(seed, seed + batch))
-    r = batch_us(cfg, seeds, rounds, threads)
+    out = {"floor_us": round(f, 2), "floor_cpu_us": round(fc, 2), "loop_us": round(lp, 2),
+           "loop_cpu_us": round(lc, 2), "ratio": round(lp / f, 3), "ratio_cpu": round(lc / fc, 3),
+           "B": batch, "threads": threads}
     tseeds = list(range(100, 100 + batch))
-    tpm1 = batch_trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), tseeds, threads)
-    tpm2 = batch_trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), tseeds, threads)
-    r.update({"B": batch, "threads": threads,
-              "case1_trials_per_min": round(tpm1, 1), "case1_trials_per_min_per_thread": round(tpm1 / threads, 1),
-              "case2_trials_per_min": round(tpm2, 1), "case2_trials_per_min_per_thread": round(tpm2 / threads, 1)})
-    return r
-
-
-def _batch_table(r: dict) -> list[tuple[str, str]]:
-    tag = f"[batch B={r['B']}, {r['threads']} threads]"
-    return [
-        (f"{tag} floor: B MjData, zero controls", f"{r['floor_us']:8.2f} µs/trial-step  (CPU {r['floor_cpu_us']:.2f})"),
-        (f"{tag} full loop: B compiled trials", f"{r['loop_us']:8.2f} µs/trial-step  (CPU {r['loop_cpu_us']:.2f})"),
-        (f"{tag} ratio loop / floor", f"{r['ratio']:8.2f} x      (CPU {r['ratio_cpu']:.2f} x)"),
-        (f"{tag} case 1, B trials", f"{r['case1_trials_per_min']:8.1f} trials/min "
-                                    f"({r['case1_trials_per_min_per_thread']:.1f} per thread)"),
-        (f"{tag} case 2, B trials", f"{r['case2_trials_per_min']:8.1f} trials/min "
-                                    f"({r['case2_trials_per_min_per_thread']:.1f} per thread)"),
-    ]
+    for case, (duration, targets) in (("case1", (50.0, 20)), ("case2", (200.0, 5))):
+        t0 = time.perf_counter()
+        run_batch([(dataclasses.replace(cfg, duration=duration, n_targets=targets), s) for s in tseeds],
+                  threads=threads)
+        out[f"{case}_trials_per_min"] = round(60.0 * batch / (time.perf_counter() - t0), 1)
+    return out
 
 
 _COMPILE_PROBE = r"""
@@ -228,11 +195,8 @@ print(json.dumps({"import_s": t1 - t0, "first_run_s": t2 - t1, "second_run_s": t
 
 
 def numba_compile_times() -> dict:
-    """Cost of the numba kernels' first calls: with an empty cache (compile) and a filled one (load).
-
-    Each is a fresh process: import, then a short run that calls every kernel, minus the same
-    run repeated in that process (kernels ready).
-    """
+    """Cost of the numba kernels' first calls with an empty cache (compile) and a filled one (load):
+    each a fresh process, a short run that calls every kernel, minus the same run repeated."""
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         runs = []
@@ -241,55 +205,59 @@ def numba_compile_times() -> dict:
                                  check=True)
             runs.append(json.loads(res.stdout.strip().splitlines()[-1]))
     cold, warm = runs
-    return {"numba_first_call_cold_s": cold["first_run_s"] - cold["second_run_s"],
-            "numba_first_call_cached_s": warm["first_run_s"] - warm["second_run_s"],
-            "import_cold_s": cold["import_s"], "import_cached_s": warm["import_s"]}
+    return {"numba_first_call_cold_s": round(cold["first_run_s"] - cold["second_run_s"], 2),
+            "numba_first_call_cached_s": round(warm["first_run_s"] - warm["second_run_s"], 2)}
 
 
-def measure(cfg: SimConfig, seed: int, rounds: int, trials: int, reference: bool) -> dict:
-    warm = _fresh(cfg, seed, reference)  # kernels loaded, caches hot
-    for _ in range(200):
-        warm.step()
-    step_loop, step_cpu, loop_phys, n_steps = loop_us(cfg, seed, rounds, reference)
-    if reference:  # the readable path has no compiled loop: the figures are Simulation.step's
-        loop, loop_cpu = step_loop, step_cpu
-    else:
-        run_compiled(_fresh(cfg, seed, False), early_end=False)  # compiled, loaded
-        loop, loop_cpu, _ = compiled_loop_us(cfg, seed, rounds)
+def measure(cfg: SimConfig, seed: int, rounds: int, trials: int) -> dict:
+    _fresh(cfg, seed).run(early_end=False)  # kernels loaded, caches hot
+    loop, loop_cpu, n_steps = loop_us(cfg, seed, rounds)
+    step_loop, step_cpu, _ = loop_us(cfg, seed, rounds, stepped=True)
     floor, floor_cpu = floor_us(cfg, seed, n_steps, rounds)
-    floor_looped, _ = floor_us(cfg, seed, n_steps, rounds, per_call=cfg.control_interval)
+    replay, replay_cpu = replay_us(cfg, seed, rounds)
     seeds = list(range(100, 100 + trials))
-    tpm1, s1 = trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), seeds, reference)
-    tpm2, s2 = trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), seeds, reference)
+    tpm1, s1 = trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), seeds)
+    tpm2, s2 = trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), seeds)
     return {
         "floor_us": round(floor, 2), "loop_us": round(loop, 2), "ratio": round(loop / floor, 3),
-        "floor_cpu_us": round(floor_cpu, 2), "loop_cpu_us": round(loop_cpu, 2), "ratio_cpu": round(loop_cpu / floor_cpu, 3),
-        "step_loop_us": round(step_loop, 2), "step_loop_cpu_us": round(step_cpu, 2),
-        "step_loop_ratio": round(step_loop / floor, 3),
-        "floor_nstep_per_control_us": round(floor_looped, 2), "mj_step_in_step_loop_us": round(loop_phys, 2),
-        "overhead_us_per_control_step": round((loop - floor) * cfg.control_interval, 1),
-        "physics_steps": n_steps,
+        "floor_cpu_us": round(floor_cpu, 2), "loop_cpu_us": round(loop_cpu, 2),
+        "ratio_cpu": round(loop_cpu / floor_cpu, 3),
+        "step_loop_us": round(step_loop, 2), "step_loop_ratio": round(step_loop / floor, 3),
+        "physics_of_loop_us": round(replay, 2), "physics_of_loop_cpu_us": round(replay_cpu, 2),
+        "algorithm_us_per_control_step": round((loop - replay) * cfg.control_interval, 1),
+        "work_us_per_control_step": round((loop - floor) * cfg.control_interval, 1), "physics_steps": n_steps,
         "case1_trials_per_min": round(tpm1, 1), "case1_s_per_trial": round(s1, 3),
         "case2_trials_per_min": round(tpm2, 1), "case2_s_per_trial": round(s2, 3),
     }
 
 
-def _table(name: str, r: dict, cfg: SimConfig, trials: int) -> list[tuple[str, str]]:
-    return [
-        (f"[{name}] floor: bare mj_step, zero controls", f"{r['floor_us']:8.2f} µs/step  (CPU {r['floor_cpu_us']:.2f})"),
-        (f"[{name}] floor: nstep={cfg.control_interval} per call", f"{r['floor_nstep_per_control_us']:8.2f} µs/step"),
-        (f"[{name}] full loop: " + ("Simulation.step" if name == "reference" else "compiled (Simulation.run)"),
-         f"{r['loop_us']:8.2f} µs/step  (CPU {r['loop_cpu_us']:.2f})"),
-        (f"[{name}] ratio loop / floor", f"{r['ratio']:8.2f} x      (CPU {r['ratio_cpu']:.2f} x)"),
-        (f"[{name}] per-step loop: Simulation.step repeated", f"{r['step_loop_us']:8.2f} µs/step  "
-                                                              f"(ratio {r['step_loop_ratio']:.2f} x)"),
-        (f"[{name}]   of which inside mj_step (contacts as flocked)", f"{r['mj_step_in_step_loop_us']:8.2f} µs/step"),
-        (f"[{name}] work beyond the floor per control step", f"{r['overhead_us_per_control_step']:8.1f} µs"),
-        (f"[{name}] case 1 (duration 50, 20 targets), {trials} trials",
+def _table(r: dict, cfg: SimConfig, trials: int) -> list[tuple[str, str]]:
+    rows = [
+        ("floor: bare mj_step, zero controls", f"{r['floor_us']:8.2f} µs/step  (CPU {r['floor_cpu_us']:.2f})"),
+        ("full loop: Simulation.run (compiled)", f"{r['loop_us']:8.2f} µs/step  (CPU {r['loop_cpu_us']:.2f})"),
+        ("ratio loop / floor", f"{r['ratio']:8.2f} x      (CPU {r['ratio_cpu']:.2f} x)"),
+        ("Simulation.step repeated", f"{r['step_loop_us']:8.2f} µs/step  (ratio {r['step_loop_ratio']:.2f} x)"),
+        ("mj_step on the loop's own trajectory (its controls replayed)",
+         f"{r['physics_of_loop_us']:8.2f} µs/step  (CPU {r['physics_of_loop_cpu_us']:.2f})"),
+        ("the algorithm: loop less its own physics, per control step", f"{r['algorithm_us_per_control_step']:8.1f} µs"),
+        ("work beyond the floor per control step", f"{r['work_us_per_control_step']:8.1f} µs"),
+        (f"case 1 (duration 50, 20 targets), {trials} trials",
          f"{r['case1_trials_per_min']:8.1f} trials/min/core ({r['case1_s_per_trial']:.3f} s each)"),
-        (f"[{name}] case 2 (duration 200, 5 targets), {trials} trials",
+        (f"case 2 (duration 200, 5 targets), {trials} trials",
          f"{r['case2_trials_per_min']:8.1f} trials/min/core ({r['case2_s_per_trial']:.3f} s each)"),
     ]
+    if "batch" in r:
+        b = r["batch"]
+        tag = f"batch of {b['B']} on {b['threads']} threads"
+        rows += [(f"{tag}: floor", f"{b['floor_us']:8.2f} µs/trial-step  (CPU {b['floor_cpu_us']:.2f})"),
+                 (f"{tag}: full loop", f"{b['loop_us']:8.2f} µs/trial-step  (CPU {b['loop_cpu_us']:.2f})"),
+                 (f"{tag}: ratio", f"{b['ratio']:8.2f} x      (CPU {b['ratio_cpu']:.2f} x)"),
+                 (f"{tag}: case 1 / case 2", f"{b['case1_trials_per_min']:8.1f} / {b['case2_trials_per_min']:.1f} "
+                                             "trials/min")]
+    if "numba_first_call_cold_s" in r:
+        rows += [("numba kernels' first calls, empty cache / cached",
+                  f"{r['numba_first_call_cold_s']:8.2f} s / {r['numba_first_call_cached_s']:.2f} s")]
+    return rows
 
 
 def main(argv=None) -> dict:
@@ -297,13 +265,14 @@ def main(argv=None) -> dict:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rounds", type=int, default=5, help="rounds per median")
     p.add_argument("--trials", type=int, default=4, help="timed trials per case for trials/minute")
+    p.add_argument("--vehicle", default=None, help="built-in vehicle name or path (default point_mass)")
+    p.add_argument("--fail-agents", type=_fail_spec, metavar="K@T", help="as python -m swarmsim.run")
+    p.add_argument("--sensor-dropout", type=float, metavar="P", help="as python -m swarmsim.run")
+    p.add_argument("--noise", type=_noise_spec, metavar="SPEC", help="as python -m swarmsim.run")
     p.add_argument("--timestep", type=float, default=None, help="override SimConfig.timestep")
     p.add_argument("--control-interval", type=int, default=None, help="override SimConfig.control_interval")
-    p.add_argument("--reference", action="store_true", help="time the numpy reference path instead")
-    p.add_argument("--compare-reference", action="store_true",
-                   help="also time the numpy reference path (the code before the fused kernels) in this process")
     p.add_argument("--numba-compile", action="store_true", help="also time numba's cold compile vs cached load")
-    p.add_argument("--no-guard", action="store_true", help="without the per-step numerical guard (swarmsim.loop.guards)")
+    p.add_argument("--no-guard", action="store_true", help="without the per-step numerical guard")
     p.add_argument("--batch", type=int, default=8, help="trials in the batch rows (0: no batch rows)")
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1), help="threads for the batch rows")
     args = p.parse_args(argv)
@@ -312,33 +281,35 @@ def main(argv=None) -> dict:
     global GUARD
     GUARD = not args.no_guard
 
-    cfg = SimConfig()
+    cfg, faults = SimConfig(), FaultParams()
+    if args.vehicle is not None:
+        cfg = dataclasses.replace(cfg, vehicle=args.vehicle)
+    if args.fail_agents is not None:
+        faults = dataclasses.replace(faults, fail_agents=args.fail_agents[0], fail_time=args.fail_agents[1])
+    if args.sensor_dropout is not None:
+        faults = dataclasses.replace(faults, sensor_dropout=args.sensor_dropout)
+    if args.noise is not None:
+        family, nu = args.noise
+        faults = dataclasses.replace(faults, noise=family, noise_nu=faults.noise_nu if nu is None else nu)
+    cfg = dataclasses.replace(cfg, faults=faults)
     if args.timestep is not None:
         cfg = dataclasses.replace(cfg, timestep=args.timestep)
     if args.control_interval is not None:
         cfg = dataclasses.replace(cfg, control_interval=args.control_interval)
+    cfg.validate()
 
-    name = "reference" if args.reference else "fast"
-    result = measure(cfg, args.seed, args.rounds, args.trials, args.reference)
-    result.update({"path": name, "timestep": cfg.timestep, "control_interval": cfg.control_interval,
-                   "cpus": os.cpu_count(), "machine": platform.machine()})
-    rows = _table(name, result, cfg, args.trials)
-    if args.compare_reference and not args.reference:
-        ref = measure(cfg, args.seed, args.rounds, args.trials, True)
-        rows += _table("reference", ref, cfg, args.trials)
-        result["reference"] = ref
-        result["speedup_loop_cpu"] = round(ref["loop_cpu_us"] / result["loop_cpu_us"], 2)
-    if args.batch > 0 and not args.reference:
+    result = measure(cfg, args.seed, args.rounds, args.trials)
+    if args.batch > 0:
         result["batch"] = measure_batch(cfg, args.seed, args.rounds, args.batch, args.threads)
-        rows += _batch_table(result["batch"])
     if args.numba_compile:
-        result.update({k: round(v, 2) for k, v in numba_compile_times().items()})
-        rows.append(("numba kernels' first calls, empty cache (compile)", f"{result['numba_first_call_cold_s']:8.2f} s"))
-        rows.append(("numba kernels' first calls, cached (load)", f"{result['numba_first_call_cached_s']:8.2f} s"))
-
-    print(f"world: {cfg.n_agents} agents, {cfg.n_swarms} swarms, {cfg.n_targets} targets, timestep {cfg.timestep}, "
-          f"control_interval {cfg.control_interval}; seed {args.seed}; {result['physics_steps']} physics steps; "
-          f"medians of {args.rounds}; {os.cpu_count()} CPUs (wall clock; CPU = this process's CPU time)")
+        result.update(numba_compile_times())
+    result.update({"vehicle": cfg.vehicle, "faults": dataclasses.asdict(cfg.faults), "timestep": cfg.timestep,
+                   "control_interval": cfg.control_interval, "cpus": os.cpu_count(), "machine": platform.machine(),
+                   "processor": platform.processor() or platform.machine()})
+    print(f"world: {cfg.n_agents} {cfg.vehicle} agents, {cfg.n_swarms} swarms, {cfg.n_targets} targets, "
+          f"timestep {cfg.timestep}, control_interval {cfg.control_interval}, faults {cfg.faults}; seed {args.seed}; "
+          f"{result['physics_steps']} physics steps; medians of {args.rounds}; {os.cpu_count()} CPUs")
+    rows = _table(result, cfg, args.trials)
     width = max(len(r[0]) for r in rows)
     for label, value in rows:
         print(f"  {label:<{width}}  {value}")

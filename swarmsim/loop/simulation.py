@@ -298,8 +298,8 @@ class Simulation:
         """Every target has been truly registered (the paper's early end of a run)."""
         return bool(len(self.targets)) and bool(self.loop.found.all())
 
-    def run(self, on_step=None, progress=None) -> RunResult:
-        """Step until the duration is up or every target is registered (or, with
+    def run(self, on_step=None, progress=None, early_end: bool = True) -> RunResult:
+        """Step until the duration is up or, with ``early_end``, every target is registered (or, with
         ``start.stop_at_detection``, until the first consensus switch).
 
         ``on_step(sim, record)`` is called after every control step (e.g. a recording);
@@ -311,10 +311,10 @@ class Simulation:
         while self._steps_done < total:
             if on_step is not None:
                 t = self.time
-                reason = self._advance(1, early_end=True)
+                reason = self._advance(1, early_end=early_end)
                 on_step(self, StepRecord(t, self.loop.positions, self.sensor.readings, self.sensor.true_signal))
             else:
-                reason = self._advance(min(self.CHUNK, total - self._steps_done), early_end=True)
+                reason = self._advance(min(self.CHUNK, total - self._steps_done), early_end=early_end)
             if progress is not None:
                 progress(self._steps_done, total)
             if reason in (stepper.ALL_FOUND, stepper.DETECTED):
