@@ -181,6 +181,9 @@ class StartParams:
     heading_deg: a fixed initial heading for every swarm (degrees from +x) instead of random ones.
     targets: explicit target positions ((x, y), ...) replacing the n_targets random draws.
     stop_at_detection: end the run at the first consensus switch (Section 6.2's time T).
+    warmup: for this long every sensor reads exactly 0 (no target, no noise), so the swarm
+        settles to its steady shape before it can detect anything; detection times count from
+        its end (Section 6.2 treats D and l as constant in time).
     """
 
     at_centre: bool = False
@@ -188,6 +191,7 @@ class StartParams:
     heading_deg: float | None = None
     targets: tuple = ()
     stop_at_detection: bool = False
+    warmup: float = 0.0
 
 
 NOISE_FAMILIES = ("gaussian", "student-t", "laplace")
@@ -309,6 +313,7 @@ class SimConfig:
             (0 <= self.faults.fail_agents < max(1, self.agents_per_swarm), "fail_agents",
              f"an integer in [0, agents per swarm = {self.agents_per_swarm})"),
             (0 <= self.faults.fail_time and math.isfinite(self.faults.fail_time), "fail_time", "a finite number >= 0"),
+            (0 <= self.start.warmup < self.duration, "warmup", "a number in [0, duration)"),
             (0 <= self.faults.fail_damping and math.isfinite(self.faults.fail_damping), "fail_damping",
              "a finite number >= 0"),
             (0 <= self.faults.sensor_dropout < 1, "sensor_dropout", "a probability in [0, 1)"),

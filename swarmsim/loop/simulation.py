@@ -201,7 +201,7 @@ class Simulation:
         fail_time = cfg.faults.fail_time if self.failure_pending else math.inf
         return LoopSettings(timestep=cfg.timestep, interval=cfg.control_interval, rs=cfg.sensor.rs,
                             early_end=early_end, stop_at_detection=cfg.start.stop_at_detection,
-                            guard=self.guard is not None, fail_time=fail_time)
+                            guard=self.guard is not None, fail_time=fail_time, warmup=cfg.start.warmup)
 
     def _advance(self, n_steps: int, early_end: bool) -> int:
         """Up to ``n_steps`` control steps through the compiled loop; returns the reason it stopped."""
@@ -242,12 +242,17 @@ class Simulation:
         t = self.time
         if t >= settings.fail_time - 1e-9:
             return stepper.FAILURE_DUE, 0
-        if sensor.row[0] >= sensor.z.shape[0]:
+        quiet = t < settings.warmup - 1e-9
+        if not quiet and sensor.row[0] >= sensor.z.shape[0]:
             return stepper.NEED_NOISE, 0
-        stepper.sense_phase(world.data.qpos, world.data.qvel, world.index, sensor.z, sensor.drop, int(sensor.row[0]),
-                            la.targets, sensor.sig, sensor.sigma, sensor.dropout, sensor.disabled, sensor.true_signal,
-                            sensor.readings, sensor.valid, la)
-        sensor.row[0] += 1
+        if quiet:
+            stepper.quiet_phase(world.data.qpos, world.data.qvel, world.index, sensor.true_signal, sensor.readings,
+                                sensor.valid, la)
+        else:
+            stepper.sense_phase(world.data.qpos, world.data.qvel, world.index, sensor.z, sensor.drop,
+                                int(sensor.row[0]), la.targets, sensor.sig, sensor.sigma, sensor.dropout,
+                                sensor.disabled, sensor.true_signal, sensor.readings, sensor.valid, la)
+            sensor.row[0] += 1
         before = len(ctl.registrations)
         la.forces[:] = ctl.compute_action(t, la.positions, la.velocities, sensor.readings, sensor.valid)
         regs = ctl.registrations
@@ -260,7 +265,7 @@ class Simulation:
         if reason == stepper.BAD_NUMBER:
             return reason, 0
         if settings.stop_at_detection and np.any(np.asarray(ctl.phase) != 0):
-            la.detected_at[0] = t
+            la.detected_at[0] = t - settings.warmup
             return stepper.DETECTED, 1
         return reason, 1
 

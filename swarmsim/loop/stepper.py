@@ -57,7 +57,7 @@ class LoopArrays(NamedTuple):
     found: np.ndarray         # (M,) bool: targets truly registered so far
     targets: np.ndarray       # (M, 2) true target positions (for the early end only)
     sim_steps: np.ndarray     # int64 (1,): physics steps done
-    detected_at: np.ndarray   # (1,): time of the first consensus switch (NaN before)
+    detected_at: np.ndarray   # (1,): time of the first consensus switch after the warm-up (NaN before)
 
 
 class LoopSettings(NamedTuple):
@@ -68,6 +68,7 @@ class LoopSettings(NamedTuple):
     stop_at_detection: bool   # stop at the first consensus switch (Section 6.2)
     guard: bool
     fail_time: float          # time the pending failure is due (inf: none)
+    warmup: float             # until then every sensor reads 0 (no target, no noise): the swarm settles
 
 
 @njit(cache=True, nogil=True)
@@ -77,6 +78,16 @@ def sense_phase(qpos, qvel, index, sensor_z, sensor_drop, row, targets, sig, sig
     read_planar_state(qpos, qvel, index, la.positions, la.velocities, la.yaw, la.yaw_rate)
     sense(la.positions, targets, sig, sigma, sensor_z[row], sensor_drop[row], dropout, disabled, true_signal,
           readings, valid)
+
+
+@njit(cache=True, nogil=True)
+def quiet_phase(qpos, qvel, index, true_signal, readings, valid, la):
+    """MjData -> arrays, and readings of exactly 0 (the warm-up: no target is sensed, no noise drawn)."""
+    read_planar_state(qpos, qvel, index, la.positions, la.velocities, la.yaw, la.yaw_rate)
+    for i in range(readings.shape[0]):
+        true_signal[i] = 0.0
+        readings[i] = 0.0
+        valid[i] = True
 
 
 @njit(cache=True, nogil=True)
@@ -139,13 +150,17 @@ def run_steps(n_steps, model_address, data_address, qpos, qvel, ctrl, warnings, 
         t = la.sim_steps[0] * settings.timestep
         if t >= settings.fail_time - 1e-9:
             return FAILURE_DUE, k
-        if sensor_row[0] >= sensor_z.shape[0]:
+        quiet = t < settings.warmup - 1e-9
+        if not quiet and sensor_row[0] >= sensor_z.shape[0]:
             return NEED_NOISE, k
         if room_for_step(params, state) != 0:
             return NEED_ROOM, k
-        sense_phase(qpos, qvel, index, sensor_z, sensor_drop, sensor_row[0], la.targets, targets_sig, sigma,
-                    dropout, disabled, true_signal, readings, valid, la)
-        sensor_row[0] += 1
+        if quiet:
+            quiet_phase(qpos, qvel, index, true_signal, readings, valid, la)
+        else:
+            sense_phase(qpos, qvel, index, sensor_z, sensor_drop, sensor_row[0], la.targets, targets_sig, sigma,
+                        dropout, disabled, true_signal, readings, valid, la)
+            sensor_row[0] += 1
         before = state.n_registered[0]
         control_step(t, la.positions, la.velocities, readings, valid, params, state, la.forces)
         reason = actuate_phase(model_address, data_address, qpos, qvel, ctrl, warnings, warnings_seen, index, law,
@@ -157,6 +172,6 @@ def run_steps(n_steps, model_address, data_address, qpos, qvel, ctrl, warnings, 
         if settings.stop_at_detection:
             for s in range(n_swarms):
                 if state.phase[s] != 0:
-                    la.detected_at[0] = t
+                    la.detected_at[0] = t - settings.warmup
                     return DETECTED, k + 1
     return DONE, n_steps
