@@ -70,6 +70,7 @@ class SwarmController:
         self.forces = np.zeros((self.n_agents, 2))
         self._all_valid = np.ones(self.n_agents, dtype=bool)
         self._registrations: list[Registration] = []
+        self._version = 0
 
     # -- set-up -------------------------------------------------------------------------
     def ensure_room(self) -> None:
@@ -104,12 +105,15 @@ class SwarmController:
     # -- views ------------------------------------------------------------------------------
     @property
     def registrations(self) -> list[Registration]:
-        """Every registration so far, in order."""
+        """Every registration so far, in order (a refined one at its refined position)."""
         st = self.state
-        n = int(st.n_registered[0])
-        for k in range(len(self._registrations), n):
-            self._registrations.append(Registration(time=float(st.reg_time[k]), swarm=int(st.reg_swarm[k]),
-                                                    x=float(st.registered[k, 0]), y=float(st.registered[k, 1])))
+        version = int(st.reg_version[0])
+        if version != self._version:
+            n = int(st.n_registered[0])
+            self._registrations = [Registration(time=float(st.reg_time[k]), swarm=int(st.reg_swarm[k]),
+                                                x=float(st.registered[k, 0]), y=float(st.registered[k, 1]))
+                                   for k in range(n)]
+            self._version = version
         return self._registrations
 
     @property

@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 from scipy.optimize import least_squares
 
-from controllers.signal_model import CUT_GAUSSIAN, g_and_slope_sq, signal
+from controllers.signal_model import CUT_GAUSSIAN, g_and_slope_sq, g_sq, signal
 
 MIN_SAMPLES_FOR_FIT = 3
 # Relative to r_s: a cloud thinner than this in its narrowest direction is
@@ -644,3 +644,189 @@ def verdict_kernel(t, size, recent, count, s, last_seen, started, min_samples, t
     if t - started >= max_duration:
         return TIMED_OUT
     return CONTINUE
+
+
+# -- Eq. 19 for two targets, and the choice between one and two (ours) ------------------------
+
+@njit(cache=True)
+def _pair_normal_equations(y, positions, values, n, sig, a, g):
+    """Half the sum of squared residuals of the two-target model at y (4,) =
+    (y1x, y1y, y2x, y2y): r_k = g(|y1 - x_k|) + g(|y2 - x_k|) - f_k; J^T J into ``a`` (4, 4)
+    and J^T r into ``g`` (4,)."""
+    for i in range(4):
+        g[i] = 0.0
+        for j in range(4):
+            a[i, j] = 0.0
+    cost = 0.0
+    jac = np.empty(4)
+    for k in range(n):
+        r = -values[k]
+        for t in range(2):
+            ox = y[2 * t] - positions[k, 0]
+            oy = y[2 * t + 1] - positions[k, 1]
+            gt, slope = g_and_slope_sq(ox * ox + oy * oy, sig)
+            r += gt
+            jac[2 * t] = 2.0 * slope * ox
+            jac[2 * t + 1] = 2.0 * slope * oy
+        for i in range(4):
+            if jac[i] != 0.0:
+                g[i] += jac[i] * r
+                for j in range(4):
+                    a[i, j] += jac[i] * jac[j]
+        cost += r * r
+    return 0.5 * cost
+
+
+@njit(cache=True)
+def _solve4(m, rhs, out):
+    """Solve the symmetric positive definite 4 x 4 system m x = rhs (Cholesky); False if not SPD."""
+    chol = np.zeros((4, 4))
+    for i in range(4):
+        for j in range(i + 1):
+            s = m[i, j]
+            for k in range(j):
+                s -= chol[i, k] * chol[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return False
+                chol[i, i] = math.sqrt(s)
+            else:
+                chol[i, j] = s / chol[j, j]
+    z = np.zeros(4)
+    for i in range(4):
+        s = rhs[i]
+        for k in range(i):
+            s -= chol[i, k] * z[k]
+        z[i] = s / chol[i, i]
+    for i in range(3, -1, -1):
+        s = z[i]
+        for k in range(i + 1, 4):
+            s -= chol[k, i] * out[k]
+        out[i] = s / chol[i, i]
+    return True
+
+
+@njit(cache=True)
+def lm_solve_pair(y0, positions, values, n, sig, ftol, xtol, gtol, max_evaluations):
+    """Two targets' positions minimising the two-target form of Eq. 19 by Levenberg-Marquardt
+    from ``y0`` (4,); the damping and stopping rules of :func:`lm_solve`. Returns (y (4,),
+    cost, status): status > 0 converged, 0 budget spent, -1 non-finite."""
+    y = y0.copy()
+    a = np.zeros((4, 4))
+    g = np.zeros(4)
+    ta = np.zeros((4, 4))
+    tg = np.zeros(4)
+    cost = _pair_normal_equations(y, positions, values, n, sig, a, g)
+    if not math.isfinite(cost):
+        return y, cost, -1
+    d = np.full(4, 1e-300)
+    mu = 1e-3
+    nu = 2.0
+    evaluations = 1
+    m = np.zeros((4, 4))
+    h = np.zeros(4)
+    rhs = np.zeros(4)
+    trial = np.zeros(4)
+    while evaluations < max_evaluations:
+        norm_r = math.sqrt(2.0 * cost)
+        small_gradient = True
+        for i in range(4):
+            d[i] = max(d[i], a[i, i])
+            if abs(g[i]) > gtol * norm_r * math.sqrt(a[i, i]):
+                small_gradient = False
+        if cost == 0.0 or small_gradient:
+            return y, cost, 1
+        for i in range(4):
+            rhs[i] = -g[i]
+            for j in range(4):
+                m[i, j] = a[i, j]
+            m[i, i] += mu * d[i]
+        if not _solve4(m, rhs, h):
+            mu *= nu
+            nu *= 2.0
+            evaluations += 1
+            continue
+        step = 0.0
+        size = 0.0
+        for i in range(4):
+            step += h[i] * h[i]
+            size += y[i] * y[i]
+            trial[i] = y[i] + h[i]
+        step = math.sqrt(step)
+        if step <= xtol * (math.sqrt(size) + xtol):
+            return y, cost, 2
+        new_cost = _pair_normal_equations(trial, positions, values, n, sig, ta, tg)
+        evaluations += 1
+        predicted = 0.0
+        for i in range(4):
+            predicted += h[i] * (mu * d[i] * h[i] - g[i])
+        predicted *= 0.5
+        actual = cost - new_cost
+        if math.isfinite(new_cost) and predicted > 0.0 and actual > 0.0:
+            rho = actual / predicted
+            small = actual <= ftol * cost and predicted <= ftol * cost
+            for i in range(4):
+                y[i] = trial[i]
+                g[i] = tg[i]
+                for j in range(4):
+                    a[i, j] = ta[i, j]
+            cost = new_cost
+            q = 2.0 * rho - 1.0
+            mu *= max(1.0 / 3.0, 1.0 - q * q * q)
+            nu = 2.0
+            if small:
+                return y, cost, 3
+        else:
+            if math.isfinite(new_cost) and abs(actual) <= ftol * cost and 0.0 <= predicted <= ftol * cost:
+                return y, cost, 3
+            mu *= nu
+            nu *= 2.0
+    return y, cost, 0
+
+
+@njit(cache=True)
+def single_cost(y0, y1, positions, values, n, sig):
+    """Half the sum of squared residuals of the one-target model (Eq. 19) at (y0, y1)."""
+    cost = 0.0
+    for k in range(n):
+        ox = y0 - positions[k, 0]
+        oy = y1 - positions[k, 1]
+        cost += (g_sq(ox * ox + oy * oy, sig) - values[k]) ** 2
+    return 0.5 * cost
+
+
+@njit(cache=True)
+def bic(cost, n, n_params):
+    """Schwarz's criterion of a least-squares fit: n log(RSS / n) + p log(n) (lower is better)."""
+    rss = max(2.0 * cost, 1e-300)
+    return n * math.log(rss / n) + n_params * math.log(n)
+
+
+@njit(cache=True)
+def one_or_two(positions, values, n, sig, y_single0, y_single1, pair_start, min_separation, work):
+    """Fits one target (from ``y_single``) and two (from ``pair_start`` (4,)) to the first ``n``
+    samples and chooses by BIC. Returns (targets 1 or 2, y (4,)): for one, y[:2]. Two are
+    chosen only if their BIC is lower, they lie at least ``min_separation`` apart and each lies
+    within r_s of a sample (else the pair is not resolved by the data)."""
+    out = np.zeros(4)
+    ok, a0, a1, _, _ = fit_target(positions, values, n, sig, True, y_single0, y_single1, MIN_SPREAD_FRACTION, work)
+    if not ok:
+        a0 = y_single0
+        a1 = y_single1
+    out[0] = a0
+    out[1] = a1
+    cost1 = single_cost(a0, a1, positions, values, n, sig)
+    if n < 8:
+        return 1, out
+    y2, cost2, status = lm_solve_pair(pair_start, positions, values, n, sig, LM_FTOL, LM_XTOL, LM_GTOL,
+                                      LM_MAX_EVALUATIONS)
+    if status <= 0 or not (bic(cost2, n, 4) < bic(cost1, n, 2)):
+        return 1, out
+    if math.hypot(y2[0] - y2[2], y2[1] - y2[3]) < min_separation:
+        return 1, out
+    for t in range(2):
+        if not _nearest_distance(y2[2 * t], y2[2 * t + 1], positions, n) < sig.rs:
+            return 1, out
+    for i in range(4):
+        out[i] = y2[i]
+    return 2, out

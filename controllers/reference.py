@@ -17,8 +17,9 @@ import numpy as np
 from controllers.filters import cusum_step, kalman_step, subtract_registered
 from controllers.locating import (CONTINUE, LOCATED, append_sensing_numpy, estimate_target, latest_estimate,
                                   locating_verdict, record_estimate)
-from controllers.search import edge_margins, levy_flight_times_of, rotate_headings, turn_back_inward
+from controllers.search import LEVY, edge_margins, levy_flight_times_of, rotate_headings, steer_searching, turn_back_inward
 from controllers.state import LOCATING, SEARCHING, ControlParams, ControlState
+from controllers.step import settle_registration
 from controllers.swarming import swarm_forces_numpy, swarm_geometry_numpy
 
 
@@ -67,6 +68,7 @@ def _register(s: int, t: float, y: np.ndarray, p: ControlParams, st: ControlStat
         return 0
     st.registered[n], st.reg_time[n], st.reg_swarm[n] = y, t, s
     st.n_registered[0] = n + 1
+    st.reg_version[0] += 1
     return 1
 
 
@@ -77,12 +79,15 @@ def _return_to_search(s: int, t: float, p: ControlParams, st: ControlState) -> N
     st.C_c[s] = st.brake_gain[s] = 0.0
     st.estimate[s] = np.nan
     st.reg_size[s] = 0
-    st.cusum_U[a:b] = st.cusum_L[a:b] = 0.0
-    st.status_b[a:b] = 0
+    if p.reset_on_return:
+        st.cusum_U[a:b] = st.cusum_L[a:b] = 0.0
+        st.status_b[a:b] = 0
     u = _uniforms(st, 2)
     angle = _angles(u[0])
     st.heading[s] = np.cos(angle), np.sin(angle)
     st.next_turn[s] = t + levy_flight_times_of(u[1], p.mu, p.min_flight)
+    st.mode[s] = LEVY
+    st.covered_since[s] = np.nan
 
 
 def _locate(s: int, t: float, positions: np.ndarray, p: ControlParams, st: ControlState, fit) -> int:
@@ -109,22 +114,39 @@ def _locate(s: int, t: float, positions: np.ndarray, p: ControlParams, st: Contr
         verdict = CONTINUE
     made = 0
     if verdict == LOCATED:
-        made = _register(s, t, latest_estimate(st.mon_recent, st.mon_count, st.mon_next, s), p, st)
+        y = latest_estimate(st.mon_recent, st.mon_count, st.mon_next, s)
+        if p.refine or p.multi_target:
+            # Our registration rules (refinement, one or two targets) are not the paper's equations:
+            # specified once, by their compiled function's Python source.
+            made = settle_registration.py_func(s, t, float(y[0]), float(y[1]), p, st)
+        else:
+            made = _register(s, t, y, p, st)
     if verdict != CONTINUE:
         _return_to_search(s, t, p, st)
     return made
 
 
-def _steer_searching(t: float, p: ControlParams, st: ControlState) -> None:
+def _steer_searching(t: float, positions: np.ndarray, p: ControlParams, st: ControlState) -> None:
+    """Eq. 13's turns and the turn back inward at region edges (the paper's searching phase).
+
+    Our own rules of the searching phase (the outermost agent's wall clearance, coverage
+    memory, wall-following legs) are not the paper's equations: they are specified once, by
+    the Python source of their compiled function (``search.steer_searching.py_func``), which
+    runs here when any of them is on.
+    """
+    if p.wall_clearance > 0.0 or p.coverage or p.wall_follow:
+        steer_searching.py_func(t, positions, p, st)
+        return
     searching = st.phase == SEARCHING
-    due = np.flatnonzero(searching & (t >= st.next_turn))
-    if len(due):
-        angles = _angles(_uniforms(st, len(due)))
-        st.heading[due] = rotate_headings(st.heading[due], angles)
-        st.next_turn[due] = t + levy_flight_times_of(_uniforms(st, len(due)), p.mu, p.min_flight)
-    margin = edge_margins(p.regions, p.wall_side, st.radius, p.wall_margin, p.region_margin)
-    margin[~searching] = 0.0
-    turn_back_inward(st.heading, st.centre, p.regions, margin)
+    for s in np.flatnonzero(searching & (t >= st.next_turn)):
+        u = _uniforms(st, 3)  # angle, flight time, (the coverage fan's rotation: unused here)
+        st.heading[s] = rotate_headings(st.heading[s][None, :], np.array([_angles(u[0])]))[0]
+        st.next_turn[s] = t + levy_flight_times_of(u[1], p.mu, p.min_flight)
+        st.covered_since[s] = np.nan
+    margin = edge_margins(st.region, st.wall_side, st.radius, p.wall_margin, p.region_margin)
+    flipped = st.heading.copy()
+    turn_back_inward(flipped, st.centre, st.region, margin)
+    st.heading[searching] = flipped[searching]
 
 
 def reference_step(t: float, positions: np.ndarray, velocities: np.ndarray, readings: np.ndarray, valid: np.ndarray,
@@ -147,7 +169,7 @@ def reference_step(t: float, positions: np.ndarray, velocities: np.ndarray, read
     made = 0
     for s in np.flatnonzero(st.phase == LOCATING):
         made += _locate(int(s), t, positions, p, st, fit)
-    _steer_searching(t, p, st)
+    _steer_searching(t, positions, p, st)
     st.estimate_for_force[:] = np.where(np.isfinite(st.estimate), st.estimate, 0.0)
     forces[:] = swarm_forces_numpy(positions, velocities, members, st.alpha, st.C_o, st.C_c, st.estimate_for_force,
                                    st.heading, st.steer_gain, st.brake_gain, p.beta, p.C_r, p.l_r, p.C_a, p.l_a,

@@ -16,6 +16,8 @@ import math
 import numpy as np
 from numba import njit
 
+from controllers.coverage import band_uncovered, cell_of, mark_coverage, ray_uncovered
+
 
 def levy_flight_times(rng: np.random.Generator, mu: float, min_flight: float, size: int | None = None) -> np.ndarray | float:
     """Flight times with density P(dt) = (mu - 1) t_min^(mu-1) dt^-mu for dt >= t_min (Eq. 13).
@@ -120,47 +122,210 @@ def levy_flight(u, mu, min_flight):
     return min_flight * (1.0 - u) ** (-1.0 / (mu - 1.0))
 
 
+#: Modes of a searching swarm.
+LEVY, FOLLOW = 0, 1
+#: Cells of the wall band looked at ahead of a swarm (whether to follow a wall, and when to stop).
+BAND_AHEAD = 3
+
+
 @njit(cache=True)
-def steer_searching(t, phase, next_turn, heading, centre, radius, regions, wall_side, wall_margin, region_margin,
-                    mu, min_flight, rand, rand_pos):
+def _extreme(positions, a, b, working, axis, low):
+    """The smallest (``low``) or largest coordinate along ``axis`` of the working agents a..b-1."""
+    e = math.inf if low else -math.inf
+    for i in range(a, b):
+        if working[i]:
+            v = positions[i, axis]
+            e = min(e, v) if low else max(e, v)
+    return e
+
+
+@njit(cache=True)
+def _take(st, k):
+    """The next ``k`` uniform doubles' first index (the caller reads st.rand[i : i + k])."""
+    i = st.rand_pos[0]
+    st.rand_pos[0] = i + k
+    return i
+
+
+@njit(cache=True)
+def levy_turn(s, t, p, st):
+    """Eq. 13's turn of swarm s: a uniform random angle and a new flight time. With coverage
+    memory, the heading is instead the best of ``coverage_candidates`` evenly spaced directions
+    (a random rotation of the fan) by the uncovered cells a flight of that length would cross in
+    the swarm's region; the random turn is kept when every candidate crosses covered ground only."""
+    i = _take(st, 3)
+    flight = levy_flight(st.rand[i + 1], p.mu, p.min_flight)
+    turned = False
+    if p.coverage:
+        best = 0
+        bx = 0.0
+        by = 0.0
+        for k in range(p.coverage_candidates):
+            angle = -math.pi + 2.0 * math.pi * (st.rand[i + 2] + k / p.coverage_candidates)
+            hx = math.cos(angle)
+            hy = math.sin(angle)
+            score = ray_uncovered(st.coverage, s, st.centre[s, 0], st.centre[s, 1], hx, hy, p.speed * flight,
+                                  st.region[s], p.arena, p.coverage_cell)
+            if score > best:
+                best = score
+                bx = hx
+                by = hy
+        if best > 0:
+            st.heading[s, 0] = bx
+            st.heading[s, 1] = by
+            turned = True
+    if not turned:
+        angle = -math.pi + 2.0 * math.pi * st.rand[i]
+        c = math.cos(angle)
+        sn = math.sin(angle)
+        hx = st.heading[s, 0]
+        hy = st.heading[s, 1]
+        st.heading[s, 0] = c * hx - sn * hy
+        st.heading[s, 1] = sn * hx + c * hy
+    st.next_turn[s] = t + flight
+    st.covered_since[s] = math.nan
+
+
+@njit(cache=True)
+def _end_follow(s, t, p, st):
+    """A wall-following leg ends: the swarm leaves the wall along its inward normal turned by a
+    uniform angle in [-60, 60] degrees, on a new flight."""
+    k = st.follow_side[s]
+    axis = k % 2
+    inward = 1.0 if k < 2 else -1.0
+    i = _take(st, 2)
+    angle = (st.rand[i] - 0.5) * (2.0 * math.pi / 3.0)
+    nx = inward if axis == 0 else 0.0
+    ny = inward if axis == 1 else 0.0
+    c = math.cos(angle)
+    sn = math.sin(angle)
+    st.heading[s, 0] = c * nx - sn * ny
+    st.heading[s, 1] = sn * nx + c * ny
+    st.mode[s] = LEVY
+    st.next_turn[s] = t + levy_flight(st.rand[i + 1], p.mu, p.min_flight)
+    st.covered_since[s] = math.nan
+
+
+@njit(cache=True)
+def _follow(s, t, positions, p, st):
+    """One step of a wall-following leg: fly along wall ``follow_side`` in direction
+    ``follow_sign`` with the outermost agent held at ``wall_clearance`` from it; at a corner,
+    go on along the next wall if its band is uncovered; stop where the band ahead is covered."""
+    a = p.starts[s]
+    b = p.starts[s + 1]
+    region = st.region[s]
+    for _ in range(2):  # at most one corner per step
+        k = st.follow_side[s]
+        axis = k % 2
+        tangent = 1 - axis
+        low = k < 2
+        inward = 1.0 if low else -1.0
+        sign = st.follow_sign[s]
+        ahead_side = tangent + (2 if sign > 0 else 0)
+        lead = _extreme(positions, a, b, st.working, tangent, sign < 0)
+        d_ahead = region[ahead_side] - lead if sign > 0 else lead - region[ahead_side]
+        if d_ahead >= p.wall_clearance:
+            break
+        if st.wall_side[s, ahead_side] and band_uncovered(st.coverage, s, ahead_side, region[k], inward, BAND_AHEAD,
+                                                           region, p.arena, p.coverage_cell) > 0:
+            st.follow_side[s] = ahead_side  # round the corner, away from the wall just followed
+            st.follow_sign[s] = inward
+            continue
+        _end_follow(s, t, p, st)
+        return
+    k = st.follow_side[s]
+    axis = k % 2
+    tangent = 1 - axis
+    low = k < 2
+    inward = 1.0 if low else -1.0
+    sign = st.follow_sign[s]
+    if band_uncovered(st.coverage, s, k, st.centre[s, tangent], sign, BAND_AHEAD, region, p.arena,
+                      p.coverage_cell) == 0:
+        _end_follow(s, t, p, st)
+        return
+    outer = _extreme(positions, a, b, st.working, axis, low)
+    d_outer = outer - region[k] if low else region[k] - outer
+    correction = min(max(p.follow_gain * (p.wall_clearance - d_outer), -0.7), 0.7)
+    h_n = inward * correction
+    norm = math.sqrt(1.0 + h_n * h_n)
+    st.heading[s, tangent] = sign / norm
+    st.heading[s, axis] = h_n / norm
+
+
+@njit(cache=True)
+def _release_region(s, p, st):
+    """Swarm s's region is covered: it may search the whole arena from now on."""
+    for k in range(4):
+        st.region[s, k] = p.arena[k]
+        st.wall_side[s, k] = True
+    st.released[s] = True
+
+
+@njit(cache=True)
+def steer_searching(t, positions, p, st):
     """The searching swarms' steering of one control step, in place.
 
-    Eq. 13: every searching swarm whose flight is over (``t >= next_turn``) turns by a
-    uniform random angle in [-pi, pi) and draws its next flight time (first all the angles,
-    then all the flight times, from the uniform doubles ``rand`` at ``rand_pos[0]``, as
-    :func:`rotate_headings` and :func:`levy_flight_times` draw them). Then each swarm's
-    heading components that point out of its region near an edge are reflected
-    (:func:`turn_back_inward` with the margins of :func:`edge_margins`; a swarm that is not
-    searching has margin 0).
+    Eq. 13: a searching swarm whose flight is over turns (:func:`levy_turn`). Then each
+    heading component that points out of the swarm's region near an edge is reflected
+    (:func:`turn_back_inward`'s rule with :func:`edge_margins`' margins). With
+    ``wall_clearance`` > 0 a wall side is judged by the outermost agent instead of the
+    centre: the swarm turns when that agent is within ``wall_clearance`` of the wall, so its
+    agents sense right up to it. With coverage memory, a flight over ground the swarm has
+    already covered for ``covered_cut`` ends early, a swarm whose assigned region is covered
+    to ``release_fraction`` may search the whole arena, and with ``wall_follow`` a swarm that
+    reaches a wall whose band ahead is uncovered follows it (:func:`_follow`).
     """
-    n_swarms = phase.shape[0]
-    p = rand_pos[0]
+    n_swarms = st.phase.shape[0]
+    if p.coverage:
+        mark_coverage(positions, p.starts, st.working, p.arena, p.coverage_cell, st.coverage, p.region_cells,
+                      st.region_covered)
     for s in range(n_swarms):
-        if phase[s] == 0 and t >= next_turn[s]:
-            angle = -math.pi + 2.0 * math.pi * rand[p]
-            p += 1
-            c = math.cos(angle)
-            sn = math.sin(angle)
-            hx = heading[s, 0]
-            hy = heading[s, 1]
-            heading[s, 0] = c * hx - sn * hy
-            heading[s, 1] = sn * hx + c * hy
-    for s in range(n_swarms):
-        if phase[s] == 0 and t >= next_turn[s]:
-            next_turn[s] = t + levy_flight(rand[p], mu, min_flight)
-            p += 1
-    rand_pos[0] = p
-    for s in range(n_swarms):
-        cap = 0.3 * min(regions[s, 2] - regions[s, 0], regions[s, 3] - regions[s, 1])
-        at_wall = min(wall_margin + radius[s], cap)
-        inside = min(region_margin, cap)
-        for k in range(2):
-            m_low = 0.0
-            m_high = 0.0
-            if phase[s] == 0:
-                m_low = at_wall if wall_side[s, k] else inside
-                m_high = at_wall if wall_side[s, k + 2] else inside
-            h = heading[s, k]
-            if (centre[s, k] < regions[s, k] + m_low and h < 0.0) or (centre[s, k] > regions[s, k + 2] - m_high
-                                                                        and h > 0.0):
-                heading[s, k] = -h
+        if p.coverage and not st.released[s] and st.region_covered[s] >= p.release_fraction * p.region_cell_count[s]:
+            _release_region(s, p, st)
+        if st.phase[s] != 0:
+            continue
+        if st.mode[s] == FOLLOW:
+            _follow(s, t, positions, p, st)
+            continue
+        if p.coverage and p.covered_cut > 0.0:
+            ax = st.centre[s, 0] + p.coverage_cell * st.heading[s, 0]
+            ay = st.centre[s, 1] + p.coverage_cell * st.heading[s, 1]
+            i, j = cell_of(ax, ay, p.arena, p.coverage_cell, st.coverage.shape[1])
+            if st.coverage[s, i, j]:
+                if math.isnan(st.covered_since[s]):
+                    st.covered_since[s] = t
+                elif t - st.covered_since[s] >= p.covered_cut:
+                    st.next_turn[s] = t
+            else:
+                st.covered_since[s] = math.nan
+        if t >= st.next_turn[s]:
+            levy_turn(s, t, p, st)
+        region = st.region[s]
+        cap = 0.3 * min(region[2] - region[0], region[3] - region[1])
+        for k in range(4):
+            axis = k % 2
+            low = k < 2
+            h = st.heading[s, axis]
+            if not (h < 0.0 if low else h > 0.0):
+                continue
+            wall = st.wall_side[s, k]
+            if wall and p.wall_clearance > 0.0:
+                e = _extreme(positions, p.starts[s], p.starts[s + 1], st.working, axis, low)
+                near = e < region[k] + p.wall_clearance if low else e > region[k] - p.wall_clearance
+            else:
+                margin = min(p.wall_margin + st.radius[s], cap) if wall else min(p.region_margin, cap)
+                c = st.centre[s, axis]
+                near = c < region[k] + margin if low else c > region[k] - margin
+            if not near:
+                continue
+            if wall and p.wall_follow and p.wall_clearance > 0.0:
+                along = st.centre[s, 1 - axis]
+                up = band_uncovered(st.coverage, s, k, along, 1.0, BAND_AHEAD, region, p.arena, p.coverage_cell)
+                down = band_uncovered(st.coverage, s, k, along, -1.0, BAND_AHEAD, region, p.arena, p.coverage_cell)
+                if up > 0 or down > 0:
+                    st.mode[s] = FOLLOW
+                    st.follow_side[s] = k
+                    st.follow_sign[s] = 1.0 if up >= down else -1.0
+                    _follow(s, t, positions, p, st)
+                    break
+            st.heading[s, axis] = -h

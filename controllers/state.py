@@ -24,16 +24,19 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from controllers.coverage import region_cell_mask
 from controllers.locating import MIN_SPREAD_FRACTION
 from controllers.search import outer_sides
 from controllers.signal_model import CUT_GAUSSIAN, Signal, make_signal
 from controllers.swarming import swarm_starts
 
-#: Uniform doubles one control step can take at most, per swarm: a return to search
-#: (heading and flight time) and a Lévy turn (angle and flight time).
-RANDOM_PER_SWARM_STEP = 4
+#: Uniform doubles one control step can take at most, per swarm: a return to search (2), a
+#: Lévy turn (3) and the end of a wall-following leg (2).
+RANDOM_PER_SWARM_STEP = 8
 #: Phases of a swarm.
 SEARCHING, LOCATING = 0, 1
+#: The coverage map has at most this many cells per side (its cell grows for huge arenas).
+MAX_COVERAGE_CELLS = 256
 
 
 class ControlParams(NamedTuple):
@@ -61,6 +64,14 @@ class ControlParams(NamedTuple):
     min_flight: float
     wall_margin: float
     region_margin: float
+    wall_clearance: float    # > 0: a wall is judged by the outermost agent's distance (ours)
+    wall_follow: bool        # follow walls whose band is uncovered (ours)
+    follow_gain: float
+    coverage: bool           # coverage memory (ours, controllers.coverage)
+    coverage_cell: float
+    coverage_candidates: int
+    covered_cut: float
+    release_fraction: float
     consensus: float         # consensus switch and locating, Section 3.3 and 4
     min_samples: int
     window: int
@@ -69,11 +80,18 @@ class ControlParams(NamedTuple):
     lost_timeout: float
     max_duration: float
     duplicate_radius: float
+    refine: bool             # a stabilised estimate near a registration refines it (ours)
+    refine_radius: float
+    multi_target: bool       # one or two targets per register, by BIC (ours)
+    min_separation: float
     min_agents: int
+    reset_on_return: bool    # a swarm's CUSUM restarts when it returns to search
     min_spread_fraction: float
     starts: np.ndarray       # (S + 1,) first agent of each swarm (agents of a swarm are contiguous)
-    regions: np.ndarray      # (S, 4) each swarm's region [xmin, ymin, xmax, ymax]
-    wall_side: np.ndarray    # (S, 4) which region sides are arena walls
+    regions: np.ndarray      # (S, 4) each swarm's assigned region [xmin, ymin, xmax, ymax]
+    arena: np.ndarray        # (4,) the whole arena (the union of the regions)
+    region_cells: np.ndarray  # (S, G, G) bool: the coverage cells of each assigned region
+    region_cell_count: np.ndarray  # (S,) int64
 
     @property
     def n_swarms(self) -> int:
@@ -98,6 +116,13 @@ class ControlState(NamedTuple):
     working: np.ndarray         # bool: False once the agent has failed
     # per swarm (S,) or (S, 2)
     phase: np.ndarray           # int8: SEARCHING or LOCATING
+    region: np.ndarray          # (S, 4) the region the swarm searches now (its own, or the arena once released)
+    wall_side: np.ndarray       # (S, 4) bool: which sides of that region are arena walls
+    released: np.ndarray        # bool: the swarm's own region is covered and it searches the arena
+    mode: np.ndarray            # int8: search.LEVY or search.FOLLOW (a wall-following leg)
+    follow_side: np.ndarray     # int64: the wall followed (0 xmin, 1 ymin, 2 xmax, 3 ymax)
+    follow_sign: np.ndarray     # +1 / -1: the direction along it
+    covered_since: np.ndarray   # when the flight started crossing covered ground (NaN: it is not)
     heading: np.ndarray         # commanded unit heading of a searching swarm
     next_turn: np.ndarray       # time of the next Lévy turn
     alpha: np.ndarray           # the force law's per-swarm coefficients (Eq. 11 / 15)
@@ -115,6 +140,9 @@ class ControlState(NamedTuple):
     count: np.ndarray           # int64: agents at b = 1
     consensus_count: np.ndarray  # int64: agents at b = 1 that start locating
     min_contributors: np.ndarray  # int64: distinct agents a registration needs
+    # coverage memory (controllers.coverage)
+    coverage: np.ndarray        # (S, G, G) bool
+    region_covered: np.ndarray  # int64 (S,): covered cells of the assigned region
     # stabilisation monitor (controllers.locating)
     mon_recent: np.ndarray      # (S, window, 2)
     mon_count: np.ndarray       # int64
@@ -124,11 +152,13 @@ class ControlState(NamedTuple):
     reg_pos: np.ndarray         # (S, capacity, 2)
     reg_val: np.ndarray         # (S, capacity)
     reg_size: np.ndarray        # int64 (S,)
+    raw_val: np.ndarray         # (capacity,) scratch: a register's values with a registration's Eq. 20 undone
     # registrations (the first n_registered[0] rows)
     registered: np.ndarray      # (capacity, 2)
     reg_time: np.ndarray
     reg_swarm: np.ndarray       # int64
     n_registered: np.ndarray    # int64 (1,)
+    reg_version: np.ndarray     # int64 (1,): counts every change of the registrations (new or refined)
     # random numbers and scratch
     rand: np.ndarray            # uniform doubles in [0, 1)
     rand_pos: np.ndarray        # int64 (1,): the next one to use
@@ -141,9 +171,12 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
 
     ``swarm``: the fields of ``swarmsim.config.SwarmParams`` (alpha, beta, C_r, l_r, C_a, l_a,
     C_o, C_c, heading_gain, halt_gain, halt_time); ``search``: mu, min_flight, wall_margin,
-    region_margin; ``locating``: consensus, min_samples, window, tolerance,
-    estimate_interval, lost_timeout, max_duration, duplicate_radius, min_agents;
-    ``filters``: Q, R, B, U_bar, L_bar.
+    region_margin and optionally wall_clearance, wall_follow, follow_gain, coverage,
+    coverage_cell, coverage_candidates, covered_cut, release_fraction (our rules; off when
+    absent); ``locating``: consensus, min_samples, window, tolerance,
+    estimate_interval, lost_timeout, max_duration, duplicate_radius, min_agents, reset_on_return;
+    ``locating`` may also have refine, refine_radius, multi_target, min_separation (our rules;
+    off when absent); ``filters``: Q, R, B, U_bar, L_bar.
     """
     starts = swarm_starts(np.asarray(swarm_of_agent, dtype=np.int64))
     regions = np.ascontiguousarray(regions, dtype=float).reshape(-1, 4)
@@ -151,6 +184,12 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
         raise ValueError(f"{regions.shape[0]} regions for {starts.shape[0] - 1} swarms")
     if int(locating.window) < 1:
         raise ValueError("locating.window must be >= 1")
+    arena = np.concatenate([regions[:, :2].min(axis=0), regions[:, 2:].max(axis=0)])
+    opt = lambda name, default: getattr(search, name, default)  # noqa: E731
+    side = float(max(arena[2] - arena[0], arena[3] - arena[1]))
+    cell = max(float(opt("coverage_cell", 1.0)), side / MAX_COVERAGE_CELLS)
+    grid = max(1, int(math.ceil(side / cell - 1e-9)))
+    cells = region_cell_mask(regions, arena, cell, grid)
     return ControlParams(
         sig=make_signal(signal_peak, signal_width, sensing_radius, signal_profile),
         Q=float(filters.Q), R=float(filters.R), B=float(filters.B), U_bar=float(filters.U_bar),
@@ -161,12 +200,20 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
         speed=math.sqrt(swarm.alpha / swarm.beta),
         mu=float(search.mu), min_flight=float(search.min_flight), wall_margin=float(search.wall_margin),
         region_margin=float(search.region_margin),
+        wall_clearance=float(opt("wall_clearance", 0.0)), wall_follow=bool(opt("wall_follow", False)),
+        follow_gain=float(opt("follow_gain", 2.0)), coverage=bool(opt("coverage", False)), coverage_cell=cell,
+        coverage_candidates=int(opt("coverage_candidates", 12)), covered_cut=float(opt("covered_cut", 0.0)),
+        release_fraction=float(opt("release_fraction", 2.0)),
         consensus=float(locating.consensus), min_samples=int(locating.min_samples), window=int(locating.window),
         tolerance=float(locating.tolerance), estimate_interval=float(locating.estimate_interval),
         lost_timeout=float(locating.lost_timeout), max_duration=float(locating.max_duration),
-        duplicate_radius=float(locating.duplicate_radius), min_agents=int(locating.min_agents),
-        min_spread_fraction=float(MIN_SPREAD_FRACTION),
-        starts=starts, regions=regions, wall_side=np.ascontiguousarray(outer_sides(regions)))
+        duplicate_radius=float(locating.duplicate_radius), refine=bool(getattr(locating, "refine", False)),
+        refine_radius=float(getattr(locating, "refine_radius", 0.0)),
+        multi_target=bool(getattr(locating, "multi_target", False)),
+        min_separation=float(getattr(locating, "min_separation", 0.3)), min_agents=int(locating.min_agents),
+        reset_on_return=bool(getattr(locating, "reset_on_return", True)), min_spread_fraction=float(MIN_SPREAD_FRACTION),
+        starts=starts, regions=regions, arena=arena, region_cells=cells,
+        region_cell_count=cells.reshape(cells.shape[0], -1).sum(axis=1).astype(np.int64))
 
 
 def params_to_message(params: ControlParams) -> dict:
@@ -189,11 +236,14 @@ def params_from_message(message: dict) -> ControlParams:
                            float(sig["h"]), float(sig["rs_sq"]), float(sig["e_s"]), float(sig["scale"]))
     fields["starts"] = np.asarray(fields["starts"], dtype=np.int64)
     fields["regions"] = np.ascontiguousarray(fields["regions"], dtype=float).reshape(-1, 4)
-    fields["wall_side"] = np.ascontiguousarray(fields["wall_side"], dtype=bool).reshape(-1, 4)
+    fields["arena"] = np.asarray(fields["arena"], dtype=float).reshape(4)
+    fields["region_cells"] = np.asarray(fields["region_cells"], dtype=bool)
+    fields["region_cell_count"] = np.asarray(fields["region_cell_count"], dtype=np.int64)
     typed = {}
     for name, hint in ControlParams.__annotations__.items():
         value = fields[name]
-        typed[name] = int(value) if hint == "int" else float(value) if hint == "float" else value
+        typed[name] = int(value) if hint == "int" else float(value) if hint == "float" else \
+            bool(value) if hint == "bool" else value
     return ControlParams(**typed)
 
 
@@ -221,15 +271,20 @@ def new_state(params: ControlParams, register_capacity: int = 1024, registered_c
         kalman_f=np.zeros(n), kalman_P=np.full(n, params.R), cusum_U=np.zeros(n), cusum_L=np.zeros(n),
         status_b=np.zeros(n, dtype=np.int8), corrected=np.zeros(n), contributed=np.zeros(n, dtype=bool),
         working=working,
-        phase=np.zeros(s, dtype=np.int8), heading=np.zeros((s, 2)), next_turn=np.zeros(s),
+        phase=np.zeros(s, dtype=np.int8), region=params.regions.copy(),
+        wall_side=np.ascontiguousarray(outer_sides(params.regions)), released=np.zeros(s, dtype=bool),
+        mode=np.zeros(s, dtype=np.int8), follow_side=np.zeros(s, dtype=np.int64), follow_sign=np.ones(s),
+        covered_since=np.full(s, np.nan), heading=np.zeros((s, 2)), next_turn=np.zeros(s),
         alpha=np.full(s, params.alpha), C_o=np.full(s, params.C_o), C_c=np.zeros(s),
         steer_gain=np.full(s, params.heading_gain), brake_gain=np.zeros(s),
         estimate=np.full((s, 2), np.nan), estimate_for_force=np.zeros((s, 2)), phase_start=np.zeros(s),
         last_seen=np.zeros(s), next_estimate=np.zeros(s), centre=np.zeros((s, 2)), radius=np.zeros(s),
         count=np.zeros(s, dtype=np.int64), consensus_count=consensus_count, min_contributors=min_contributors,
-        mon_recent=np.zeros((s, w, 2)), mon_count=np.zeros(s, dtype=np.int64), mon_next=np.zeros(s, dtype=np.int64),
+        coverage=np.zeros((s,) + params.region_cells.shape[1:], dtype=bool),
+        region_covered=np.zeros(s, dtype=np.int64), mon_recent=np.zeros((s, w, 2)), mon_count=np.zeros(s, dtype=np.int64), mon_next=np.zeros(s, dtype=np.int64),
         mon_start=np.zeros(s),
         reg_pos=np.zeros((s, capacity, 2)), reg_val=np.zeros((s, capacity)), reg_size=np.zeros(s, dtype=np.int64),
+        raw_val=np.zeros(capacity), reg_version=np.zeros(1, dtype=np.int64),
         registered=np.zeros((registered_capacity, 2)), reg_time=np.zeros(registered_capacity),
         reg_swarm=np.zeros(registered_capacity, dtype=np.int64), n_registered=np.zeros(1, dtype=np.int64),
         rand=np.zeros(0), rand_pos=np.zeros(1, dtype=np.int64), lm_work=np.zeros(10))
@@ -270,7 +325,7 @@ def grow_state(state: ControlState, need: int, rng: np.random.Generator, random_
         pos, val = np.zeros((s, capacity, 2)), np.zeros((s, capacity))
         pos[:, :state.reg_pos.shape[1]] = state.reg_pos
         val[:, :state.reg_val.shape[1]] = state.reg_val
-        return state._replace(reg_pos=pos, reg_val=val)
+        return state._replace(reg_pos=pos, reg_val=val, raw_val=np.zeros(capacity))
     if need == NEED_REGISTERED:
         grown = {}
         for name in ("registered", "reg_time", "reg_swarm"):

@@ -27,12 +27,14 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from controllers.filters import filter_agents
-from controllers.locating import (LOCATED, CONTINUE, append_sensing, fit_target, record_estimate_kernel,
-                                  verdict_kernel)
-from controllers.search import levy_flight, steer_searching
+from controllers.locating import (CONTINUE, LOCATED, append_sensing, fit_target, one_or_two, record_estimate_kernel,
+                                  verdict_kernel, weighted_centre)
+from controllers.signal_model import g_sq
+from controllers.search import LEVY, levy_flight, steer_searching
 from controllers.state import LOCATING, SEARCHING
 from controllers.swarming import swarm_forces, swarm_geometry
 
@@ -111,14 +113,93 @@ def register_estimate(s, t, y0, y1, p, st):
     st.reg_time[n] = t
     st.reg_swarm[n] = s
     st.n_registered[0] = n + 1
+    st.reg_version[0] += 1
     return 1
 
 
 @njit(cache=True)
+def _principal_axis(positions, values, n):
+    """The unit direction of largest spread of the f-weighted register (negative f as 0)."""
+    cx, cy = weighted_centre(positions, values, n)
+    sxx = 0.0
+    syy = 0.0
+    sxy = 0.0
+    for k in range(n):
+        w = values[k] if values[k] > 0.0 else 0.0
+        dx = positions[k, 0] - cx
+        dy = positions[k, 1] - cy
+        sxx += w * dx * dx
+        syy += w * dy * dy
+        sxy += w * dx * dy
+    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    return math.cos(angle), math.sin(angle)
+
+
+@njit(cache=True)
+def settle_registration(s, t, y0, y1, p, st):
+    """What swarm s's stabilised estimate (y0, y1) becomes (Section 4's registration, with our
+    rules). Returns the number of new registrations.
+
+    - ``refine``: if a registered target lies within ``refine_radius`` of the estimate, its
+      model signal (Eq. 20) is added back to the register, and one target (that registration,
+      imprecise, now refined) is compared with two (it and a new one) by BIC
+      (``locating.one_or_two``): the registration is moved to the better estimate, and a new
+      one is made only if two targets explain the data better.
+    - ``multi_target``: otherwise, one target is compared with two on the register itself, so
+      overlapping targets are registered separately.
+    - else the estimate is registered (unless within ``duplicate_radius`` of one).
+    """
+    size = st.reg_size[s]
+    pos = st.reg_pos[s]
+    n_reg = st.n_registered[0]
+    start = np.zeros(4)
+    if p.refine:
+        nearest = -1
+        best = p.refine_radius
+        for k in range(n_reg):
+            d = math.hypot(st.registered[k, 0] - y0, st.registered[k, 1] - y1)
+            if d < best:
+                best = d
+                nearest = k
+        if nearest >= 0:
+            rx = st.registered[nearest, 0]
+            ry = st.registered[nearest, 1]
+            for k in range(size):
+                ox = pos[k, 0] - rx
+                oy = pos[k, 1] - ry
+                st.raw_val[k] = st.reg_val[s, k] + g_sq(ox * ox + oy * oy, p.sig)
+            start[0] = rx
+            start[1] = ry
+            start[2] = y0
+            start[3] = y1
+            count, out = one_or_two(pos, st.raw_val, size, p.sig, rx, ry, start, p.min_separation, st.lm_work)
+            st.reg_version[0] += 1
+            if count == 1:
+                st.registered[nearest, 0] = out[0]
+                st.registered[nearest, 1] = out[1]
+                return 0
+            first = 0 if math.hypot(out[0] - rx, out[1] - ry) <= math.hypot(out[2] - rx, out[3] - ry) else 1
+            st.registered[nearest, 0] = out[2 * first]
+            st.registered[nearest, 1] = out[2 * first + 1]
+            return register_estimate(s, t, out[2 - 2 * first], out[3 - 2 * first], p, st)
+    if p.multi_target and size >= 8:
+        ax, ay = _principal_axis(pos, st.reg_val[s], size)
+        half = 0.4 * p.sig.rs
+        start[0] = y0 - half * ax
+        start[1] = y1 - half * ay
+        start[2] = y0 + half * ax
+        start[3] = y1 + half * ay
+        count, out = one_or_two(pos, st.reg_val[s], size, p.sig, y0, y1, start, p.min_separation, st.lm_work)
+        if count == 2:
+            return register_estimate(s, t, out[0], out[1], p, st) + register_estimate(s, t, out[2], out[3], p, st)
+    return register_estimate(s, t, y0, y1, p, st)
+
+
+@njit(cache=True)
 def return_to_search(s, t, p, st):
-    """Swarm s leaves the locating phase: Eq. 11 restored, its agents' CUSUM reset (they still
-    read the residual of the target just left, and would trip the consensus again at once),
-    a new random heading and flight time."""
+    """Swarm s leaves the locating phase: Eq. 11 restored, with ``reset_on_return`` its agents'
+    CUSUM reset (they still read the residual of the target just left, and would trip the
+    consensus again at once), a new random heading and flight time."""
     st.phase[s] = SEARCHING
     st.alpha[s] = p.alpha
     st.C_o[s] = p.C_o
@@ -128,16 +209,19 @@ def return_to_search(s, t, p, st):
     st.estimate[s, 0] = math.nan
     st.estimate[s, 1] = math.nan
     st.reg_size[s] = 0
-    for i in range(p.starts[s], p.starts[s + 1]):
-        st.cusum_U[i] = 0.0
-        st.cusum_L[i] = 0.0
-        st.status_b[i] = 0
+    if p.reset_on_return:
+        for i in range(p.starts[s], p.starts[s + 1]):
+            st.cusum_U[i] = 0.0
+            st.cusum_L[i] = 0.0
+            st.status_b[i] = 0
     k = st.rand_pos[0]
     angle = -math.pi + 2.0 * math.pi * st.rand[k]
     st.heading[s, 0] = math.cos(angle)
     st.heading[s, 1] = math.sin(angle)
     st.next_turn[s] = t + levy_flight(st.rand[k + 1], p.mu, p.min_flight)
     st.rand_pos[0] = k + 2
+    st.mode[s] = LEVY
+    st.covered_since[s] = math.nan
 
 
 @njit(cache=True)
@@ -176,7 +260,7 @@ def locate(s, t, positions, p, st):
     made = 0
     if verdict == LOCATED:
         j = (st.mon_next[s] - 1) % p.window
-        made = register_estimate(s, t, st.mon_recent[s, j, 0], st.mon_recent[s, j, 1], p, st)
+        made = settle_registration(s, t, st.mon_recent[s, j, 0], st.mon_recent[s, j, 1], p, st)
     if verdict != CONTINUE:
         return_to_search(s, t, p, st)
     return made
@@ -205,8 +289,7 @@ def control_step(t, positions, velocities, readings, valid, p, st, forces):
     for s in range(n_swarms):
         if st.phase[s] == LOCATING:
             made += locate(s, t, positions, p, st)
-    steer_searching(t, st.phase, st.next_turn, st.heading, st.centre, st.radius, p.regions, p.wall_side,
-                    p.wall_margin, p.region_margin, p.mu, p.min_flight, st.rand, st.rand_pos)
+    steer_searching(t, positions, p, st)
     for s in range(n_swarms):
         for k in range(2):
             e = st.estimate[s, k]

@@ -21,6 +21,8 @@ from typing import Any
 
 SOLVERS = ("kernel",)
 SIGNAL_PROFILES = ("cut-gaussian", "tapered-gaussian")
+#: The presets of swarmsim.presets (the first is the default).
+PRESET_NAMES = ("swarmsim", "paper")
 POLICIES = ("divide", "roam")
 
 
@@ -77,6 +79,19 @@ class SearchParams:
         region while its agents sense across the border, so no strip between regions goes
         unsearched (with the wall rule there, 16 swarms of 2 left the corners of every 5 x 5
         region out of reach).
+    wall_clearance: (ours) > 0: a swarm turns back from a wall when its outermost agent comes
+        within this distance of it, instead of its centre within wall_margin + its radius, so
+        its agents sense right up to the wall. 0: the centre rule.
+    wall_follow: (ours) a swarm that reaches a wall whose band (the row of coverage cells along
+        it) is uncovered ahead follows the wall, its outermost agent held at wall_clearance, round
+        corners, until the band ahead is covered. Needs coverage and wall_clearance > 0.
+    follow_gain: how hard a wall-following swarm corrects its distance to the wall (per unit).
+    coverage: (ours; the paper's future work) each swarm keeps a map of the cells of side
+        coverage_cell its agents have been in (controllers.coverage). A Lévy turn picks the best
+        of coverage_candidates evenly spaced headings by the uncovered cells its flight would
+        cross; a flight that has crossed covered ground for covered_cut ends early (0: never);
+        a swarm whose assigned region is covered to release_fraction searches the whole arena
+        from then on (> 1: never).
     """
 
     policy: str = "divide"
@@ -84,6 +99,14 @@ class SearchParams:
     min_flight: float = 1.0
     wall_margin: float = 0.8
     region_margin: float = 0.5
+    wall_clearance: float = 0.0
+    wall_follow: bool = False
+    follow_gain: float = 2.0
+    coverage: bool = False
+    coverage_cell: float = 1.0
+    coverage_candidates: int = 12
+    covered_cut: float = 0.0
+    release_fraction: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -96,9 +119,12 @@ class SensorParams:
     width_factor: Gaussian width of g as a fraction of r_s. 0.5 puts the cut-off at two
         widths, where g has fallen to exp(-2) = 0.135 of its peak: smooth inside, small jump.
     target_margin: targets are drawn uniformly in [margin, L - margin]^2; 0 = the whole arena.
-    profile: the form of g (``controllers.signal_model``): "cut-gaussian", the Gaussian cut to 0
-        at r_s (a jump of 0.135 peak there), or "tapered-gaussian", the Gaussian less its
-        first-order expansion at r_s, renormalised: smooth, reaching 0 at r_s with zero slope.
+    profile: the form of g (``controllers.signal_model``). "tapered-gaussian" (default, every
+        preset: it is the world's signal): the Gaussian less its first-order expansion at r_s,
+        renormalised, so g is smooth and reaches 0 at r_s with zero slope, as the paper says
+        ("isotropic, smooth, decaying ... drops to zero at some r_s") while Section 5 calls the
+        signals Gaussian. "cut-gaussian": the Gaussian cut to 0 at r_s (a jump of 0.135 peak
+        there), this project's earlier reading.
     """
 
     rs: float = 1.0
@@ -106,7 +132,7 @@ class SensorParams:
     peak: float = 1.0
     width_factor: float = 0.5
     target_margin: float = 0.0
-    profile: str = "cut-gaussian"
+    profile: str = "tapered-gaussian"
 
     @property
     def width(self) -> float:
@@ -149,7 +175,18 @@ class LocatingParams:
     max_duration: a locating phase that has not stabilised after this long ends without one.
     duplicate_radius: (ours, not the paper's) an estimate this close to one already
         registered is not registered again; Eq. 20's subtraction leaves a residual when the
-        first estimate was off, which can otherwise be re-detected.
+        first estimate was off, which can otherwise be re-detected. 0 turns the guard off.
+    reset_on_return: (ours, not the paper's) a swarm returning to search restarts its agents'
+        CUSUM (U = L = 0, b = 0); otherwise agents still at b = 1 over the residual of the
+        target just left can trip the consensus again at once.
+    refine, refine_radius: (ours) a stabilised estimate within refine_radius of a registered
+        target refines that registration instead of adding one: the registration's Eq. 20
+        model is added back to the register and one target is compared with two by BIC
+        (``controllers.locating.one_or_two``); a second registration only if two explain the
+        readings better.
+    multi_target, min_separation: (ours; the paper's future work, "to find multiple overlapping
+        targets at the same time") a register is fitted with one and with two targets and the
+        two are registered when BIC prefers them and they lie min_separation apart.
     solver: how Eq. 19 is solved. "kernel" (default): Levenberg-Marquardt in a numba kernel
         (``controllers.fused.fit_target``) with ``scipy.optimize.least_squares``' stopping
         tolerances, about 11 µs a fit instead of about 1.7 ms, and the only solver the compiled
@@ -168,6 +205,11 @@ class LocatingParams:
     lost_timeout: float = 1.0
     max_duration: float = 10.0
     duplicate_radius: float = 0.5
+    reset_on_return: bool = True
+    refine: bool = False
+    refine_radius: float = 1.5
+    multi_target: bool = False
+    min_separation: float = 0.3
     solver: str = "kernel"
 
 
@@ -256,6 +298,7 @@ class SimConfig:
         step"; we read, filter and command every 0.05 time units (20 Hz), holding the
         actuator controls in between, as a real vehicle's control loop does.
     log_interval: time between Rerun frames (10 Hz keeps the default recording small).
+    preset: the preset (``swarmsim.presets``) these values started from, recorded with the run.
     """
 
     arena_size: float = 20.0
@@ -267,6 +310,7 @@ class SimConfig:
     control_interval: int = 2
     vehicle: str = "point_mass"
     log_interval: float = 0.1
+    preset: str = "swarmsim"
     swarm: SwarmParams = field(default_factory=SwarmParams)
     search: SearchParams = field(default_factory=SearchParams)
     sensor: SensorParams = field(default_factory=SensorParams)
@@ -296,6 +340,7 @@ class SimConfig:
             (self.control_interval >= 1, "control_interval", "an integer >= 1"),
             (self.log_interval > 0, "log_interval", "a number > 0"),
             (self.search.policy in POLICIES, "policy", "one of " + ", ".join(POLICIES)),
+            (self.preset in PRESET_NAMES, "preset", "one of " + ", ".join(PRESET_NAMES)),
             (1 < self.search.mu < 3, "mu", "a number in the open interval (1, 3)"),
             (self.search.min_flight > 0, "min_flight", "a number > 0"),
             (self.sensor.rs > 0 and math.isfinite(self.sensor.rs), "rs", "a finite number > 0"),

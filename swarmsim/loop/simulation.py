@@ -253,15 +253,16 @@ class Simulation:
                                 int(sensor.row[0]), la.targets, sensor.sig, sensor.sigma, sensor.dropout,
                                 sensor.disabled, sensor.true_signal, sensor.readings, sensor.valid, la)
             sensor.row[0] += 1
-        before = len(ctl.registrations)
+        before = [(r.x, r.y) for r in ctl.registrations]
         la.forces[:] = ctl.compute_action(t, la.positions, la.velocities, sensor.readings, sensor.valid)
         regs = ctl.registrations
         registered = np.array([[r.x, r.y] for r in regs], dtype=float).reshape(-1, 2)
+        changed = [tuple(r) for r in registered.tolist()] != before
         guard = self.guard
         warnings, seen = (guard.warnings, guard.seen) if guard is not None else (np.zeros(0, np.int32),) * 2
         reason = stepper.actuate_phase(world.model._address, world.data._address, world.data.qpos, world.data.qvel,
                                        world.data.ctrl, warnings, seen, world.index, self.adapter.law, la, settings,
-                                       registered, before, len(regs))
+                                       registered, len(regs), changed)
         if reason == stepper.BAD_NUMBER:
             return reason, 0
         if settings.stop_at_detection and np.any(np.asarray(ctl.phase) != 0):

@@ -92,12 +92,12 @@ def quiet_phase(qpos, qvel, index, true_signal, readings, valid, la):
 
 @njit(cache=True, nogil=True)
 def actuate_phase(model_address, data_address, qpos, qvel, ctrl, warnings, warnings_seen, index, law, la, settings,
-                  registered, before, after):
+                  registered, n_registered, changed):
     """forces -> controls -> guard -> MjData -> mj_step; then the early-end bookkeeping.
 
     Returns BAD_NUMBER (nothing written, nothing stepped) if the guard finds a bad number,
-    ALL_FOUND if, with ``early_end``, this step's registrations ``registered[before:after]``
-    completed the targets, else DONE.
+    ALL_FOUND if, with ``early_end``, the registrations ``registered[:n_registered]``, which
+    ``changed`` this step, now cover every target, else DONE.
     """
     adapt(law, la.forces, la.velocities, la.yaw, la.yaw_rate, la.controls)
     for i in range(la.controls.shape[0]):
@@ -113,7 +113,11 @@ def actuate_phase(model_address, data_address, qpos, qvel, ctrl, warnings, warni
         _mj_step(model_address, data_address)
     la.sim_steps[0] += settings.interval
     targets = la.targets
-    for r in range(before, after):  # analysis.metrics' true registrations
+    if not changed:
+        return DONE
+    for m in range(targets.shape[0]):
+        la.found[m] = False
+    for r in range(n_registered):  # analysis.metrics' true registrations
         best = 0
         best_d = np.inf
         for m in range(targets.shape[0]):
@@ -123,7 +127,7 @@ def actuate_phase(model_address, data_address, qpos, qvel, ctrl, warnings, warni
                 best = m
         if targets.shape[0] and best_d < settings.rs:
             la.found[best] = True
-    if settings.early_end and after != before and targets.shape[0]:
+    if settings.early_end and targets.shape[0]:
         all_found = True
         for m in range(targets.shape[0]):
             all_found = all_found and la.found[m]
@@ -161,10 +165,10 @@ def run_steps(n_steps, model_address, data_address, qpos, qvel, ctrl, warnings, 
             sense_phase(qpos, qvel, index, sensor_z, sensor_drop, sensor_row[0], la.targets, targets_sig, sigma,
                         dropout, disabled, true_signal, readings, valid, la)
             sensor_row[0] += 1
-        before = state.n_registered[0]
+        version = state.reg_version[0]
         control_step(t, la.positions, la.velocities, readings, valid, params, state, la.forces)
         reason = actuate_phase(model_address, data_address, qpos, qvel, ctrl, warnings, warnings_seen, index, law,
-                               la, settings, state.registered, before, state.n_registered[0])
+                               la, settings, state.registered, state.n_registered[0], state.reg_version[0] != version)
         if reason == BAD_NUMBER:
             return BAD_NUMBER, k
         if reason == ALL_FOUND:

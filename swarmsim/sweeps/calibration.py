@@ -1,0 +1,143 @@
+"""Calibrate the paper preset's open values against Table 1's row 4*: ``python -m swarmsim.sweeps.calibration``.
+
+The paper gives the form of its filters and its stabilisation but not their thresholds. The
+``paper`` preset (``swarmsim.presets``) fixes the paper's rules and leaves these open values:
+
+- the CUSUM thresholds Ū and L̄ (Eq. 9), in the log-likelihood units of Eq. 6 (σ²/2B each);
+- the Kalman Q (Eq. 2), as a factor on (max |g'| x step length)^2, Section 2.1's definition;
+- the stabilisation rule of Section 4 ("if the estimated position of the target stabilizes"):
+  the ``window`` of consecutive estimates that must agree within ``tolerance`` (the register's
+  least size stays at the 3 samples a fit needs: a larger one is this project's own rule).
+
+Each candidate of a grid over them runs ``--trials`` trials of case 1 row 4* (20 targets,
+50 time units, 4 swarms of 8, divide) and is scored by
+
+    loss = sum over (fleet-wide time per registration, average error, false registers %)
+           of log(ours / paper)^2,
+
+all three together, on the same seeds for every candidate. The ``--top`` best are run again
+on ``--confirm`` fresh seeds and the best of those is the answer, printed as the preset's
+values. Trials go through the sweep runner (``trials.csv`` in ``--out``, resumable: rerun the
+same command after a kill). Nothing here is checked against any other row: that is the
+tables sweep's job (``python -m swarmsim.experiments tables --preset paper``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import sys
+from pathlib import Path
+
+from swarmsim.config import SimConfig, with_overrides
+from swarmsim.presets import PAPER_RULES, _merge
+from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
+from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text
+from swarmsim.sweeps.runner import run_sweep
+from swarmsim.sweeps.seeds import derive_seed
+from swarmsim.sweeps.stats import mean_ci
+from swarmsim.sweeps.tables import paper_rows, table_config
+from swarmsim.sweeps.tasks import Task
+
+PROG = "python -m swarmsim.sweeps.calibration"
+SIGMA = 10.0 ** (-10.5 / 20.0)
+LLR = SIGMA**2 / (2 * 0.1)
+#: The grid (values in the units of the module docstring).
+GRID = {
+    "U_llr": (6.0, 8.0, 10.0),
+    "L_llr": (4.5, 6.0, 8.0),
+    "Q_factor": (1.0, 4.0),
+    "window": (6, 8, 10, 12, 15),
+    "tolerance": (0.01, 0.015, 0.02, 0.03),
+}
+METRICS = ("time_per_registration", "avg_error", "false_register_pct")
+PAPER_KEYS = {"time_per_registration": "avg_time", "avg_error": "avg_error", "false_register_pct": "false_register_pct"}
+
+
+def candidate_overrides(c: dict) -> dict:
+    """The config values of one candidate (the paper's rules plus its open values)."""
+    from swarmsim.loop.simulation import filter_params
+
+    base = with_overrides(SimConfig(), PAPER_RULES)
+    q = filter_params(base).Q * c["Q_factor"]
+    return _merge(PAPER_RULES, {"filters": {"U_bar": c["U_llr"] * LLR, "L_bar": -c["L_llr"] * LLR, "Q": q},
+                                "locating": {"window": c["window"], "tolerance": c["tolerance"]}})
+
+
+def candidates() -> list[dict]:
+    keys = list(GRID)
+    return [dict(zip(keys, values)) for values in itertools.product(*(GRID[k] for k in keys))]
+
+
+def _label(c: dict) -> str:
+    return ",".join(f"{k}={c[k]:g}" for k in GRID)
+
+
+def tasks_for(cands: list[dict], trials: int, base_seed: int, stage: str) -> list[Task]:
+    row = table_config(SimConfig(), 1, "4*")
+    tasks = []
+    for c in cands:
+        cfg = with_overrides(row, candidate_overrides(c))
+        for k in range(trials):
+            tasks.append(Task(cfg, derive_seed(base_seed, "calibration", stage, k), {"stage": stage,
+                                                                                    "candidate": _label(c),
+                                                                                    "trial": k}))
+    return tasks
+
+
+def score(records: list[dict], paper: dict) -> dict[str, dict]:
+    """Per candidate: the three metrics' means and the loss."""
+    by: dict[str, list[dict]] = {}
+    for r in records:
+        if r is not None and r["status"] == "ok":
+            by.setdefault(r["candidate"], []).append(r)
+    out = {}
+    for label, recs in by.items():
+        means = {m: mean_ci(r[m] for r in recs)[0] for m in METRICS}
+        loss = sum(math.log(max(means[m], 1e-3) / paper[PAPER_KEYS[m]]) ** 2 for m in METRICS)
+        out[label] = {**means, "loss": loss, "n": len(recs)}
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("--trials", type=int, default=40, help="trials per candidate in the grid (default 40)")
+    p.add_argument("--top", type=int, default=5, help="candidates confirmed on fresh seeds (default 5)")
+    p.add_argument("--confirm", type=int, default=100, help="trials per confirmed candidate (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: the CPUs available)")
+    p.add_argument("--out", default="results/calibration", help="output folder (default results/calibration)")
+    p.add_argument("--quiet", action="store_true")
+    args = p.parse_args(argv)
+    for name in ("trials", "top", "confirm"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name} must be an integer >= 1")
+    paper = next(r for r in paper_rows() if r["case"] == 1 and r["row"] == "4*")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cands = candidates()
+    with ProcessPoolEngine(args.workers or default_workers()) as engine:
+        grid = run_sweep(tasks_for(cands, args.trials, args.seed, "grid"), out / "trials.csv", executor=engine,
+                         progress=not args.quiet, desc="calibration: grid")
+        scores = score(grid.records, paper)
+        best = sorted(scores, key=lambda k: scores[k]["loss"])[:args.top]
+        chosen = [c for c in cands if _label(c) in best]
+        confirm = run_sweep(tasks_for(chosen, args.confirm, args.seed, "confirm"), out / "confirm.csv",
+                            executor=engine, progress=not args.quiet, desc="calibration: confirm")
+    confirmed = score(confirm.records, paper)
+    winner = min(confirmed, key=lambda k: confirmed[k]["loss"])
+    rows = [{"stage": "grid", "candidate": k, **v} for k, v in sorted(scores.items(), key=lambda kv: kv[1]["loss"])]
+    rows += [{"stage": "confirm", "candidate": k, **v} for k, v in sorted(confirmed.items(), key=lambda kv: kv[1]["loss"])]
+    atomic_write_csv(out / "calibration.csv", ["stage", "candidate", *METRICS, "loss", "n"], rows)
+    c = next(c for c in cands if _label(c) == winner)
+    result = {"paper_row": {k: paper[PAPER_KEYS[k]] for k in METRICS}, "chosen": c,
+              "confirmed": confirmed[winner], "preset_values": candidate_overrides(c)}
+    atomic_write_text(out / "calibration.json", json.dumps(result, indent=1, default=float))
+    print(json.dumps(result, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
