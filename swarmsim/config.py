@@ -19,6 +19,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from swarmsim.schema import ConfigError, Points, Spec, coerce, param, specs, validate_fields
+
 SOLVERS = ("kernel", "scipy")
 POLICIES = ("divide", "roam")
 
@@ -44,17 +46,17 @@ class SwarmParams:
         for halt_time after the swarm enters the locating phase.
     """
 
-    alpha: float = 1.0
-    beta: float = 0.25
-    C_r: float = 2.0
-    l_r: float = 0.5
-    C_a: float = 1.0
-    l_a: float = 1.0
-    C_o: float = 0.2
-    C_c: float = 1.0
-    heading_gain: float = 2.0
-    halt_gain: float = 4.0
-    halt_time: float = 0.5
+    alpha: float = param(1.0, ge=1e-4, le=1e4)
+    beta: float = param(0.25, ge=1e-4, le=1e4)
+    C_r: float = param(2.0, ge=0.0, le=1e4)
+    l_r: float = param(0.5, ge=1e-3, le=1e3)
+    C_a: float = param(1.0, ge=0.0, le=1e4)
+    l_a: float = param(1.0, ge=1e-3, le=1e3)
+    C_o: float = param(0.2, ge=0.0, le=1e4)
+    C_c: float = param(1.0, ge=0.0, le=1e4)
+    heading_gain: float = param(2.0, ge=0.0, le=1e4)
+    halt_gain: float = param(4.0, ge=0.0, le=1e4)
+    halt_time: float = param(0.5, ge=0.0, le=1e6)
 
     @property
     def cruise_speed(self) -> float:
@@ -78,11 +80,11 @@ class SearchParams:
         region out of reach).
     """
 
-    policy: str = "divide"
-    mu: float = 1.5
-    min_flight: float = 1.0
-    wall_margin: float = 0.8
-    region_margin: float = 0.5
+    policy: str = param("divide", choices=POLICIES)
+    mu: float = param(1.5, ge=1.1, lt=3.0)
+    min_flight: float = param(1.0, ge=1e-3, le=1e6)
+    wall_margin: float = param(0.8, ge=0.0, le=1e4)
+    region_margin: float = param(0.5, ge=0.0, le=1e4)
 
 
 @dataclass(frozen=True)
@@ -97,11 +99,11 @@ class SensorParams:
     target_margin: targets are drawn uniformly in [margin, L - margin]^2; 0 = the whole arena.
     """
 
-    rs: float = 1.0
-    psnr_db: float = 10.5
-    peak: float = 1.0
-    width_factor: float = 0.5
-    target_margin: float = 0.0
+    rs: float = param(1.0, ge=1e-3, le=1e4)
+    psnr_db: float = param(10.5, ge=-100.0, le=200.0, unit="dB")
+    peak: float = param(1.0, ge=1e-6, le=1e6)
+    width_factor: float = param(0.5, ge=1e-3, le=1e3)
+    target_margin: float = param(0.0, ge=0.0, le=1e4)
 
     @property
     def width(self) -> float:
@@ -117,14 +119,15 @@ class FilterConfig:
     """Kalman (Eq. 2-3) and CUSUM (Eq. 7-9) settings; None derives the value from the noise.
 
     See ``controllers.filters.FilterParams.for_noise`` for the derivation and the measured
-    false-alarm rate and detection delay.
+    false-alarm rate and detection delay. R must be > 0: the filter starts at P = R and Eq. 2-3
+    divide by P + R. Q may be 0 (a constant signal).
     """
 
-    B: float | None = None
-    U_bar: float | None = None
-    L_bar: float | None = None
-    Q: float | None = None
-    R: float | None = None
+    B: float | None = param(None, unset="derived from the noise", ge=0.0, le=1e12)
+    U_bar: float | None = param(None, unset="derived from the noise", ge=0.0, le=1e12)
+    L_bar: float | None = param(None, unset="derived from the noise", ge=-1e12, le=0.0)
+    Q: float | None = param(None, unset="derived from the noise", ge=0.0, le=1e12)
+    R: float | None = param(None, unset="derived from the noise", gt=0.0, le=1e12)
 
 
 @dataclass(frozen=True)
@@ -154,16 +157,16 @@ class LocatingParams:
         in neighbouring local minima: the metrics agree statistically, not run for run.
     """
 
-    consensus: float = 0.25
-    estimate_interval: float = 0.1
-    min_samples: int = 80
-    window: int = 5
-    tolerance: float = 0.04
-    min_agents: int = 3
-    lost_timeout: float = 1.0
-    max_duration: float = 10.0
-    duplicate_radius: float = 0.5
-    solver: str = "kernel"
+    consensus: float = param(0.25, ge=1e-4, le=1.0)
+    estimate_interval: float = param(0.1, ge=1e-3, le=1e6)
+    min_samples: int = param(80, ge=1, le=1_000_000)
+    window: int = param(5, ge=1, le=10_000)
+    tolerance: float = param(0.04, gt=0.0, le=1e4)
+    min_agents: int = param(3, ge=1, le=10_000)
+    lost_timeout: float = param(1.0, gt=0.0, le=1e6)
+    max_duration: float = param(10.0, gt=0.0, le=1e6)
+    duplicate_radius: float = param(0.5, ge=0.0, le=1e4)
+    solver: str = param("kernel", choices=SOLVERS)
 
 
 @dataclass(frozen=True)
@@ -178,11 +181,11 @@ class StartParams:
     stop_at_detection: end the run at the first consensus switch (Section 6.2's time T).
     """
 
-    at_centre: bool = False
-    centres: tuple = ()
-    heading_deg: float | None = None
-    targets: tuple = ()
-    stop_at_detection: bool = False
+    at_centre: bool = param(False)
+    centres: Points = param(())
+    heading_deg: float | None = param(None, ge=-360.0, le=360.0, unit="degrees", unset="a random heading per swarm")
+    targets: Points = param(())
+    stop_at_detection: bool = param(False)
 
 
 NOISE_FAMILIES = ("gaussian", "student-t", "laplace")
@@ -221,12 +224,12 @@ class FaultParams:
         (scale sigma/sqrt(2)).
     """
 
-    fail_agents: int = 0
-    fail_time: float = 0.0
-    fail_damping: float = 5.0
-    sensor_dropout: float = 0.0
-    noise: str = "gaussian"
-    noise_nu: float = 3.0
+    fail_agents: int = param(0, ge=0, le=10_000)
+    fail_time: float = param(0.0, ge=0.0, le=1e6)
+    fail_damping: float = param(5.0, ge=0.0, le=1e4)
+    sensor_dropout: float = param(0.0, ge=0.0, lt=1.0)
+    noise: str = param("gaussian", choices=NOISE_FAMILIES)
+    noise_nu: float = param(3.0, gt=2.0, le=1e6)
 
     @property
     def active(self) -> bool:
@@ -249,15 +252,15 @@ class SimConfig:
     log_interval: time between Rerun frames (10 Hz keeps the default recording small).
     """
 
-    arena_size: float = 20.0
-    n_agents: int = 32
-    n_swarms: int = 4
-    n_targets: int = 20
-    duration: float = 50.0
-    timestep: float = 0.025
-    control_interval: int = 2
-    vehicle: str = "point_mass"
-    log_interval: float = 0.1
+    arena_size: float = param(20.0, ge=1.0, le=1e4)
+    n_agents: int = param(32, ge=1, le=10_000)
+    n_swarms: int = param(4, ge=1, le=10_000)
+    n_targets: int = param(20, ge=0, le=10_000)
+    duration: float = param(50.0, gt=0.0, le=1e6)
+    timestep: float = param(0.025, ge=1e-5, le=0.1)
+    control_interval: int = param(2, ge=1, le=1000)
+    vehicle: str = param("point_mass", text="a built-in vehicle name or a path to a vehicle .xml file")
+    log_interval: float = param(0.1, gt=0.0, le=1e6)
     swarm: SwarmParams = field(default_factory=SwarmParams)
     search: SearchParams = field(default_factory=SearchParams)
     sensor: SensorParams = field(default_factory=SensorParams)
@@ -275,44 +278,38 @@ class SimConfig:
         return self.timestep * self.control_interval
 
     def validate(self) -> None:
-        """Raise ConfigError naming the first bad field and what is allowed."""
-        checks = [
-            (self.arena_size > 0 and math.isfinite(self.arena_size), "arena_size", "a finite number > 0"),
-            (self.n_agents >= 1, "n_agents", "an integer >= 1"),
-            (self.n_swarms >= 1, "n_swarms", "an integer >= 1"),
-            (self.n_swarms >= 1 and self.n_agents % self.n_swarms == 0, "n_swarms", f"a divisor of n_agents={self.n_agents}"),
-            (self.n_targets >= 0, "n_targets", "an integer >= 0"),
-            (self.duration > 0 and math.isfinite(self.duration), "duration", "a finite number > 0"),
-            (0 < self.timestep <= 0.1, "timestep", "a number in (0, 0.1]"),
-            (self.control_interval >= 1, "control_interval", "an integer >= 1"),
-            (self.log_interval > 0, "log_interval", "a number > 0"),
-            (self.search.policy in POLICIES, "policy", "one of " + ", ".join(POLICIES)),
-            (1 < self.search.mu < 3, "mu", "a number in the open interval (1, 3)"),
-            (self.search.min_flight > 0, "min_flight", "a number > 0"),
-            (self.sensor.rs > 0 and math.isfinite(self.sensor.rs), "rs", "a finite number > 0"),
-            (math.isfinite(self.sensor.psnr_db), "psnr", "a finite number (dB)"),
-            (self.sensor.width_factor > 0, "width_factor", "a number > 0"),
-            (0 <= self.sensor.target_margin < self.arena_size / 2, "target_margin", "a number in [0, arena_size/2)"),
-            (self.locating.solver in SOLVERS, "solver", "one of " + ", ".join(SOLVERS)),
-            (0 < self.locating.consensus <= 1, "consensus", "a fraction in (0, 1] (percent in (0, 100] on the CLI)"),
-            (self.swarm.alpha >= 0 and self.swarm.beta > 0, "alpha/beta", "alpha >= 0 and beta > 0"),
-            (all(len(p) == 2 and all(0 <= c <= self.arena_size for c in p) for p in self.start.targets),
-             "targets", "a list of [x, y] points inside the arena"),
-            (not self.start.centres or len(self.start.centres) == self.n_swarms, "centres",
-             f"a list of n_swarms={self.n_swarms} [x, y] points"),
-            (0 <= self.faults.fail_agents < max(1, self.agents_per_swarm), "fail_agents",
-             f"an integer in [0, agents per swarm = {self.agents_per_swarm})"),
-            (0 <= self.faults.fail_time and math.isfinite(self.faults.fail_time), "fail_time", "a finite number >= 0"),
-            (0 <= self.faults.fail_damping and math.isfinite(self.faults.fail_damping), "fail_damping",
-             "a finite number >= 0"),
-            (0 <= self.faults.sensor_dropout < 1, "sensor_dropout", "a probability in [0, 1)"),
-            (self.faults.noise in NOISE_FAMILIES, "noise", "one of " + ", ".join(NOISE_FAMILIES)),
-            (self.faults.noise != "student-t" or (self.faults.noise_nu > 2 and math.isfinite(self.faults.noise_nu)),
-             "noise_nu", "a finite number > 2 (Student-t degrees of freedom)"),
-        ]
-        for ok, name, allowed in checks:
+        """Raise ConfigError naming the first bad field (its dotted key) and what is allowed.
+
+        Every field is checked against its declaration (type, range, finiteness, choices:
+        :mod:`swarmsim.schema`), then the rules between fields. The declared bounds keep every
+        derived quantity finite and non-zero where a model equation divides by it (the noise
+        sigma and R = sigma^2, the signal width, the cruise speed and so the Kalman Q, the
+        Lévy draw t_min u^(-1/(mu-1)), Eq. 12's exp(-r/l) / l); tests/test_config_schema.py checks
+        the corners.
+        """
+        validate_fields(self)
+        for key, related, ok, allowed in self._cross_field_rules():
             if not ok:
-                raise ConfigError(f"{name} must be {allowed} (got {_field_value(self, name)!r})")
+                error = ConfigError(f"{key} must be {allowed} (got {field_value(self, key)!r})", key)
+                error.related = related
+                raise error
+
+    def _cross_field_rules(self):
+        """(dotted key, the other keys involved, holds, allowed values) of the rules between fields."""
+        L, start = self.arena_size, self.start
+        inside = lambda points: all(0 <= x <= L and 0 <= y <= L for x, y in points)  # noqa: E731
+        return [
+            ("n_swarms", ("n_agents",), self.n_agents % self.n_swarms == 0, f"a divisor of n_agents = {self.n_agents}"),
+            ("start.centres", ("n_swarms",), not start.centres or len(start.centres) == self.n_swarms,
+             f"empty or n_swarms = {self.n_swarms} [x, y] points (one per swarm)"),
+            ("start.centres", ("arena_size",), inside(start.centres), f"[x, y] points inside the arena [0, {L:g}]^2"),
+            ("start.targets", ("arena_size",), inside(start.targets), f"[x, y] points inside the arena [0, {L:g}]^2"),
+            ("start.targets", (), len(start.targets) <= 10_000, "at most 10000 [x, y] points"),
+            ("sensor.target_margin", ("arena_size",), self.sensor.target_margin < L / 2,
+             f"a number in [0, arena_size/2 = {L / 2:g})"),
+            ("faults.fail_agents", ("n_agents", "n_swarms"), self.faults.fail_agents < self.agents_per_swarm,
+             f"an integer in [0, agents per swarm = {self.agents_per_swarm}) (a swarm keeps one agent)"),
+        ]
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -330,70 +327,47 @@ class SimConfig:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-class ConfigError(ValueError):
-    """A configuration value outside what the model allows."""
+def field_value(cfg: Any, key: str) -> Any:
+    """The value of the dotted ``key`` (e.g. ``"sensor.rs"``) of ``cfg``."""
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
 
 
-def _field_value(cfg: SimConfig, name: str) -> Any:
-    for obj in (cfg, cfg.search, cfg.sensor, cfg.locating, cfg.swarm, cfg.start, cfg.faults):
-        if hasattr(obj, name):
-            return getattr(obj, name)
-    if name == "policy":
-        return cfg.search.policy
-    if name == "psnr":
-        return cfg.sensor.psnr_db
-    return None
-
-
-def with_overrides(cfg: SimConfig, overrides: dict[str, Any]) -> SimConfig:
+def with_overrides(cfg: Any, overrides: dict[str, Any], prefix: str = "") -> Any:
     """Return ``cfg`` with a nested dict of overrides applied (TOML sections = sub-configs).
 
+    Each value is type-checked against its declaration and converted (an integer for a float
+    field, lists of pairs for points); ranges and cross-field rules are :meth:`SimConfig.validate`'s.
     Unknown keys raise ConfigError naming the key and the allowed names.
     """
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"config section {prefix.rstrip('.') or '(top level)'} must be a table of values", prefix)
     changes: dict[str, Any] = {}
-    fields = {f.name: f for f in dataclasses.fields(cfg)}
+    declared = specs(type(cfg))
     for key, value in overrides.items():
-        if key not in fields:
-            raise ConfigError(f"unknown config key {key!r}; allowed: {', '.join(sorted(fields))}")
-        current = getattr(cfg, key)
-        if dataclasses.is_dataclass(current):
+        if key not in declared:
+            where = f" in [{prefix.rstrip('.')}]" if prefix else ""
+            raise ConfigError(f"unknown config key {key!r}{where}; allowed: {', '.join(sorted(declared))}", prefix + key)
+        spec = declared[key]
+        if not isinstance(spec, Spec):
             if not isinstance(value, dict):
-                raise ConfigError(f"config section {key!r} must be a table of values")
-            changes[key] = with_overrides(current, value)
+                raise ConfigError(f"config section {prefix}{key} must be a table of values (got {value!r})", prefix + key)
+            changes[key] = with_overrides(getattr(cfg, key), value, f"{prefix}{key}.")
         else:
             if isinstance(value, dict):
-                raise ConfigError(f"config key {key!r} is a value, not a table")
-            changes[key] = _coerce(key, current, value)
+                raise ConfigError(f"config key {prefix}{key} is a value, not a table; allowed: {spec.allowed()}",
+                                  prefix + key)
+            changes[key] = coerce(dataclasses.replace(spec, key=prefix + key), value)
     return dataclasses.replace(cfg, **changes)
-
-
-def _coerce(key: str, current: Any, value: Any) -> Any:
-    if isinstance(current, tuple):
-        try:
-            return tuple(tuple(float(c) for c in point) for point in value)
-        except (TypeError, ValueError):
-            raise ConfigError(f"config key {key!r} must be a list of [x, y] pairs (got {value!r})") from None
-    if current is None or value is None:
-        return value
-    if isinstance(current, bool):
-        if not isinstance(value, bool):
-            raise ConfigError(f"config key {key!r} must be true or false (got {value!r})")
-        return value
-    if isinstance(current, int) and not isinstance(current, bool):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"config key {key!r} must be an integer (got {value!r})")
-        return value
-    if isinstance(current, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"config key {key!r} must be a number (got {value!r})")
-        return float(value)
-    if isinstance(current, str):
-        if not isinstance(value, str):
-            raise ConfigError(f"config key {key!r} must be a string (got {value!r})")
-        return value
-    return value
 
 
 def from_dict(data: dict[str, Any]) -> SimConfig:
     """Rebuild a SimConfig from :meth:`SimConfig.to_dict` output (e.g. a summary's ``config``)."""
     return with_overrides(SimConfig(), data)
+
+
+if __name__ == "__main__":  # python -m swarmsim.config: every key, its type, allowed values and default
+    from swarmsim.schema import describe
+
+    print("\n".join(describe(SimConfig)))

@@ -382,7 +382,7 @@ BAD_CONFIGS = {
     "row key": ("n_swarms = 4\n", "--config: key 'n_swarms' is set by each row"),
     "row key in a table": ("[search]\npolicy = 'roam'\n", "--config: key 'search.policy'"),
     "bad value": ("timestep = 5.0\n", "--config: timestep must be"),
-    "wrong type": ("n_agents = 'many'\n", "--config: config key 'n_agents' must be an integer"),
+    "wrong type": ("n_agents = 'many'\n", "--config: n_agents must be an integer"),
     "not TOML": ("timestep = = 1\n", "--config: "),
     "agents not divisible": ("n_agents = 30\n", "--config: n_swarms must be a divisor"),
 }

@@ -49,7 +49,7 @@ def _with_faults(cfg: SimConfig, **faults) -> SimConfig:
     ({"noise": "student-t", "noise_nu": 2.0}, "noise_nu"), ({"fail_damping": -1.0}, "fail_damping"),
 ])
 def test_bad_faults_are_refused_naming_the_field(faults, field):
-    with pytest.raises(ConfigError, match=rf"^{field} must be .*\(got "):
+    with pytest.raises(ConfigError, match=rf"^faults\.{field} must be .*\(got "):
         _with_faults(SimConfig(), **faults).validate()
 
 
