@@ -102,11 +102,16 @@ def resolve_vehicle(name_or_path: str) -> Path:
     if name_or_path in builtins:
         return builtins[name_or_path]
     path = Path(name_or_path)
+    allowed = f"allowed: {', '.join(builtins)} or a path to a vehicle .xml file"
+    if path.is_dir():
+        raise VehicleError(f"vehicle path {path} is a directory, not a vehicle file; {allowed}")
     if path.suffix == ".xml":
+        if not path.exists():
+            raise VehicleError(f"vehicle file {path} does not exist; {allowed}")
         if not path.is_file():
-            raise VehicleError(f"vehicle file {path} does not exist")
+            raise VehicleError(f"vehicle path {path} is not a regular file; {allowed}")
         return path
-    raise VehicleError(f"unknown vehicle {name_or_path!r}; allowed: {', '.join(builtins)} or a path to a .xml file")
+    raise VehicleError(f"unknown vehicle {name_or_path!r}; {allowed}")
 
 
 @dataclass(frozen=True)
@@ -133,9 +138,11 @@ class Vehicle:
     def _load(cls, path: Path) -> "Vehicle":
         try:
             spec = mujoco.MjSpec.from_file(str(path))
-        except Exception as exc:  # MuJoCo's parser errors are multi-line
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise VehicleError(f"vehicle file {path}: cannot be parsed: {first}") from None
+        except Exception as exc:  # MuJoCo's parser errors are multi-line: keep them whole, on one line
+            text = "; ".join(" ".join(line.split()) for line in str(exc).splitlines() if line.strip())
+            text = text.replace(":;", ":") or type(exc).__name__
+            raise VehicleError(f"vehicle file {path} cannot be parsed as MJCF ({text}); allowed: a MuJoCo XML "
+                               "vehicle file meeting models/vehicles/README.md") from None
         missing = []
         if spec.body(CONTRACT_BODY) is None:
             missing.append(f"body '{CONTRACT_BODY}'")
@@ -182,7 +189,8 @@ class Vehicle:
             world = build_world(4.0, 1, self)
             ADAPTERS[self.adapter](1, world.adapter_params())
         except Exception as exc:  # MuJoCo's compiler errors and the adapters' ValueErrors alike
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            first = "; ".join(" ".join(line.split()) for line in str(exc).splitlines() if line.strip())
+            first = first.replace(":;", ":") or type(exc).__name__
             raise VehicleError(f"vehicle file {self.path}: {first}") from None
 
     def spec(self) -> mujoco.MjSpec:
