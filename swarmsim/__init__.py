@@ -1,5 +1,19 @@
 """swarmsim: MuJoCo swarms searching for targets (Multi-scale collaborative searching through swarming)."""
 
-import controllers  # noqa: F401  (first: it keys numba's kernel cache to the kernels' sources)
+import sys as _sys
+
+if _sys.argv[:1] == ["-m"]:  # python -m swarmsim.<command>, while Python imports this package for it:
+    # Ctrl-C or SIGTERM during the slow imports below (numba) answer in one line, too.
+    from swarmsim.ui import signals as _signals
+
+    _signals.install()
+    try:
+        import controllers  # noqa: F401  (first: it keys numba's kernel cache to the kernels' sources)
+    except (KeyboardInterrupt, ImportError) as _exc:
+        if _signals.interrupted() is None:
+            raise
+        raise SystemExit(_signals.startup_interrupted("python -m swarmsim", _exc)) from None
+else:
+    import controllers  # noqa: F401  (first: it keys numba's kernel cache to the kernels' sources)
 
 __version__ = "0.1.0"

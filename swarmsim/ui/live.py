@@ -14,6 +14,11 @@ from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import RunResult, Simulation
 
 
+def partial_path(rrd: Path) -> Path:
+    """The temporary name ``rrd`` is recorded under until the run completes (then renamed)."""
+    return rrd.with_name(f".{rrd.stem}.partial{os.getpid()}.rrd")
+
+
 def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool = False, progress: bool = False) -> RunResult:
     """Run one simulation, logging to ``rrd`` (written to a temporary name, renamed when complete).
 
@@ -27,7 +32,7 @@ def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool 
         from swarmsim.ui.recording import SwarmRecording
 
         rrd.parent.mkdir(parents=True, exist_ok=True)
-        tmp = rrd.with_name(f".{rrd.stem}.partial{os.getpid()}.rrd")
+        tmp = partial_path(rrd)
         recorder = SwarmRecording(tmp, cfg.arena_size, sim.swarm_of_agent,
                                   sim.regions if cfg.search.policy == "divide" else None, sim.targets,
                                   cfg.sensor.rs, sim.filters.B, traced_agents=(0, 1, 2),

@@ -2,9 +2,11 @@
 
 Defaults are the paper's case 1: arena 20, 32 agents in 4 swarms, divide-and-conquer,
 20 targets, 50 time units. Writes a Rerun recording (``--rrd``, default
-results/run_seed<SEED>.rrd) and, with ``--summary``, a JSON summary. Bad input gets a
-one-line error and exit status 2 before anything is created; outputs are written to
-temporary files and renamed into place only when complete.
+results/run_seed<SEED>.rrd) and, with ``--summary``, a JSON summary. Bad input (a flag, a
+config value: every range comes from the declarations in swarmsim/config.py; an output path
+that cannot be written, or --summary and --rrd on one path) gets a one-line error and exit
+status 2 before anything is created; outputs are written to temporary files and renamed into
+place only when complete. Ctrl-C exits 130, SIGTERM 143, in one line, leaving no partial file.
 
 Faults (issue 8): ``--fail-agents K@T``, ``--sensor-dropout P``, ``--noise FAMILY`` (see
 ``swarmsim.config.FaultParams``). A run whose numbers go bad (non-finite state or control,
@@ -27,7 +29,8 @@ import tomllib
 from pathlib import Path
 
 
-from swarmsim.config import POLICIES, SOLVERS, ConfigError, SimConfig, with_overrides
+from swarmsim.config import ConfigError, SimConfig, field_value, with_overrides
+from swarmsim.schema import Bounds, Spec, arg_type, check_value, spec_of
 from swarmsim.world.assembly import VehicleError, Vehicle, builtin_vehicles
 
 PROG = "python -m swarmsim.run"
@@ -37,40 +40,59 @@ class OneLineParser(argparse.ArgumentParser):
     """argparse that reports errors as one line (no usage block) and exits 2."""
 
     def error(self, message: str):  # noqa: D401 - argparse API
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.stderr.write(f"{self.prog}: error: {' '.join(message.split())}\n")
         raise SystemExit(2)
 
 
-def _number(kind, test, allowed):
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number; allowed: {allowed}") from None
-        if isinstance(value, float) and not math.isfinite(value) or not test(value):
-            raise argparse.ArgumentTypeError(f"{text!r} is out of range; allowed: {allowed}")
-        return value
-    return parse
-
+#: The flags that set one config field: (flag, dotted config key, help). Each flag's type, range
+#: and "allowed" text come from the field's declaration in swarmsim/config.py (swarmsim.schema).
+FIELD_FLAGS = (
+    ("--arena", "arena_size", "arena side L"),
+    ("--agents", "n_agents", "number of agents N"),
+    ("--swarms", "n_swarms", "number of swarms, a divisor of --agents"),
+    ("--policy", "search.policy", "divide-and-conquer regions or roam the whole arena"),
+    ("--duration", "duration", "time limit"),
+    ("--vehicle", "vehicle", "the vehicle of every agent"),
+    ("--targets", "n_targets", "number of targets M"),
+    ("--rs", "sensor.rs", "sensing radius r_s"),
+    ("--consensus", "locating.consensus", "percent of a swarm at b = 1 that starts locating"),
+    ("--solver", "locating.solver", "solver of Eq. 19: the numba kernel or scipy's least_squares"),
+    ("--psnr", "sensor.psnr_db", "peak signal-to-noise ratio in dB"),
+    ("--mu", "search.mu", "Lévy exponent of Eq. 13"),
+    ("--sensor-dropout", "faults.sensor_dropout", "each reading is lost with this probability, per agent per step"),
+)
+#: Flags in another unit than their field: flag -> (scale, unit); --consensus is in percent.
+FLAG_UNITS = {"--consensus": (100.0, "%")}
+#: The flags that set several fields at once, and those fields.
+COMPOSITE_FLAGS = {"--fail-agents": ("faults.fail_agents", "faults.fail_time"),
+                   "--noise": ("faults.noise", "faults.noise_nu")}
+FLAG_OF_KEY = {key: flag for flag, key, _ in FIELD_FLAGS} | {
+    key: flag for flag, keys in COMPOSITE_FLAGS.items() for key in keys}
 
 FAIL_ALLOWED = "K@T with an integer K >= 0 (below the agents per swarm) and a time T >= 0, e.g. 2@10"
 NOISE_ALLOWED = "gaussian, student-t:NU with a number NU > 2 (e.g. student-t:3), or laplace"
 
 
+def _field_spec(key: str):
+    return spec_of(SimConfig, key)
+
+
 def _fail_spec(text: str) -> tuple[int, float]:
-    """``K@T`` -> (K, T): K agents of every swarm fail at time T."""
+    """``K@T`` -> (K, T): K agents of every swarm fail at time T (ranges: faults.fail_agents, fail_time)."""
     k_text, at, t_text = text.partition("@")
     try:
         k, t = int(k_text), float(t_text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not K@T; allowed: {FAIL_ALLOWED}") from None
-    if not at or k < 0 or not (math.isfinite(t) and t >= 0):
-        raise argparse.ArgumentTypeError(f"{text!r} is out of range; allowed: {FAIL_ALLOWED}")
+    for key, value in (("faults.fail_agents", k), ("faults.fail_time", t)):
+        problem = check_value(_field_spec(key), value)
+        if not at or problem:
+            raise argparse.ArgumentTypeError(f"{text!r} is out of range ({problem or 'no @T'}); allowed: {FAIL_ALLOWED}")
     return k, t
 
 
 def _noise_spec(text: str) -> tuple[str, float | None]:
-    """``gaussian`` | ``student-t:NU`` | ``laplace`` -> (family, nu or None)."""
+    """``gaussian`` | ``student-t:NU`` | ``laplace`` -> (family, nu or None) (faults.noise, noise_nu)."""
     family, colon, nu_text = text.partition(":")
     if family in ("gaussian", "laplace") and not colon:
         return family, None
@@ -79,43 +101,43 @@ def _noise_spec(text: str) -> tuple[str, float | None]:
             nu = float(nu_text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r}: NU is not a number; allowed: {NOISE_ALLOWED}") from None
-        if math.isfinite(nu) and nu > 2:
+        nu_spec = _field_spec("faults.noise_nu")
+        if check_value(nu_spec, nu) is None:
             return family, nu
-        raise argparse.ArgumentTypeError(f"{text!r}: NU must be > 2 for a finite variance; allowed: {NOISE_ALLOWED}")
+        raise argparse.ArgumentTypeError(f"{text!r}: NU must be {nu_spec.allowed()} for a finite variance; "
+                                         f"allowed: {NOISE_ALLOWED}")
     if family == "student-t":
         raise argparse.ArgumentTypeError(f"{text!r} needs its degrees of freedom NU; allowed: {NOISE_ALLOWED}")
     raise argparse.ArgumentTypeError(f"{text!r} is not a noise family; allowed: {NOISE_ALLOWED}")
 
 
-# (flag, destination in SimConfig, parser, help); every flag defaults to the scenario's value.
+def _dest(flag: str) -> str:
+    return flag.lstrip("-").replace("-", "_")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from swarmsim.scenarios import SCENARIOS
 
     p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0])
     d = SimConfig()
-    num = _number
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default=None,
                    help="base set-up: " + "; ".join(f"{k}: {f.__doc__.splitlines()[0]}" for k, f in sorted(SCENARIOS.items())))
-    p.add_argument("--arena", type=num(float, lambda v: v > 0, "a number > 0"), help=f"arena side L (default {d.arena_size:g})")
-    p.add_argument("--agents", type=num(int, lambda v: v >= 1, "an integer >= 1"), help=f"number of agents N (default {d.n_agents})")
-    p.add_argument("--swarms", type=num(int, lambda v: v >= 1, "an integer >= 1 dividing --agents"), help=f"number of swarms (default {d.n_swarms})")
-    p.add_argument("--policy", choices=POLICIES, help=f"divide-and-conquer regions or roam the whole arena (default {d.search.policy})")
-    p.add_argument("--duration", type=num(float, lambda v: v > 0, "a number > 0"), help=f"time limit (default {d.duration:g})")
-    p.add_argument("--seed", type=num(int, lambda v: v >= 0, "an integer >= 0"), default=None, help="seed of every random draw (default 0)")
-    p.add_argument("--vehicle", help=f"built-in vehicle name or path to a vehicle .xml (default {d.vehicle})")
-    p.add_argument("--targets", type=num(int, lambda v: v >= 0, "an integer >= 0"), help=f"number of targets M (default {d.n_targets})")
-    p.add_argument("--rs", type=num(float, lambda v: v > 0, "a number > 0"), help=f"sensing radius r_s (default {d.sensor.rs:g})")
-    p.add_argument("--consensus", type=num(float, lambda v: 0 < v <= 100, "a percentage in (0, 100]"),
-                   help=f"percent of a swarm at b = 1 that starts locating (default {100 * d.locating.consensus:g})")
-    p.add_argument("--solver", choices=SOLVERS,
-                   help=f"solver of Eq. 19: the numba kernel or scipy's least_squares (default {d.locating.solver})")
-    p.add_argument("--psnr", type=num(float, lambda v: True, "a number (dB)"), help=f"peak signal-to-noise ratio in dB (default {d.sensor.psnr_db:g})")
-    p.add_argument("--mu", type=num(float, lambda v: 1 < v < 3, "a number in the open interval (1, 3)"), help=f"Lévy exponent of Eq. 13 (default {d.search.mu:g})")
+    for flag, key, text in FIELD_FLAGS:
+        spec = _field_spec(key)
+        scale, unit = FLAG_UNITS.get(flag, (1.0, None))
+        default = field_value(d, key)
+        shown = f"{default * scale:g}" if isinstance(default, float) else default
+        help_text = f"{text}: {spec.allowed(scale, unit)} (default {shown})"
+        if spec.bounds.choices is not None:
+            p.add_argument(flag, choices=spec.bounds.choices, help=help_text)
+        elif spec.kind == "str":
+            p.add_argument(flag, help=help_text)
+        else:
+            p.add_argument(flag, type=arg_type(spec, scale=scale, unit=unit), help=help_text)
+    p.add_argument("--seed", type=arg_type(SEED_SPEC), default=None, help="seed of every random draw (default 0)")
     p.add_argument("--fail-agents", type=_fail_spec, metavar="K@T",
                    help="at time T, the last K agents of every swarm fail: no actuation, no readings, no vote; "
                         "they stay as obstacles (default: none)")
-    p.add_argument("--sensor-dropout", type=num(float, lambda v: 0 <= v < 1, "a probability in [0, 1)"), metavar="P",
-                   help="each reading is lost with probability P, per agent per step (default 0)")
     p.add_argument("--noise", type=_noise_spec, metavar="FAMILY",
                    help="sensor noise family at the PSNR's variance: gaussian, student-t:NU (NU > 2) or laplace "
                         "(default gaussian)")
@@ -132,65 +154,93 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _set(cfg, key: str, value):
+    """``cfg`` with the dotted ``key`` set to ``value`` (nested ``dataclasses.replace``)."""
+    head, _, rest = key.partition(".")
+    return dataclasses.replace(cfg, **{head: _set(getattr(cfg, head), rest, value) if rest else value})
+
+
+def _flag_values(args: argparse.Namespace) -> dict[str, object]:
+    """Dotted config key -> value, for every model flag given."""
+    values = {}
+    for flag, key, _ in FIELD_FLAGS:
+        value = getattr(args, _dest(flag))
+        if value is not None:
+            values[key] = value
+    if args.fail_agents is not None:
+        values["faults.fail_agents"], values["faults.fail_time"] = args.fail_agents
+    if args.noise is not None:
+        family, nu = args.noise
+        values["faults.noise"] = family
+        if nu is not None:
+            values["faults.noise_nu"] = nu
+    return values
+
+
+def _toml_keys(data: dict, prefix: str = "") -> set[str]:
+    keys = set()
+    for k, v in data.items():
+        keys.add(prefix + k)
+        if isinstance(v, dict):
+            keys |= _toml_keys(v, f"{prefix}{k}.")
+    return keys
+
+
 def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> SimConfig:
+    """The scenario, then the --config TOML, then the flags; every error one line naming its source."""
     from swarmsim.scenarios import SCENARIOS
 
     cfg = SCENARIOS[args.scenario or "case1"]()
+    toml_keys: set[str] = set()
     if args.config is not None:
+        where = f"argument --config: {args.config}"
         try:
-            cfg = with_overrides(cfg, tomllib.loads(args.config.read_text()))
+            data = tomllib.loads(args.config.read_text(encoding="utf-8"))
         except FileNotFoundError:
-            parser.error(f"argument --config: file {args.config} does not exist")
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            parser.error(f"argument --config: {args.config} is not valid TOML ({exc})")
+            parser.error(f"{where} does not exist; allowed: a TOML file")
+        except IsADirectoryError:
+            parser.error(f"{where} is a directory; allowed: a TOML file")
+        except (OSError, UnicodeDecodeError) as exc:
+            parser.error(f"{where} cannot be read ({type(exc).__name__}); allowed: a readable TOML file")
+        except tomllib.TOMLDecodeError as exc:
+            parser.error(f"{where} is not valid TOML ({exc})")
+        toml_keys = _toml_keys(data)
+        try:
+            cfg = with_overrides(cfg, data)
         except ConfigError as exc:
-            parser.error(f"argument --config: {exc}")
-    pick = lambda flag, current: current if flag is None else flag
-    n_agents, n_swarms = pick(args.agents, cfg.n_agents), pick(args.swarms, cfg.n_swarms)
-    if n_agents % n_swarms:
-        parser.error(f"argument --swarms: {n_swarms} does not divide --agents {n_agents}; allowed: a divisor of {n_agents}")
-    start = cfg.start
-    if start.centres and len(start.centres) != n_swarms:
-        start = dataclasses.replace(start, centres=())
-    cfg = dataclasses.replace(
-        cfg, arena_size=pick(args.arena, cfg.arena_size), n_agents=n_agents, n_swarms=n_swarms,
-        duration=pick(args.duration, cfg.duration), n_targets=pick(args.targets, cfg.n_targets),
-        vehicle=pick(args.vehicle, cfg.vehicle), start=start,
-        search=dataclasses.replace(cfg.search, policy=pick(args.policy, cfg.search.policy), mu=pick(args.mu, cfg.search.mu)),
-        sensor=dataclasses.replace(cfg.sensor, rs=pick(args.rs, cfg.sensor.rs), psnr_db=pick(args.psnr, cfg.sensor.psnr_db)),
-        locating=dataclasses.replace(cfg.locating, consensus=cfg.locating.consensus if args.consensus is None else args.consensus / 100.0,
-                                     solver=pick(args.solver, cfg.locating.solver)))
-    cfg = dataclasses.replace(cfg, faults=_faults_from_args(args, parser, cfg))
+            parser.error(f"{where}: {exc}")
+    flags = _flag_values(args)
+    for key, value in flags.items():
+        cfg = _set(cfg, key, value)
     try:
         cfg.validate()
-        Vehicle.load(cfg.vehicle)
     except ConfigError as exc:
-        parser.error(str(exc))
+        parser.error(f"{_source(exc, flags, toml_keys, args)}: {exc}")
+    try:
+        Vehicle.load(cfg.vehicle)
     except VehicleError as exc:
-        parser.error(f"argument --vehicle: {exc}")
+        from_toml = "vehicle" in toml_keys and "vehicle" not in flags
+        parser.error(f"{f'argument --config: {args.config}' if from_toml else 'argument --vehicle'}: {exc}")
     return cfg
 
 
-def _faults_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser, cfg: SimConfig):
-    faults = cfg.faults
-    if args.fail_agents is not None:
-        k, t = args.fail_agents
-        per = cfg.agents_per_swarm
-        if k >= per:
-            parser.error(f"argument --fail-agents: K={k} is not below the {per} agents per swarm (a swarm must keep "
-                         f"one); allowed: {FAIL_ALLOWED.replace('below the agents per swarm', f'below {per}')}")
-        faults = dataclasses.replace(faults, fail_agents=k, fail_time=t)
-    if args.sensor_dropout is not None:
-        faults = dataclasses.replace(faults, sensor_dropout=args.sensor_dropout)
-    if args.noise is not None:
-        family, nu = args.noise
-        faults = dataclasses.replace(faults, noise=family, noise_nu=faults.noise_nu if nu is None else nu)
-    return faults
+def _source(exc: ConfigError, flags: dict, toml_keys: set[str], args: argparse.Namespace) -> str:
+    """What set the field(s) a ConfigError is about: a flag, the --config file, or the scenario."""
+    keys = [k for k in (exc.key, *getattr(exc, "related", ())) if k]
+    for key in keys:
+        if key in flags:
+            return f"argument {FLAG_OF_KEY[key]}"
+    for key in keys:
+        if key in toml_keys:
+            return f"argument --config: {args.config}"
+    return f"argument --scenario: {args.scenario or 'case1'}"
 
 
+#: --seed: not a config field, but declared the same way.
+SEED_SPEC = Spec("seed", "int", False, Bounds(ge=0, le=2**63 - 1))
 #: The flags that set the model or the seed: a replay takes all of them from its summary.
-MODEL_FLAGS = ("scenario", "arena", "agents", "swarms", "policy", "duration", "seed", "vehicle", "targets", "rs",
-               "consensus", "solver", "psnr", "mu", "fail_agents", "sensor_dropout", "noise", "config")
+MODEL_FLAGS = ("scenario", "seed", "config", *(_dest(flag) for flag, _, _ in FIELD_FLAGS),
+               *(_dest(flag) for flag in COMPOSITE_FLAGS))
 #: Keys a summary needs to be replayed.
 REPLAY_KEYS = ("version", "mujoco_version", "config", "seed")
 
@@ -292,13 +342,97 @@ def _json_number(x: float):
 
 
 def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary name beside ``path`` and rename it into place; no temporary
+    file is left behind if writing fails or is interrupted."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+class Outputs:
+    """The run's output files, checked before it starts: each may be written, they differ, and
+    the folders created for them are removed again when the run leaves nothing in them."""
+
+    def __init__(self, parser: argparse.ArgumentParser):
+        self.parser = parser
+        self.created: list[Path] = []  # folders made here, parents first
+
+    def _fail(self, message: str):
+        self.discard()
+        self.parser.error(message)
+
+    def check(self, flag: str, path: Path) -> None:
+        """Make ``path``'s folder if needed and prove a file can be created in it (a probe file, so
+        the answer is the file system's own: read-only mounts, permissions, a root user)."""
+        allowed = "allowed: a file path in a writable folder"
+        if path.is_dir():
+            self._fail(f"argument {flag}: {path} is a directory; {allowed}")
+        missing = []
+        folder = path.parent
+        while not folder.exists() and folder != folder.parent:
+            missing.append(folder)
+            folder = folder.parent
+        if not folder.is_dir():
+            self._fail(f"argument {flag}: {path}: {folder} is not a folder; {allowed}")
+        for new in reversed(missing):
+            try:
+                new.mkdir()
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                self._fail(f"argument {flag}: cannot create the folder {new} ({exc.strerror or type(exc).__name__}); "
+                           f"{allowed}")
+            self.created.append(new)
+        probe = path.parent / f".{path.name}.probe{os.getpid()}"
+        try:
+            os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+            probe.unlink()
+        except OSError as exc:
+            self._fail(f"argument {flag}: cannot write in {path.parent} ({exc.strerror or type(exc).__name__}); "
+                       f"{allowed}")
+
+    def check_all(self, summary: Path | None, rrd: Path | None) -> None:
+        if summary is not None and rrd is not None and os.path.realpath(summary) == os.path.realpath(rrd):
+            self._fail(f"argument --summary/--rrd: {rrd} would be both the summary and the recording (--rrd's "
+                       "default is results/run_seed<SEED>.rrd); allowed: two different paths, or --no-rrd")
+        for flag, path in (("--summary", summary), ("--rrd", rrd)):
+            if path is not None:
+                self.check(flag, path)
+
+    def discard(self) -> None:
+        """Remove the folders made by :meth:`check` that are still empty (deepest first)."""
+        for folder in reversed(self.created):
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+        self.created = []
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line: 0 done, 1 numerical failure or a replay that differs, 2 bad input,
+    130 Ctrl-C, 143 SIGTERM (each failure one stderr line; nothing partial left behind)."""
+    from swarmsim.ui import signals
+
+    with signals.handled():
+        try:
+            return _main(argv)
+        except (KeyboardInterrupt, Exception) as exc:
+            # An extension may turn a KeyboardInterrupt into another error (pybind11's ImportError).
+            if not isinstance(exc, KeyboardInterrupt) and signals.interrupted() is None:
+                raise
+            status = signals.exit_status(exc)
+            what = signals.describe(status)
+            sys.stderr.write(f"{PROG}: {what}; no partial output was left behind\n")
+            return status
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.list_vehicles:
@@ -312,9 +446,9 @@ def main(argv: list[str] | None = None) -> int:
     else:
         cfg = config_from_args(args, parser)
         seed = 0 if args.seed is None else args.seed
-    for flag, path in (("--summary", args.summary), ("--rrd", args.rrd)):
-        if path is not None and path.exists() and path.is_dir():
-            parser.error(f"argument {flag}: {path} is a directory; allowed: a file path")
+    rrd = None if args.no_rrd else (args.rrd or Path("results") / f"run_seed{seed}.rrd")
+    outputs = Outputs(parser)
+    outputs.check_all(args.summary, rrd)
 
     import mujoco
 
@@ -323,19 +457,19 @@ def main(argv: list[str] | None = None) -> int:
     previous_handler = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(lambda message: None)
     try:
-        return _run(args, cfg, seed, recorded)
+        return _run(args, cfg, seed, recorded, rrd)
     finally:
         mujoco.set_mju_user_warning(previous_handler)
+        outputs.discard()  # only folders still empty: those of a run that wrote nothing
 
 
-def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | None) -> int:
+def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | None, rrd: Path | None) -> int:
     """The run of :func:`main` once its input is good: 0 done, 1 numerical failure or a replay that differs."""
     import time
 
     from swarmsim.loop.guards import NumericalError
-    from swarmsim.ui.live import run_with_recording
+    from swarmsim.ui.live import partial_path, run_with_recording
 
-    rrd = None if args.no_rrd else (args.rrd or Path("results") / f"run_seed{seed}.rrd")
     started = time.perf_counter()
     try:
         result = run_with_recording(cfg, seed, rrd, spawn=args.spawn, progress=not args.quiet and sys.stderr.isatty())
@@ -348,9 +482,21 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
             differs = f" (and the replay differs from {args.replay}, status {recorded.get('status', 'ok')!r})"
         sys.stderr.write(f"{PROG}: error: {exc}{differs}\n")
         return 1
+    finally:
+        if rrd is not None:  # a run that did not complete leaves no partial recording
+            partial_path(rrd).unlink(missing_ok=True)
     summary = summary_dict(result, cfg)
     if args.summary is not None:
-        write_atomic(args.summary, json.dumps(summary, indent=1))
+        try:
+            write_atomic(args.summary, json.dumps(summary, indent=1))
+        except BaseException as exc:
+            if rrd is not None:  # a recording without the summary asked for is not the run's output
+                rrd.unlink(missing_ok=True)
+            if not isinstance(exc, OSError):
+                raise
+            sys.stderr.write(f"{PROG}: error: cannot write --summary {args.summary} "
+                             f"({exc.strerror or type(exc).__name__}); nothing was kept\n")
+            return 1
     if recorded is not None:
         ours, theirs = _comparable(summary), _comparable(recorded)
         if ours != theirs:

@@ -1,0 +1,133 @@
+"""Ctrl-C and SIGTERM as exceptions, so the command lines clean up and answer in one line.
+
+Exit statuses (both CLIs): 130 after Ctrl-C (SIGINT), 143 after SIGTERM, as a shell reports a
+process killed by those signals. This module imports nothing heavy, so the entry points
+install it before they import MuJoCo or numba: a signal during start-up is handled too.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from contextlib import contextmanager
+
+INTERRUPTED = 130
+TERMINATED = 143
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C's KeyboardInterrupt."""
+
+
+_state = {"raised": None}
+
+
+def _handler(signum, frame):
+    # Raise once: a second Ctrl-C while the first unwinds (removing partial files, stopping
+    # workers) would otherwise interrupt the clean-up itself.
+    if _state["raised"] is not None:
+        return
+    _state["raised"] = signum
+    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def interrupted() -> int | None:
+    """The signal (SIGINT or SIGTERM) that has been raised as an exception, if any."""
+    return _state["raised"]
+
+
+def install() -> None:
+    """SIGINT and SIGTERM raise KeyboardInterrupt / :class:`Terminated` (main thread only)."""
+    _state["raised"] = None
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) is not signal.SIG_IGN:  # nohup & co. stay ignored
+            signal.signal(sig, _handler)
+
+
+@contextmanager
+def handled():
+    """SIGINT/SIGTERM raise while the block runs; the previous handlers are restored after it."""
+    try:
+        previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+        install()
+    except ValueError:  # not the main thread: leave the signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def exit_status(exc: BaseException) -> int:
+    """130 for Ctrl-C, 143 for SIGTERM (the exception, or the signal it was raised for)."""
+    if isinstance(exc, Terminated) or _state["raised"] == signal.SIGTERM:
+        return TERMINATED
+    return INTERRUPTED
+
+
+def describe(status: int) -> str:
+    """How the one-line messages name an interruption: by its signal."""
+    return "terminated (SIGTERM)" if status == TERMINATED else "interrupted (Ctrl-C)"
+
+
+def _ignore_signals() -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, signal.SIG_IGN)
+        except ValueError:
+            pass
+
+
+def startup_interrupted(prog: str, exc: BaseException) -> int:
+    """The one line and exit status of a signal that came while the program was starting."""
+    sys.stderr.write(f"{prog}: {describe(exit_status(exc))} while starting; nothing was written\n")
+    return exit_status(exc)
+
+
+def entry(prog: str, load_main) -> int:
+    """Run ``load_main()()`` (an entry point whose import is heavy) with the signals handled:
+    an interruption during the import is one line and 130 / 143 as well. Once ``main`` has
+    returned its status, a signal during the interpreter's shutdown ends the process with that
+    status at once (the work is done and its outputs are complete) instead of a traceback."""
+    import atexit
+
+    install()
+    # Exit handlers run last-registered first, so this one runs after those registered later
+    # (the libraries'): from then on a signal is ignored instead of killing the interpreter in
+    # its finalization, which resets Python-level handlers to the default action.
+    atexit.register(_ignore_signals)
+    try:
+        main = load_main()
+    except KeyboardInterrupt as exc:
+        return startup_interrupted(prog, exc)
+    except ImportError:
+        if interrupted() is None:
+            raise
+        # pybind11 modules (MuJoCo's) turn a KeyboardInterrupt during their set-up into
+        # "ImportError: initialization failed".
+        return startup_interrupted(prog, KeyboardInterrupt())
+    status = main()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    code = status if isinstance(status, int) else 1
+    if interrupted() is not None:
+        # A KeyboardInterrupt raised inside code that an extension ran through PyRun_String (a
+        # library import cut short) leaves CPython's "unhandled Ctrl-C" flag set even though it
+        # was handled here, and the interpreter would then kill itself with SIGINT at exit
+        # (status -2 instead of 130). Run the exit handlers and leave with our status instead.
+        atexit._run_exitfuncs()
+        os._exit(code)
+
+    def finished(signum, frame):
+        os._exit(code)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            signal.signal(sig, finished)
+    return status
