@@ -77,3 +77,10 @@ def pid_trial(cfg, seed):
     out = fake_trial(cfg, seed)
     out["sim_steps"] = os.getpid()
     return out
+
+
+def mostly_failing_trial(cfg, seed):
+    """fake_trial for one seed in 8, an error for the other 7 (a sweep that must not stop early)."""
+    if seed % 8 != 1:
+        raise RuntimeError(f"boom at seed {seed}")
+    return fake_trial(cfg, seed)

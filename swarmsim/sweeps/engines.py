@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import multiprocessing
 import os
 import queue
@@ -108,6 +109,41 @@ def _exit_with_parent(pid: int) -> None:
     os._exit(1)
 
 
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold Ctrl-C and SIGTERM back while worker processes may be started, then act on them.
+
+    Ctrl-C reaches the whole process group. A worker (and the forkserver, which imports the
+    preload modules first) would otherwise take it before ``_worker_init`` ignores it, and print
+    its own KeyboardInterrupt traceback: SIGINT is blocked in this thread here, and processes
+    started here inherit that mask, so they never see it. SIGTERM stays unblocked (``abort``
+    terminates workers with it). A signal that arrives meanwhile (in this thread, or in another
+    thread that has it unblocked) is held until the processes have started and are registered in
+    the pool, so an abort finds and stops every one of them, and is then raised as usual.
+    """
+    held: list[int] = []
+    handlers = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            handlers[sig] = signal.signal(sig, lambda signum, frame: held.append(signum))
+    except ValueError:  # not the main thread: Python runs no handler here anyway
+        pass
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if hasattr(signal, "pthread_sigmask") else None
+    try:
+        yield
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a pending SIGINT runs its handler now
+        for sig in dict.fromkeys(held):
+            handler = handlers.get(sig)
+            if callable(handler):
+                handler(sig, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(sig)
+
+
 def default_workers() -> int:
     """CPUs this process may run on (``os.sched_getaffinity``), else ``os.cpu_count()``."""
     try:
@@ -147,15 +183,16 @@ class ProcessPoolEngine:
                                       initializer=_worker_init, initargs=(os.getpid(),))
 
     def submit(self, fn, *args) -> cf.Future:
-        if self._pool is None:
-            self._pool = self._new_pool()
-        try:
-            return self._pool.submit(fn, *args)
-        except cf.process.BrokenProcessPool:
-            self._discard_pool()
-            self.restarts += 1
-            self._pool = self._new_pool()
-            return self._pool.submit(fn, *args)
+        with _signals_deferred():  # processes started here never see Ctrl-C (see there)
+            if self._pool is None:
+                self._pool = self._new_pool()
+            try:
+                return self._pool.submit(fn, *args)
+            except cf.process.BrokenProcessPool:
+                self._discard_pool()
+                self.restarts += 1
+                self._pool = self._new_pool()
+                return self._pool.submit(fn, *args)
 
     def is_pool_crash(self, exc: BaseException) -> bool:
         return isinstance(exc, cf.process.BrokenProcessPool)

@@ -46,7 +46,7 @@ def run_sweep(tasks: Sequence[Task], out_csv: str | os.PathLike,
               max_attempts: int = MAX_ATTEMPTS, retry_failed: bool = False,
               result_columns: Mapping[str, type] = RESULT_COLUMNS, fsync: bool = True,
               window: int | None = None, fail_fast: int | None = 10,
-              desc: str = "trials") -> SweepResult:
+              desc: str = "trials", fail_fast_flag: str | None = None) -> SweepResult:
     """Run every task not yet done in ``out_csv`` (trials.csv) and return all final records.
 
     tasks: ``Task(config, seed, meta)``; every meta has the same keys, which lead the CSV.
@@ -62,6 +62,8 @@ def run_sweep(tasks: Sequence[Task], out_csv: str | os.PathLike,
     fail_fast: stop with :class:`SweepError` when this many attempts have failed and none
         has succeeded in this run (a broken trial function would otherwise mark every
         trial failed); the failures stay recorded, ``retry_failed=True`` reruns them.
+        0 or None: never stop; every failure is recorded and the sweep goes on to the end.
+    fail_fast_flag: the command-line flag that set ``fail_fast``, named in the error.
 
     Raises :class:`SweepInterrupted` on Ctrl-C after cancelling what is pending (trials.csv
     stays complete), :class:`SweepError` if trials.csv cannot be used or the cluster is lost.
@@ -125,8 +127,11 @@ def run_sweep(tasks: Sequence[Task], out_csv: str | os.PathLike,
             log.append(row)
             n_ok_now += bool(outcome["ok"])
             if fail_fast and not n_ok_now and n_attempts >= fail_fast:
-                raise SweepError(f"the first {n_attempts} trial attempts all failed (last: {outcome['error']}); "
-                                 "stopped. Fix the cause and rerun with --retry-failed (retry_failed=True)")
+                by = f"{fail_fast_flag} {fail_fast}" if fail_fast_flag else f"fail_fast={fail_fast}"
+                never = f" ({fail_fast_flag} 0 never stops)" if fail_fast_flag else ""
+                raise SweepError(f"stopped by {by}: the first {n_attempts} trial attempts all failed (last: "
+                                 f"{outcome['error']}); fix the cause and rerun with --retry-failed "
+                                 f"(retry_failed=True){never}")
             finished = outcome["ok"] or attempt >= max_attempts
             if finished:
                 n_done += 1

@@ -3,15 +3,17 @@
 The experiments themselves (tasks, trial functions, summaries, figures) are
 :mod:`swarmsim.sweeps.tables` and :mod:`swarmsim.sweeps.scaling`; this module parses the
 flags, checks every input before anything is written, runs the sweeps and maps
-interruptions to exit statuses (0, 2 bad input, 130 Ctrl-C, 143 SIGTERM).
+outcomes to exit statuses: 0 every trial ok, 1 the sweep could not go on (an unusable
+trials.csv, a lost cluster, or ``--fail-fast N``: the first N attempts all failed), 2 bad input,
+3 finished with failed trials (recorded in the CSV; the last line counts them), 130 Ctrl-C,
+143 SIGTERM. Every failure is one stderr line.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import os
 import re
-import signal
 import sys
 import time
 import tomllib
@@ -19,6 +21,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from swarmsim.config import ConfigError, SimConfig, with_overrides
+from swarmsim.schema import arg_type, spec_of
+from swarmsim.ui import signals
 from swarmsim.sweeps import (
     DEFAULT_TRIAL_FN,
     RESULT_COLUMNS,
@@ -47,6 +51,12 @@ from swarmsim.sweeps.tables import PAPER_SETUP, ROW_KEYS, ROW_LABELS, parse_rows
 
 PROG = "python -m swarmsim.experiments"
 COMMANDS = ("tables", "scaling")  # subcommands of build_parser
+
+
+#: --fail-fast's default: a sweep whose first 10 attempts all fail stops.
+DEFAULT_FAIL_FAST = 10
+#: Exit status of a sweep that ran to its end with some trials failed (recorded in the CSV).
+EXIT_FAILED_TRIALS = 3
 
 
 class UsageError(ValueError):
@@ -116,6 +126,10 @@ def add_sweep_arguments(p: argparse.ArgumentParser, default_out: str = "results"
                    help="base seed; trial k of a row always gets the same seed derived from it (default: 0)")
     p.add_argument("--retry-failed", action="store_true",
                    help="give trials recorded as failed two fresh attempts")
+    p.add_argument("--fail-fast", type=_int_arg(0, "an integer >= 0 (0: never stop)"), default=DEFAULT_FAIL_FAST,
+                   metavar="N", help="stop (exit status 1) when the first N trial attempts of a sweep all fail, "
+                                     "a sign of a broken install or trial function; 0: never stop, record every "
+                                     "failure and go on (default: %(default)s)")
     p.add_argument("--trial-fn", default=DEFAULT_TRIAL_FN, metavar="MODULE:FUNCTION",
                    help="the trial function fn(config, seed) -> dict, importable on every worker "
                         "(default: %(default)s)")
@@ -189,6 +203,8 @@ def _check_trial_fn(spec: str) -> None:
     try:
         resolve_trial_fn(spec)
     except Exception as e:  # noqa: BLE001 - any import failure is a usage error here
+        if signals.interrupted():  # Ctrl-C inside the import, turned into an ImportError by it
+            raise KeyboardInterrupt() from None
         raise UsageError(f"--trial-fn: cannot use {spec!r} ({type(e).__name__}: {e}); "
                          "allowed: an importable MODULE:FUNCTION") from None
 
@@ -208,12 +224,34 @@ def _make_engine(args):
     return ProcessPoolEngine(args.workers or default_workers(), preload=preload)
 
 
-class _Terminated(KeyboardInterrupt):
-    pass
-
-
-def _raise_terminated(signum, frame):
-    raise _Terminated()
+def check_out_writable(out: Path) -> None:
+    """UsageError unless files can be created in the folder ``out`` (made, then removed again,
+    if it does not exist yet): a probe file, so the answer is the file system's own."""
+    allowed = "allowed: a folder path where files can be written"
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {str(out)!r} exists and is not a folder; {allowed}")
+    missing, folder = [], out
+    while not folder.exists() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    if not folder.is_dir():
+        raise UsageError(f"--out: {str(out)!r}: {str(folder)!r} is not a folder; {allowed}")
+    made = []
+    try:
+        for new in reversed(missing):
+            new.mkdir()
+            made.append(new)
+        probe = out / f".probe{os.getpid()}"
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+        probe.unlink()
+    except OSError as e:
+        raise UsageError(f"--out: cannot write in {str(out)!r} ({e.strerror or type(e).__name__}); {allowed}") from None
+    finally:
+        for new in reversed(made):
+            try:
+                new.rmdir()
+            except OSError:
+                pass
 
 
 def run_cli_sweep(args, tasks: Sequence[Task], desc: str, *, trial_fn: str | None = None,
@@ -228,27 +266,37 @@ def run_cli_sweep(args, tasks: Sequence[Task], desc: str, *, trial_fn: str | Non
     _validate(tasks)
     _check_trial_fn(trial_fn)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {str(out)!r} exists and is not a folder; allowed: a folder path")
+    check_out_writable(out)
     trials_csv = out / csv_name
     try:
         read_trials(trials_csv, trial_columns(list(tasks[0].meta), result_columns))
     except SweepError as e:
         raise UsageError(f"--out: {e}") from None
     engine = _make_engine(args)
-    try:  # SIGTERM stops the sweep as Ctrl-C does (only possible in the main thread)
-        previous = signal.signal(signal.SIGTERM, _raise_terminated)
-    except ValueError:
-        previous = None
+    created, fresh = not out.exists(), not trials_csv.exists()
+    columns = trial_columns(list(tasks[0].meta), result_columns)
     try:
         with engine:
             out.mkdir(parents=True, exist_ok=True)
-            return run_sweep(tasks, trials_csv, trial_fn=trial_fn, executor=engine,
-                             progress=not args.quiet, retry_failed=args.retry_failed, desc=desc,
-                             result_columns=result_columns)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+            result = run_sweep(tasks, trials_csv, trial_fn=trial_fn, executor=engine,
+                               progress=not args.quiet, retry_failed=args.retry_failed, desc=desc,
+                               result_columns=result_columns, fail_fast=args.fail_fast,
+                               fail_fast_flag="--fail-fast")
+    except BaseException:
+        # A sweep stopped before it recorded a trial leaves neither its empty log nor the folder.
+        try:
+            if fresh and trials_csv.exists() and not read_trials(trials_csv, columns):
+                trials_csv.unlink()
+        except (OSError, SweepError):
+            pass
+        if created:
+            try:
+                out.rmdir()
+            except OSError:
+                pass
+        raise
+    args.recorded = [*getattr(args, "recorded", []), result]
+    return result
 
 
 def _tables_command(args) -> int:
@@ -259,40 +307,80 @@ def _tables_command(args) -> int:
     written = write_table_outputs(args.out, result.records, args.cases, args.trials, args.seed, overrides)
     if not args.quiet:
         ran = f"{result.total - result.skipped} run now, {result.skipped} already done"
-        failed = f", {result.failed} FAILED (see trials.csv)" if result.failed else ""
-        print(f"{result.total} trials ({ran}){failed}; wrote "
+        print(f"{result.total} trials ({ran}); wrote "
               + ", ".join(str(p) for p in [result.path, *written]), file=sys.stderr)
         if result.foreign:
             print(f"note: {result.path} also holds {result.foreign} trials of other rows or settings "
                   "(kept, not summarised)", file=sys.stderr)
-    return 0
+    return _failed_trials_status(args, [result])
+
+
+def _failed_trials_status(args, results: Sequence[SweepResult]) -> int:
+    """0, or EXIT_FAILED_TRIALS with a last line counting the failed trials (printed even with --quiet)."""
+    failed = sum(r.failed for r in results)
+    if not failed:
+        return 0
+    total = sum(r.total for r in results)
+    where = ", ".join(f"{r.failed} in {r.path}" for r in results if r.failed)
+    print(f"{PROG} {args.command}: finished with {failed} of {total} trials failed ({where}; their errors are in "
+          "the error column; --retry-failed reruns them); exit status 3", file=sys.stderr)
+    return EXIT_FAILED_TRIALS
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit status (0, 2 bad input, 130 interrupted, 143 terminated)."""
-    parser = build_parser()
+    """Entry point; returns the exit status (0 ok, 1 sweep error or --fail-fast, 2 bad input,
+    3 finished with failed trials, 130 interrupted, 143 terminated)."""
+    with signals.handled():
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    command, args = "?", None
     try:
-        args = parser.parse_args(argv)
-    except SystemExit as e:  # bad flags (one line already printed) or --help
-        return e.code if isinstance(e.code, int) else 2
-    try:
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as e:  # bad flags (one line already printed) or --help
+            return e.code if isinstance(e.code, int) else 2
+        command = args.command
         return args.handler(args)
     except UsageError as e:
-        print(f"{PROG} {args.command}: error: {e}", file=sys.stderr)
+        print(f"{PROG} {command}: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except SweepInterrupted as e:
-        status = 143 if isinstance(e.cause, _Terminated) else 130
-        print(f"{PROG} {args.command}: {e}; rerun the same command to resume", file=sys.stderr)
+        status = signals.exit_status(e.cause or e)
+        what = signals.describe(status)
+        earlier = [str(r.path) for r in getattr(args, "recorded", [])]
+        if e.path.exists():
+            print(f"{PROG} {command}: {what} {_one_line(e).removeprefix('interrupted ')}; "
+                  "rerun the same command to resume", file=sys.stderr)
+        elif earlier:
+            print(f"{PROG} {command}: {what} before a trial of {e.path} was recorded; the trials in "
+                  f"{', '.join(earlier)} are kept; rerun the same command to resume", file=sys.stderr)
+        else:
+            print(f"{PROG} {command}: {what} before any trial was recorded; nothing was written", file=sys.stderr)
         return status
-    except _Terminated:
-        print(f"{PROG} {args.command}: terminated before the sweep started", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print(f"{PROG} {args.command}: interrupted", file=sys.stderr)
-        return 130
     except SweepError as e:
-        print(f"{PROG} {args.command}: error: {e}", file=sys.stderr)
+        print(f"{PROG} {command}: error: {_one_line(e)}", file=sys.stderr)
         return 1
+    except (KeyboardInterrupt, Exception) as e:
+        # An extension may turn a KeyboardInterrupt into another error (pybind11's ImportError).
+        if not isinstance(e, KeyboardInterrupt) and signals.interrupted() is None:
+            raise
+        status = signals.exit_status(e)
+        what = signals.describe(status)
+        recorded = getattr(args, "recorded", []) if command != "?" else []
+        if recorded:
+            where = ", ".join(str(r.path) for r in recorded)
+            print(f"{PROG} {command}: {what} while writing the outputs; every trial run is recorded in {where}; "
+                  "rerun the same command to finish", file=sys.stderr)
+        else:
+            print(f"{PROG} {command}: {what} before the sweep started; nothing was written", file=sys.stderr)
+        return status
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
 
 
 
@@ -300,47 +388,36 @@ def main(argv: Sequence[str] | None = None) -> int:
 # --------------------------------------------------------------------------
 # command line (a subcommand of python -m swarmsim.experiments)
 # --------------------------------------------------------------------------
-def _float_arg(test, allowed: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number; allowed: {allowed}") from None
-        if not math.isfinite(value) or not test(value):
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {allowed}")
-        return value
-    return parse
-
-
 def add_scaling_parser(sub) -> argparse.ArgumentParser:
     """Add the ``scaling`` subcommand to ``sub`` (the experiments' subparsers)."""
     s = sub.add_parser("scaling", allow_abbrev=False, formatter_class=argparse.RawDescriptionHelpFormatter,
                        help="Figures 7 and 10: time to detection against swarm diameter (Section 6)",
                        description=scaling_experiment.__doc__)
-    s.add_argument("--rs", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=3.0, metavar="R",
-                   help="target sensing radius r_s (default: %(default)s, as in Figure 7)")
-    s.add_argument("--agents", type=_int_arg(2, "an integer >= 2"), default=16, metavar="N",
-                   help="agents in the swarm (default: %(default)s, as in Figure 7)")
+    field = lambda key, **kw: arg_type(spec_of(SimConfig, key), **kw)  # noqa: E731 - ranges of the config's fields
+    s.add_argument("--rs", type=field("sensor.rs"), default=3.0, metavar="R",
+                   help="target sensing radius r_s, sensor.rs's range (default: %(default)s, as in Figure 7)")
+    s.add_argument("--agents", type=field("n_agents", tighten={"ge": 2}), default=16, metavar="N",
+                   help="agents in the swarm, n_agents's range but >= 2 (default: %(default)s, as in Figure 7)")
     s.add_argument("--trials", type=_int_arg(1, "an integer >= 1"), default=200, metavar="N",
                    help="detection trials per grid point (default: %(default)s)")
-    s.add_argument("--consensus", type=_float_arg(lambda v: 0 < v <= 100, "a percentage in (0, 100]"),
-                   default=25.0, metavar="PCT", help="percent of the swarm at b = 1 that switches (default: 25)")
+    s.add_argument("--consensus", type=field("locating.consensus", scale=100.0, unit="%"),
+                   default=0.25, metavar="PCT", help="percent of the swarm at b = 1 that switches (default: 25)")
     s.add_argument("--grid", choices=GRIDS, default="diagonal",
                    help="diagonal: C_r and l_r together along 2-12 x 0.2-0.7; full: their product (default: diagonal)")
     s.add_argument("--points", type=_int_arg(2, "an integer >= 2"), metavar="K",
                    help="points on the diagonal (default 11), or per side of the full grid (default 6)")
-    s.add_argument("--cap", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=DEFAULT_CAP,
-                   metavar="T", help="time cap of a detection trial (default: %(default)s)")
-    s.add_argument("--arena", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=20.0, metavar="L",
-                   help="arena side (default: %(default)s)")
-    s.add_argument("--target-margin", type=_float_arg(lambda v: v >= 0, "a finite number >= 0"),
+    s.add_argument("--cap", type=field("duration"), default=DEFAULT_CAP,
+                   metavar="T", help="time cap of a detection trial, duration's range (default: %(default)s)")
+    s.add_argument("--arena", type=field("arena_size"), default=20.0, metavar="L",
+                   help="arena side, arena_size's range (default: %(default)s)")
+    s.add_argument("--target-margin", type=field("sensor.target_margin"),
                    default=DEFAULT_TARGET_MARGIN, metavar="M",
                    help="targets keep this distance from the walls; A_field = (L - 2M)^2 "
                         "(default: %(default)s, A_field = 256)")
     s.add_argument("--calibration-trials", type=_int_arg(1, "an integer >= 1"),
                    default=DEFAULT_CALIBRATION_TRIALS, metavar="N",
                    help="target-free runs per grid point measuring D (default: %(default)s)")
-    s.add_argument("--calibration-time", type=_float_arg(lambda v: v > 0, "a finite number > 0"),
+    s.add_argument("--calibration-time", type=field("duration"),
                    default=DEFAULT_CALIBRATION_TIME, metavar="T",
                    help="length of a calibration run; D is averaged over its second half (default: %(default)s)")
     add_sweep_arguments(s, default_out="results/scaling")
@@ -361,20 +438,21 @@ def _scaling_command(args) -> int:
     started = time.perf_counter()
     overrides = load_overrides(args.config)
     base = scaling_base(base_config(overrides, reserved=RESERVED_KEYS), args.rs, args.agents,
-                        args.consensus / 100.0, args.cap, args.arena, args.target_margin)
+                        args.consensus, args.cap, args.arena, args.target_margin)
     points = grid_points(args.grid, args.points)
     det = detection_tasks(base, points, args.trials, args.seed)
     cal = calibration_tasks(base, points, args.calibration_trials, args.calibration_time, args.seed)
     _validate(det + cal)
     _check_trial_fn(args.trial_fn)
     out = Path(args.out)
+    check_out_writable(out)
     _precheck(out, "diameters.csv", DIAMETER_META, DIAMETER_COLUMNS)
     _precheck(out, "trials.csv", DETECTION_META, DETECTION_COLUMNS)
     cal_result = run_cli_sweep(args, cal, desc="scaling: diameters", trial_fn=DIAMETER_TRIAL_FN,
                                result_columns=DIAMETER_COLUMNS, csv_name="diameters.csv")
     det_result = run_cli_sweep(args, det, desc="scaling: detection", result_columns=DETECTION_COLUMNS)
     summary = scaling_summary(cal_result.records, det_result.records, points, rs=args.rs,
-                              p=args.consensus / 100.0, arena=args.arena, cap=args.cap, agents=args.agents,
+                              p=args.consensus, arena=args.arena, cap=args.cap, agents=args.agents,
                               trials=args.trials, calibration_trials=args.calibration_trials,
                               calibration_time=args.calibration_time, grid=args.grid, base_seed=args.seed,
                               overrides=overrides, target_margin=args.target_margin)
@@ -382,12 +460,11 @@ def _scaling_command(args) -> int:
     if not args.quiet:
         for result in (cal_result, det_result):
             ran = f"{result.total - result.skipped} run now, {result.skipped} already done"
-            failed = f", {result.failed} FAILED (see {result.path.name})" if result.failed else ""
-            print(f"{result.path}: {result.total} trials ({ran}){failed}", file=sys.stderr)
+            print(f"{result.path}: {result.total} trials ({ran})", file=sys.stderr)
         t = summary["totals"]
         fmt = lambda x: "n/a" if x is None else f"{x:.3g}"
         print(f"detected {t['detected']}/{t['ok']} within the cap {args.cap:g}; D_opt: simulated "
               f"{fmt(summary['D_opt_sim'])}, theory {fmt(summary['D_opt_theory'])}; tau {fmt(summary['tau'])}; "
               f"{time.perf_counter() - started:.0f} s; wrote " + ", ".join(str(p) for p in written),
               file=sys.stderr)
-    return 0
+    return _failed_trials_status(args, [cal_result, det_result])

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
 from typing import Sequence
 
 from swarmsim.analysis.scaling import diameter_upper_bound, optimal_diameter
+from swarmsim.config import SimConfig
+from swarmsim.schema import Bounds, Spec, arg_type, spec_of
 
 
 # --------------------------------------------------------------------------
@@ -19,46 +22,15 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def _finite_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(x):
-        raise argparse.ArgumentTypeError(f"{text!r} is not finite")
-    return x
-
-
-def _positive(text: str) -> float:
-    x = _finite_float(text)
-    if x <= 0.0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not > 0")
-    return x
-
-
-def _rs_arg(text: str) -> float:
-    try:
-        return _positive(text)
-    except argparse.ArgumentTypeError as e:
-        raise argparse.ArgumentTypeError(f"{e}; allowed: a finite number > 0") from None
-
-
-def _area_arg(text: str) -> float:
-    try:
-        return _positive(text)
-    except argparse.ArgumentTypeError as e:
-        raise argparse.ArgumentTypeError(f"{e}; allowed: a finite number > 0") from None
-
-
-def _p_arg(text: str) -> float:
-    allowed = "allowed: a number with 0 < P < 1"
-    try:
-        x = _finite_float(text)
-    except argparse.ArgumentTypeError as e:
-        raise argparse.ArgumentTypeError(f"{e}; {allowed}") from None
-    if not 0.0 < x < 1.0:
-        raise argparse.ArgumentTypeError(f"{text!r} is outside (0, 1); {allowed}")
-    return x
+#: The flags take their ranges from the simulator's declarations (swarmsim/config.py): r_s is
+#: sensor.rs, P is locating.consensus (but < 1), and A_field is at most the largest arena's area.
+_RS = spec_of(SimConfig, "sensor.rs")
+_CONSENSUS = spec_of(SimConfig, "locating.consensus")
+_P = dataclasses.replace(_CONSENSUS, key="p", bounds=dataclasses.replace(_CONSENSUS.bounds, le=None, lt=1.0))
+_AREA = Spec("field_area", "float", False, Bounds(gt=0.0, le=spec_of(SimConfig, "arena_size").bounds.le ** 2))
+_rs_arg = arg_type(_RS)
+_p_arg = arg_type(_P)
+_area_arg = arg_type(_AREA)
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -73,11 +45,11 @@ def _build_parser() -> argparse.ArgumentParser:
         ),
     )
     parser.add_argument("--rs", type=_rs_arg, required=True, metavar="R",
-                        help="target sensing radius r_s (> 0)")
+                        help=f"target sensing radius r_s: {_RS.allowed()}")
     parser.add_argument("--p", type=_p_arg, default=0.25, metavar="P",
-                        help="swarm consensus fraction, 0 < P < 1 (default 0.25)")
+                        help=f"swarm consensus fraction: {_P.allowed()} (default 0.25)")
     parser.add_argument("--field-area", type=_area_arg, default=400.0, metavar="A",
-                        help="search-field area A_field (> 0; default 400, a 20 x 20 field)")
+                        help=f"search-field area A_field: {_AREA.allowed()} (default 400, a 20 x 20 field)")
     return parser
 
 
