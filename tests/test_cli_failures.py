@@ -252,7 +252,7 @@ def test_run_interrupted_leaves_nothing(tmp_path, sig, status, rrd):
     assert _tree(tmp_path) == []  # no partial recording, no results/ or out/ folder
 
 
-@pytest.mark.parametrize("delay", [0.3, 0.7, 1.1])
+@pytest.mark.parametrize("delay", [0.5, 0.9, 1.3])
 def test_sweep_interrupted_in_its_first_second_is_one_line(tmp_path, delay):
     """Ctrl-C while the sweep starts (imports, checks, the forkserver and workers starting)."""
     args = ["tables", "--out", "res", "--trials", "2", "--rows", "4", "--cases", "1", "--workers", "2"]
@@ -347,3 +347,22 @@ def test_no_committed_file_names_a_path_of_this_machine():
             continue
         offenders += [name for line in text.splitlines() if pattern.search(line)]
     assert offenders == []
+
+
+def test_an_interruption_swallowed_in_a_callback_is_raised_again():
+    """ctypes (numba's compiler calls back into Python) swallows exceptions raised in callbacks;
+    an interruption that is not acknowledged is sent again, so the program still stops."""
+    from swarmsim.ui import signals
+
+    with signals.handled():
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass  # swallowed, as in a C callback
+        started = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            time.sleep(10)
+        assert time.monotonic() - started < 5
+        assert signals.exit_status(KeyboardInterrupt()) == 130  # acknowledges: no third signal
+        time.sleep(signals.REDELIVER_AFTER + 0.5)

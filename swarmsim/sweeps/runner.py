@@ -174,6 +174,9 @@ def run_sweep(tasks: Sequence[Task], out_csv: str | os.PathLike,
                 if not record(i, attempt, outcome):
                     (suspects if alone else todo).append((i, attempt + 1))
         except KeyboardInterrupt as exc:
+            from swarmsim.ui import signals  # noqa: PLC0415 - the CLIs' signal handling
+
+            signals.acknowledge()  # handled here: the clean-up below is not interrupted again
             engine.cancel(list(in_flight))
             if isinstance(engine, ProcessPoolEngine):
                 engine.close(abort=True)  # else running trials would finish first

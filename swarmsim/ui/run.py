@@ -468,11 +468,15 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
     import time
 
     from swarmsim.loop.guards import NumericalError
+    from swarmsim.ui import signals
     from swarmsim.ui.live import partial_path, run_with_recording
 
     started = time.perf_counter()
     try:
         result = run_with_recording(cfg, seed, rrd, spawn=args.spawn, progress=not args.quiet and sys.stderr.isatty())
+    except KeyboardInterrupt:
+        signals.acknowledge()  # handled (main's one line): the clean-up below is not interrupted again
+        raise
     except NumericalError as exc:
         summary = failure_summary(cfg, seed, exc, time.perf_counter() - started)
         if args.summary is not None:

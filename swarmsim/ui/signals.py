@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 from contextlib import contextmanager
 
 INTERRUPTED = 130
@@ -20,16 +21,37 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread like Ctrl-C's KeyboardInterrupt."""
 
 
-_state = {"raised": None}
+_state = {"raised": None, "acknowledged": False}
+#: Seconds after which a signal whose exception nobody has acknowledged is raised again.
+REDELIVER_AFTER = 1.0
 
 
 def _handler(signum, frame):
-    # Raise once: a second Ctrl-C while the first unwinds (removing partial files, stopping
-    # workers) would otherwise interrupt the clean-up itself.
-    if _state["raised"] is not None:
+    # Once our code has caught the exception (acknowledge()), further signals are ignored: a
+    # second Ctrl-C would otherwise interrupt the clean-up (removing partial files, stopping
+    # workers) that the first one started.
+    if _state["acknowledged"]:
         return
     _state["raised"] = signum
+    # An exception raised where Python calls back from C can be swallowed there (ctypes prints
+    # "Exception ignored on calling ctypes callback function", e.g. inside numba's compiler),
+    # and the program would run on: until it is acknowledged, the signal is sent again.
+    timer = threading.Timer(REDELIVER_AFTER, _redeliver, args=(signum,))
+    timer.daemon = True
+    timer.start()
     raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def _redeliver(signum: int) -> None:
+    if not _state["acknowledged"] and signal.getsignal(signum) is _handler:
+        os.kill(os.getpid(), signum)
+
+
+def acknowledge() -> None:
+    """The interruption's exception has reached code that handles it: stop re-sending it, and
+    ignore further signals while that code cleans up."""
+    if _state["raised"] is not None:
+        _state["acknowledged"] = True
 
 
 def interrupted() -> int | None:
@@ -37,9 +59,26 @@ def interrupted() -> int | None:
     return _state["raised"]
 
 
+def _unraisable(info) -> None:
+    """sys.unraisablehook: once interrupted, what a finalizer or C callback cannot raise is not
+    reported (our own interruption swallowed in a callback is sent again, see _handler; other
+    errors there are its collateral, e.g. a library object torn down half-built); before that,
+    everything goes to the previous hook."""
+    if _state["raised"] is not None:
+        return
+    _previous_unraisable(info)
+
+
+_previous_unraisable = sys.unraisablehook
+
+
 def install() -> None:
     """SIGINT and SIGTERM raise KeyboardInterrupt / :class:`Terminated` (main thread only)."""
-    _state["raised"] = None
+    global _previous_unraisable
+    if sys.unraisablehook is not _unraisable:
+        _previous_unraisable = sys.unraisablehook
+        sys.unraisablehook = _unraisable
+    _state["raised"], _state["acknowledged"] = None, False
     for sig in (signal.SIGINT, signal.SIGTERM):
         if signal.getsignal(sig) is not signal.SIG_IGN:  # nohup & co. stay ignored
             signal.signal(sig, _handler)
@@ -62,7 +101,9 @@ def handled():
 
 
 def exit_status(exc: BaseException) -> int:
-    """130 for Ctrl-C, 143 for SIGTERM (the exception, or the signal it was raised for)."""
+    """130 for Ctrl-C, 143 for SIGTERM (the exception, or the signal it was raised for);
+    acknowledges the interruption."""
+    acknowledge()
     if isinstance(exc, Terminated) or _state["raised"] == signal.SIGTERM:
         return TERMINATED
     return INTERRUPTED
