@@ -2,8 +2,13 @@
 
 import sys as _sys
 
-if _sys.argv[:1] == ["-m"]:  # python -m swarmsim.<command>, while Python imports this package for it:
-    # Ctrl-C or SIGTERM during the slow imports below (numba) answer in one line, too.
+#: The command lines whose Ctrl-C / SIGTERM handling (swarmsim.ui.signals) starts here.
+_CLI_MODULES = ("swarmsim.run", "swarmsim.experiments")
+
+_orig = getattr(_sys, "orig_argv", [])
+if _sys.argv[:1] == ["-m"] and any(a == "-m" and b in _CLI_MODULES for a, b in zip(_orig, _orig[1:])):
+    # python -m swarmsim.run / .experiments, while Python imports this package for it: Ctrl-C or
+    # SIGTERM during the slow imports below (numba) answer in one line, too.
     from swarmsim.ui import signals as _signals
 
     _signals.install()
