@@ -290,9 +290,7 @@ class SimConfig:
         validate_fields(self)
         for key, related, ok, allowed in self._cross_field_rules():
             if not ok:
-                error = ConfigError(f"{key} must be {allowed} (got {field_value(self, key)!r})", key)
-                error.related = related
-                raise error
+                raise ConfigError(f"{key} must be {allowed} (got {field_value(self, key)!r})", key, related)
 
     def _cross_field_rules(self):
         """(dotted key, the other keys involved, holds, allowed values) of the rules between fields."""

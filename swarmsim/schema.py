@@ -37,11 +37,13 @@ _KINDS = {float: "float", int: "int", bool: "bool", str: "str"}
 
 
 class ConfigError(ValueError):
-    """A configuration value outside what the model allows; ``key`` is its dotted config key."""
+    """A configuration value outside what the model allows; ``key`` is its dotted config key,
+    ``related`` the other keys of a rule between fields (so a CLI can name what set them)."""
 
-    def __init__(self, message: str, key: str | None = None):
+    def __init__(self, message: str, key: str | None = None, related: tuple[str, ...] = ()):
         super().__init__(message)
         self.key = key
+        self.related = tuple(related)
 
 
 @dataclass(frozen=True)

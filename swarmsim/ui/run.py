@@ -226,7 +226,7 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
 
 def _source(exc: ConfigError, flags: dict, toml_keys: set[str], args: argparse.Namespace) -> str:
     """What set the field(s) a ConfigError is about: a flag, the --config file, or the scenario."""
-    keys = [k for k in (exc.key, *getattr(exc, "related", ())) if k]
+    keys = [k for k in (exc.key, *exc.related) if k]
     for key in keys:
         if key in flags:
             return f"argument {FLAG_OF_KEY[key]}"
