@@ -9,7 +9,7 @@ so their results compare algorithms, never better-sensing or faster agents.
 - ``swarmsim`` (default): the project's own algorithm, ``SimConfig()``'s values.
 - ``paper``: the algorithm exactly as the paper states it. None of this project's extra rules:
   no minimum of contributing agents (``min_agents = 1``), no duplicate guard
-  (``duplicate_radius = 0``), no cap on the locating phase (``max_duration = inf``), no
+  (``duplicate_radius = 0``), no cap on the locating phase (``max_duration = 1e6``, beyond any run), no
   CUSUM reset on returning to search (``reset_on_return = false``), no least register size
   beyond the 3 samples a fit needs (``min_samples = 3``). Its open values (the CUSUM
   thresholds Ū and L̄, the Kalman Q, the stabilisation rule's ``window`` and ``tolerance``)
@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 from typing import Any
 
 from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, with_overrides
@@ -41,7 +40,7 @@ PAPER_CALIBRATED: dict[str, Any] = {
 
 #: The paper's own rules in place of this project's extra ones (the preset's fixed part).
 PAPER_RULES: dict[str, Any] = {
-    "locating": {"min_agents": 1, "duplicate_radius": 0.0, "max_duration": math.inf, "reset_on_return": False,
+    "locating": {"min_agents": 1, "duplicate_radius": 0.0, "max_duration": 1e6, "reset_on_return": False,
                  "min_samples": 3},
 }
 
