@@ -28,6 +28,13 @@ def fake_trial(cfg, seed):
             "true_found": true,
             "false_registers": false,
             "time_per_registration": float(cfg.duration) / registered if registered else float("nan"),
+            "time_last_per_registration": float(rng.uniform(0.5, 1)) * cfg.duration / registered
+            if registered else float("nan"),
+            "time_all_found": float("nan"),
+            "found_fraction": true / cfg.n_targets,
+            "duplicates": int(rng.integers(0, true + 1)),
+            "wall_band_found_pct": float(rng.uniform(0, 100)) if seed % 3 else float("nan"),
+            "interior_found_pct": float(rng.uniform(0, 100)),
         },
         "sim_steps": int(cfg.duration / cfg.timestep),
         "sim_time": float(cfg.duration),

@@ -335,15 +335,13 @@ class Simulation:
         return RunResult(
             config=self.cfg, seed=self.seed, sim_steps=self.sim_steps, sim_time=self.time, wall_seconds=wall,
             final_positions=final, swarm_of_agent=self.swarm_of_agent, targets=self.targets,
-            metrics=compute_metrics(self.controller.registrations, self.targets, self.cfg.sensor.rs, self.time),
+            metrics=compute_metrics(self.controller.registrations, self.targets, self.cfg.sensor.rs, self.time,
+                                    self.cfg.arena_size),
             registrations=list(self.controller.registrations), detection_time=detection_time)
 
 
 def run_trial(cfg: SimConfig, seed: int) -> dict:
-    """One trial for the sweeps: the metrics and counts as plain numbers (picklable)."""
+    """One trial for the sweeps: the metrics (``Metrics.scalars``) and counts as plain numbers (picklable)."""
     result = Simulation(cfg, seed).run()
-    m = result.metrics
-    return {"metrics": {"avg_time": m.avg_time, "avg_error": m.avg_error, "false_register_pct": m.false_register_pct,
-                        "registered": m.registered, "true_found": m.true_found, "false_registers": m.false_registers,
-                        "time_per_registration": m.time_per_registration},
+    return {"metrics": result.metrics.scalars(),
             "sim_steps": result.sim_steps, "sim_time": result.sim_time, "wall_seconds": result.wall_seconds}

@@ -17,7 +17,8 @@ from swarmsim.config import SimConfig
 DEFAULT_TRIAL_FN = "swarmsim.loop.simulation:run_trial"
 
 #: Columns taken from a trial's result, with their types: the keys of ``result["metrics"]``
-#: and the top-level scalars of :func:`swarmsim.loop.simulation.run_trial`'s return value.
+#: and the top-level scalars of :func:`swarmsim.loop.simulation.run_trial`'s return value
+#: (``swarmsim.analysis.metrics`` defines each metric; later metrics follow the first seven).
 RESULT_COLUMNS: dict[str, type] = {
     "avg_time": float,
     "avg_error": float,
@@ -26,6 +27,12 @@ RESULT_COLUMNS: dict[str, type] = {
     "true_found": int,
     "false_registers": int,
     "time_per_registration": float,
+    "time_last_per_registration": float,
+    "time_all_found": float,
+    "found_fraction": float,
+    "duplicates": int,
+    "wall_band_found_pct": float,
+    "interior_found_pct": float,
     "sim_steps": int,
     "sim_time": float,
     "wall_seconds": float,
@@ -33,7 +40,8 @@ RESULT_COLUMNS: dict[str, type] = {
 
 #: Result columns summarised by :func:`summarize` (wall_seconds is not: it differs between runs).
 SUMMARY_METRICS = ("avg_time", "avg_error", "false_register_pct", "registered", "true_found",
-                   "false_registers", "time_per_registration", "sim_time")
+                   "false_registers", "time_per_registration", "sim_time", "time_last_per_registration",
+                   "time_all_found", "found_fraction", "duplicates", "wall_band_found_pct", "interior_found_pct")
 
 ID_COLUMNS = ("digest", "seed", "attempt")
 STATUS_COLUMNS = ("status", "error")

@@ -279,10 +279,7 @@ def summary_dict(result, cfg: SimConfig) -> dict:
         "final_positions": result.final_positions.tolist(),
         "swarm_of_agent": result.swarm_of_agent.tolist(),
         "targets": result.targets.tolist(),
-        "metrics": {"avg_time": _json_number(m.avg_time), "avg_error": _json_number(m.avg_error),
-                    "false_register_pct": _json_number(m.false_register_pct), "registered": m.registered,
-                    "true_found": m.true_found, "false_registers": m.false_registers,
-                    "time_per_registration": _json_number(m.time_per_registration),
+        "metrics": {**{k: v if isinstance(v, int) else _json_number(v) for k, v in m.scalars().items()},
                     "registrations": m.registrations},
     }
 
