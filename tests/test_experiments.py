@@ -153,8 +153,9 @@ def test_outputs_of_a_two_trial_sweep_of_two_rows(tmp_path):
     md = (out / "tables.md").read_text()
     assert "## Table 1: Case 1: 20 targets, time limit 50.0" in md
     assert "## Table 2: Case 2: 5 targets, time limit 200.0" in md
-    assert ("| Swarms | Agents/swarm | Average time | (paper) | Time / registration | Average error | (paper) "
-            "| False reg. | (paper)") in md
+    assert ("| Swarms | Agents/swarm | ≥ 4/swarm | Average time | (paper) | ×1.5 | Per-swarm time "
+            "| Last reg. / reg. | Average error | (paper) | ×1.5 | False reg. | (paper) | ×1.5 | Duplicates "
+            "| Found fraction | Wall-band found | Interior found | Trials | Failed |") in md
     assert "| 4* | 8 |" in md and "| 16 | 2 |" in md and "| 3.15 |" in md and "8.68%" in md
 
     import matplotlib.image
@@ -496,3 +497,123 @@ def test_out_folder_of_another_experiment_is_refused_untouched(tmp_path, capsys)
     assert err.count("\n") == 1 and "--out:" in err and "other columns" in err
     assert (out / "trials.csv").read_text() == "some,other,header\n1,2,3\n"
     assert sorted(p.name for p in out.iterdir()) == ["trials.csv"]
+
+
+# --------------------------------------------------------------------------
+# tables.md on synthetic records: verdicts, marks and the qualitative checks
+# --------------------------------------------------------------------------
+def _synthetic_records(case: int, values) -> list[dict]:
+    """Three ok trials per row of ``case``; ``values(row)`` gives the row's (fleet time, error,
+    false %) means, the trials spread symmetrically around them."""
+    from swarmsim.sweeps.tables import table_tasks
+
+    recs = []
+    for task in table_tasks(SimConfig(), [case], list(ROW_LABELS), 3):
+        time_, error, false = values(task.meta)
+        k = task.meta["trial"] - 1  # -1, 0, 1
+        recs.append({**task.meta, "digest": task.config.digest(), "seed": task.seed, "status": "ok", "error": "",
+                     "attempts": 1, "time_per_registration": time_ * (1 + 0.01 * k),
+                     "avg_time": 2 * time_, "avg_error": error * (1 + 0.01 * k),
+                     "false_register_pct": false + 0.1 * k, "time_last_per_registration": 0.9 * time_,
+                     "registered": 10, "true_found": 9, "false_registers": 1, "duplicates": 1 + k,
+                     "found_fraction": 0.45, "time_all_found": float("nan"),
+                     "wall_band_found_pct": float("nan") if k else 50.0, "interior_found_pct": 80.0,
+                     "sim_time": 50.0})
+    return recs
+
+
+def _table_rows(md: str, case: int) -> dict[str, list[str]]:
+    part = md.split(f"## Table {case}:")[1].split("\n## ")[0]
+    rows = [l for l in part.splitlines() if l.startswith("| ") and not l.startswith("| Swarms")]
+    return {cells[0]: cells for cells in ([c.strip() for c in l.strip("|").split("|")] for l in rows)}
+
+
+def _check_line(md: str, case: int, finding: str) -> str:
+    from swarmsim.sweeps.tables import FINDINGS
+
+    return next(l for l in md.splitlines() if l.startswith(f"| {case} | {FINDINGS[finding]} |"))
+
+
+def test_tables_md_verdicts_marks_and_findings_on_synthetic_records(tmp_path):
+    """Ours = the paper's values x 1.2 (error x 1.6 in row 2*, false % x 0.5 everywhere): the
+    x1.5 verdicts must read yes for time, no for error in 2* only, and no for every false %;
+    the paper's trends are kept, so every finding holds, for ours and for the paper's values."""
+    from swarmsim.sweeps.tables import write_table_outputs
+
+    paper = {p["row"]: p for p in paper_rows() if p["case"] == 1}
+
+    def values(meta):
+        p = paper[meta["row"]]
+        return 1.2 * p["avg_time"], (1.6 if meta["row"] == "2*" else 1.2) * p["avg_error"], 0.5 * p["false_register_pct"]
+
+    write_table_outputs(tmp_path, _synthetic_records(1, values), [1], 3)
+    md = (tmp_path / "tables.md").read_text()
+    rows = _table_rows(md, 1)
+    assert list(rows) == list(ROW_LABELS)
+    for label, cells in rows.items():
+        agents = int(cells[1])
+        assert cells[2] == ("yes" if agents >= 4 else "–"), label
+        assert cells[4] == f"{paper[label]['avg_time']:.2f}"  # the paper's Average time ...
+        assert cells[3].startswith(f"{1.2 * paper[label]['avg_time']:.2f} ± ")  # ... beside our fleet-wide time
+        assert cells[5] == "yes (1.20)", label
+        assert cells[6].startswith(f"{2.4 * paper[label]['avg_time']:.2f}")  # per-swarm time
+        assert cells[7].startswith(f"{1.08 * paper[label]['avg_time']:.2f}")  # last registration / registrations
+        assert cells[10] == ("no (1.60)" if label == "2*" else "yes (1.20)"), label
+        assert cells[13] == "no (0.50)", label
+        assert cells[14].startswith("1.00 ± ") and cells[15] == "0.45 ± 0.00"  # duplicates, found fraction
+        assert cells[16] == "50.0%" and cells[17] == "80.0% ± 0.0%"  # wall band: one trial of three has any
+        assert cells[18:] == ["3", "0"]
+    assert "Within ×1.5 of the paper: average time 9 of 9 rows, average error 8 of 9 rows, false reg. 0 of 9 rows." in md
+    for finding in ("trend", "four_agents", "divide"):
+        line = _check_line(md, 1, finding)
+        assert line.count("**holds**") == 2, line  # ours and the paper's values
+    summary = _rows(tmp_path / "summary.csv")
+    for name in ("duplicates", "found_fraction", "time_all_found", "wall_band_found_pct", "interior_found_pct",
+                 "time_last_per_registration"):
+        assert f"{name}_mean" in summary[0] and f"{name}_n" in summary[0]
+    assert next(r for r in summary if r["row"] == "4*")["wall_band_found_pct_n"] == "1"
+
+
+def test_tables_md_findings_fail_when_the_rows_contradict_them(tmp_path):
+    """Time rising as swarms shrink, swarms of 2 the most accurate, roam faster than divide:
+    each of the three findings must read "fails" for ours (and still hold for the paper's)."""
+    from swarmsim.sweeps.tables import write_table_outputs
+
+    def values(meta):
+        a = meta["agents_per_swarm"]
+        slower = 1.0 if meta["policy"] == "divide" else 0.9
+        return slower * 40.0 / a, 0.1 + 0.001 * a, 5.0 + 0.1 * a
+
+    write_table_outputs(tmp_path, _synthetic_records(1, values), [1], 3)
+    md = (tmp_path / "tables.md").read_text()
+    for finding in ("trend", "four_agents", "divide"):
+        line = _check_line(md, 1, finding)
+        assert line.count("**fails**") == 1 and line.count("**holds**") == 1, line
+    assert "divide lower in 0 of 4 paired rows" in _check_line(md, 1, "divide")
+
+
+def test_qualitative_check_rules_at_their_edges():
+    from swarmsim.sweeps.tables import qualitative_checks, within_band
+
+    assert within_band(1.5, 1.0) and within_band(1.0, 1.5) and not within_band(1.51, 1.0)
+    assert within_band(1.0, 0.0) is None and within_band(float("nan"), 1.0) is None
+
+    def rows(times, errors, falses, policy="roam", agents=(2, 4, 8, 16, 32)):
+        return [{"case": 1, "policy": policy, "swarms": 32 // a, "agents_per_swarm": a, "time": t, "error": e,
+                 "false": f} for a, t, e, f in zip(agents, times, errors, falses)]
+
+    def verdict(rs, finding):
+        return next(c["holds"] for c in qualitative_checks(rs, [1]) if c["finding"] == finding)
+
+    # One adjacent swap in five rows still is a trend (rho 0.9); a reversed one is not.
+    assert verdict(rows([1, 2, 4, 3, 5], [5, 4, 3, 2, 1], [0] * 5), "trend") is True
+    assert verdict(rows([5, 4, 3, 2, 1], [5, 4, 3, 2, 1], [0] * 5), "trend") is False
+    # Swarms of 2: higher error but a false % equal to the largest of the others' -> fails.
+    assert verdict(rows([1] * 5, [0.3, 0.2, 0.1, 0.1, 0.1], [9, 9, 1, 1, 1]), "four_agents") is False
+    assert verdict(rows([1] * 5, [0.3, 0.2, 0.1, 0.1, 0.1], [10, 9, 1, 1, 1]), "four_agents") is True
+    # Divide better in 2 of 4 pairs is not "most".
+    pairs = rows([1, 1, 1, 1, 1], [0] * 5, [0] * 5) + rows([0.5, 0.5, 2, 2], [0] * 4, [0] * 4, "divide",
+                                                            agents=(2, 4, 8, 16))
+    assert verdict(pairs, "divide") is False
+    pairs[-1]["time"] = 0.9
+    assert verdict(pairs, "divide") is True
