@@ -21,6 +21,7 @@ from swarmsim.config import SimConfig
 from swarmsim.ui.experiments import main
 from swarmsim.analysis.scaling import diameter_upper_bound, fit_tau, optimal_diameter
 from swarmsim.sweeps.scaling import (
+    DEFAULT_WARMUP,
     DETECTION_COLUMNS,
     DETECTION_META,
     calibration_tasks,
@@ -40,7 +41,7 @@ TINY = ["--points", "2", "--trials", "3", "--cap", "15", "--calibration-trials",
 SUMMARY_KEYS = {"rs", "p", "agents", "arena", "field_area", "cap", "trials_per_point", "D_upper",
                 "D_opt_theory", "d_max_at_opt_theory", "tau", "tau_fit_points", "D_opt_sim",
                 "D_opt_sim_parabola", "T_min", "totals", "rows", "calibration"}
-ROW_KEYS = {"point", "C_r", "l_r", "D", "D_ci95", "D_search", "trials", "ok", "failed", "detected",
+ROW_KEYS = {"point", "C_r", "l_r", "D", "D_ci95", "D_search", "D_calibration", "D_start", "trials", "ok", "failed", "detected",
             "undetected", "T_mean", "T_ci95", "T_n", "T_capped_mean", "d_max", "below_bound", "in_fit",
             "T_theory"}
 
@@ -85,7 +86,9 @@ def test_tasks_are_section_6_2s_setup():
     for t in tasks:
         cfg = t.config
         cfg.validate()
-        assert (cfg.arena_size, cfg.n_agents, cfg.n_swarms, cfg.n_targets, cfg.duration) == (20.0, 16, 1, 1, 300.0)
+        assert (cfg.arena_size, cfg.n_agents, cfg.n_swarms, cfg.n_targets) == (20.0, 16, 1, 1)
+        assert (cfg.start.warmup, cfg.duration) == (DEFAULT_WARMUP, DEFAULT_WARMUP + 300.0)  # warm-up, then the cap
+        assert (t.meta["cap"], t.meta["warmup"]) == (300.0, DEFAULT_WARMUP)
         assert cfg.search.policy == "roam" and cfg.sensor.rs == 3.0 and cfg.locating.consensus == 0.25
         assert cfg.start.at_centre and cfg.start.stop_at_detection and not cfg.start.targets
         assert (cfg.swarm.C_r, cfg.swarm.l_r, cfg.swarm.C_a, cfg.swarm.l_a) == (t.meta["C_r"], t.meta["l_r"], 1.0, 1.0)
@@ -93,7 +96,7 @@ def test_tasks_are_section_6_2s_setup():
         assert t.seed == derive_seed(5, "scaling", "detect", label, t.meta["trial"])
     cal = calibration_tasks(base, points, 2, duration=30.0, base_seed=5)
     assert all(t.config.n_targets == 0 and t.config.duration == 30.0 and not t.config.start.stop_at_detection
-               for t in cal)
+               and t.config.start.warmup == 0.0 for t in cal)
     assert not {t.seed for t in cal} & {t.seed for t in tasks}
 
 
@@ -106,6 +109,31 @@ def test_detection_trial_times_the_consensus_switch():
     assert out["detected"] == int(math.isfinite(plain.detection_time))
     assert out["sim_steps"] == plain.sim_steps
     assert 0.5 < out["diameter_search"] < 5.0 and 0.0 <= out["inside_frac"] <= 1.0
+
+
+def test_detection_trial_measures_d_over_the_search_after_the_warm_up():
+    """A wide swarm (C_r = 12, l_r = 0.7) starts tight and widens: after a 40-unit warm-up its D
+    at the start of the search is the D it had at t = 40 in a plain run of the same seed, and the
+    search D is far above the tight start's. T and the theory's hit time count from the warm-up's
+    end. Catches D averaged over the warm-up too, and a clock started at t = 0."""
+    from controllers.swarming import swarm_diameter
+
+    base = scaling_base(SimConfig(), rs=3.0, agents=16, consensus=0.25, cap=10.0, warmup=40.0)
+    task = detection_tasks(base, [(12.0, 0.7)], 1)[0]
+    out = detection_trial(task.config, task.seed)
+    seen = {}
+
+    def on_step(sim, record):
+        seen.setdefault(round(record.time, 6), swarm_diameter(record.positions))
+
+    Simulation(task.config, task.seed).run(on_step=on_step)
+    assert out["diameter_start"] == pytest.approx(seen[40.0], rel=1e-12)
+    assert out["diameter_start"] > 1.5 * seen[0.0]
+    assert out["diameter_search"] > 0.9 * out["diameter_start"]
+    assert out["sim_time"] > 40.0
+    T = out["detection_time"]
+    assert (math.isnan(T) and out["sim_time"] == pytest.approx(50.0)) or 0.0 <= T <= 10.0
+    assert math.isnan(out["theory_hit_time"]) or 0.0 <= out["theory_hit_time"] <= 10.0
 
 
 # --------------------------------------------------------------------------

@@ -275,6 +275,12 @@ class Simulation:
         self._advance(1, early_end=False)
         return StepRecord(t, self.loop.positions, self.sensor.readings, self.sensor.true_signal)
 
+    def advance(self, n_steps: int) -> int:
+        """Up to ``n_steps`` control steps of the compiled loop with no callback (e.g. a warm-up that
+        nothing records; :meth:`run` goes on from there), stopping early as :meth:`run` does; never
+        past the duration. Returns the loop's reason (``swarmsim.loop.stepper``: DONE, ALL_FOUND, ...)."""
+        return self._advance(max(0, min(int(n_steps), self.n_control_steps - self._steps_done)), early_end=True)
+
     def fail_agents(self) -> None:
         """The failure of ``cfg.faults``: the last ``fail_agents`` agents of every swarm stop for good.
 

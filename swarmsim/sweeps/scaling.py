@@ -18,25 +18,40 @@ D is varied as in the paper by the repulsion of Eq. 12 (C_a = l_a = 1):
 * ``--grid full``: the --points x --points product (default 6 x 6) of C_r in [2, 12] and
   l_r in [0.2, 0.7].
 
-D is *measured*, not assumed (Section 6.1's D = max |x_i - x_j|): for every grid point
---calibration-trials runs (default 4) of the same swarm with no target for
---calibration-time time units (default 60) average D over their second half, after the
-transient (``diameters.csv``, through the same sweep runner); that steady D is the x axis
-of Figure 7. Each detection trial also records its own D averaged over the trial (the D
-the swarm actually had while searching, ``diameter_search``) as a cross-check.
+Warm-up (--warmup W, default 60): Section 6.2 treats D and l as constant in time, but a
+swarm that starts as a tight cluster widens for tens of time units (to about 0.9 of its
+steady D by t = 30 for the large swarms, 0.97 by t = 60; the calibration below). A detection
+trial therefore first runs W time units with every sensor reading exactly 0 (no target, no
+noise: ``StartParams.warmup``), so the swarm flocks to its steady shape before it can detect
+anything; then the clock starts: T counts from the end of the warm-up, the trial lasts W +
+--cap. W = 60 is the end of the calibration's averaging window: by then every swarm of the
+grid has reached the D that the calibration reports (for the D <= 10 swarms at least 97% of
+the D over t = 60-100). ``--warmup 0`` gives the old set-up, the clock starting with the swarm
+still widening.
+
+D is *measured*, not assumed (Section 6.1's D = max |x_i - x_j|): each detection trial records
+its D averaged over every control step of its search, after the warm-up (``diameter_search``;
+also its D at the start of the search, ``diameter_start``, and at its end, ``diameter_end``):
+the mean over a point's trials is the x axis of Figure 7 (``D`` in summary.json), the D the
+swarm had while it searched. As a cross-check, --calibration-trials runs (default 4) of the
+same swarm with no target and no warm-up for --calibration-time time units (default 60)
+average D over their second half (``diameters.csv``, ``D_calibration`` in summary.json).
 
 Trials (--trials N): N detection trials *per grid point* (the paper: "averaging was
 carried out over 200 simulated trials" per plotted point). A trial that does not detect
-within --cap time units (default 300) is recorded with ``detection_time`` NaN and
-``detected`` 0: it is counted (``undetected``) and left out of the mean T, which is the
-mean over detecting trials; ``T_capped_mean`` (undetected trials counted as the cap, a
-lower bound on the true mean) is reported beside it. The Eq. 26 fit uses the points with
-D below the bound 2 r_s / sqrt(p) (Eq. 22) that have a mean T.
+within --cap time units (default 300) of its search is recorded with ``detection_time`` NaN
+and ``detected`` 0: it is counted (``undetected``) and left out of the mean T, which is the
+mean over detecting trials; ``T_capped_mean`` (undetected trials counted as the cap, a lower
+bound on the true mean) is reported beside it. The Eq. 26 fit uses the points with D below
+the bound 2 r_s / sqrt(p) (Eq. 22) that have a mean T. Eq. 22 says a swarm wider than the
+bound never detects: ``above_bound`` in summary.json counts the trials whose own search D is
+above it and how many of those detected anyway.
 
 Outputs in --out: ``trials.csv`` (one line per detection trial attempt), ``diameters.csv``
 (calibration runs), ``summary.json`` (theory: D_upper, D_opt, d_max at D_opt; fit: tau;
 simulation: D_opt_sim = the D of the smallest mean T and its parabola refinement, T_min;
-one row per grid point), ``figure7.png`` and ``figure10.png``. Seeds, resuming and exit
+above_bound; one row per grid point), ``figure7.png`` (mean T against the search D, the
+calibration D beside it) and ``figure10.png``. Seeds, resuming and exit
 statuses are those of ``tables``: detection trial k of point (C_r, l_r) uses
 ``derive_seed(BASE, "scaling", "detect", "C_r/l_r", k)`` and calibration run k
 ``derive_seed(BASE, "scaling", "diameter", "C_r/l_r", k)``.
@@ -90,17 +105,20 @@ DEFAULT_POINTS = {"diagonal": 11, "full": 6}
 DEFAULT_CAP = 300.0
 DEFAULT_CALIBRATION_TIME = 60.0
 DEFAULT_CALIBRATION_TRIALS = 4
+#: Time every detection trial runs with its sensors reading 0 before the clock starts (module docstring).
+DEFAULT_WARMUP = 60.0
 
 #: Columns of trials.csv taken from :func:`detection_trial`'s result.
 DETECTION_COLUMNS: dict[str, type] = {
     "detection_time": float,   # time of the first consensus switch; NaN: none before the cap
     "detected": int,           # 1 if it switched
-    "diameter_search": float,  # D averaged over every control step of the trial
+    "diameter_search": float,  # D averaged over every control step of the search (after the warm-up)
+    "diameter_start": float,   # D at the first step of the search
     "diameter_end": float,     # D at the last step (the switch, or the cap)
     "nn_distance": float,      # mean nearest-neighbour distance l over the trial
     "centre_distance": float,  # |swarm centre - target| at the last step
     "inside_frac": float,      # fraction of the agents within r_s of the target at the last step
-    "theory_hit_time": float,  # first time the centre came within d_max(D(t)) (Eq. 25); NaN: never
+    "theory_hit_time": float,  # first search time the centre came within d_max(D(t)) (Eq. 25); NaN: never
     "sim_steps": int,
     "sim_time": float,
     "wall_seconds": float,
@@ -117,12 +135,12 @@ DIAMETER_COLUMNS: dict[str, type] = {
     "wall_seconds": float,
 }
 
-DETECTION_META = ("point", "C_r", "l_r", "agents", "rs", "consensus", "cap", "trial")
+DETECTION_META = ("point", "C_r", "l_r", "agents", "rs", "consensus", "cap", "warmup", "trial")
 DIAMETER_META = ("point", "C_r", "l_r", "agents", "duration", "trial")
 #: Keys the experiment sets; a --config file may not override them.
 RESERVED_KEYS = ("arena_size", "n_agents", "n_swarms", "n_targets", "duration", "search.policy",
                  "sensor.rs", "locating.consensus", "swarm.C_r", "swarm.l_r", "swarm.C_a", "swarm.l_a",
-                 "start.at_centre", "start.centres", "start.targets", "start.stop_at_detection")
+                 "start.at_centre", "start.centres", "start.targets", "start.stop_at_detection", "start.warmup")
 
 
 # --------------------------------------------------------------------------
@@ -159,15 +177,19 @@ def point_label(C_r: float, l_r: float) -> str:
 
 
 def scaling_base(base: SimConfig, rs: float, agents: int, consensus: float, cap: float,
-                 arena: float = 20.0, target_margin: float = DEFAULT_TARGET_MARGIN) -> SimConfig:
+                 arena: float = 20.0, target_margin: float = DEFAULT_TARGET_MARGIN,
+                 warmup: float = DEFAULT_WARMUP) -> SimConfig:
     """``base`` set up for Section 6.2: one roaming swarm from the centre, one random target
-    at least ``target_margin`` from the walls."""
+    at least ``target_margin`` from the walls; ``warmup`` time units with the sensors at 0, then
+    at most ``cap`` of search (the duration is their sum)."""
     return dataclasses.replace(
-        base, arena_size=float(arena), n_agents=int(agents), n_swarms=1, n_targets=1, duration=float(cap),
+        base, arena_size=float(arena), n_agents=int(agents), n_swarms=1, n_targets=1,
+        duration=float(warmup) + float(cap),
         search=dataclasses.replace(base.search, policy="roam"),
         sensor=dataclasses.replace(base.sensor, rs=float(rs), target_margin=float(target_margin)),
         locating=dataclasses.replace(base.locating, consensus=float(consensus)),
-        start=dataclasses.replace(base.start, at_centre=True, centres=(), targets=(), stop_at_detection=True))
+        start=dataclasses.replace(base.start, at_centre=True, centres=(), targets=(), stop_at_detection=True,
+                                  warmup=float(warmup)))
 
 
 def point_config(base: SimConfig, C_r: float, l_r: float) -> SimConfig:
@@ -177,9 +199,9 @@ def point_config(base: SimConfig, C_r: float, l_r: float) -> SimConfig:
 
 
 def calibration_config(cfg: SimConfig, duration: float) -> SimConfig:
-    """The same swarm with no target, run for ``duration`` without stopping early."""
+    """The same swarm with no target and no warm-up, run for ``duration`` without stopping early."""
     return dataclasses.replace(cfg, n_targets=0, duration=float(duration),
-                               start=dataclasses.replace(cfg.start, stop_at_detection=False))
+                               start=dataclasses.replace(cfg.start, stop_at_detection=False, warmup=0.0))
 
 
 def detection_tasks(base: SimConfig, points: Sequence[tuple[float, float]], trials: int,
@@ -190,7 +212,8 @@ def detection_tasks(base: SimConfig, points: Sequence[tuple[float, float]], tria
     for k in range(trials):
         for i, ((c, l), cfg) in enumerate(zip(points, configs)):
             meta = {"point": i, "C_r": c, "l_r": l, "agents": cfg.n_agents, "rs": cfg.sensor.rs,
-                    "consensus": cfg.locating.consensus, "cap": cfg.duration, "trial": k}
+                    "consensus": cfg.locating.consensus, "cap": cfg.duration - cfg.start.warmup,
+                    "warmup": cfg.start.warmup, "trial": k}
             tasks.append(Task(cfg, derive_seed(base_seed, "scaling", "detect", point_label(c, l), k), meta))
     return tasks
 
@@ -225,31 +248,40 @@ def _d_max_at(D: float, table) -> float:
 def detection_trial(cfg: SimConfig, seed: int) -> dict:
     """One detection trial: time of the first consensus switch, and what the swarm looked like.
 
-    Steps :meth:`Simulation.run` (``cfg.start.stop_at_detection`` ends it at the switch)
-    and measures, every control step, D (Section 6.1), l, the swarm centre's distance to
-    the target and whether the centre is within d_max(D) of Eq. 25 (the theory's moment
-    of detection, ``theory_hit_time``).
+    The warm-up (``cfg.start.warmup``, sensors at 0) runs through the compiled loop unrecorded;
+    then :meth:`Simulation.run` steps the search (``cfg.start.stop_at_detection`` ends it at the
+    switch) and measures, every control step, D (Section 6.1), l, the swarm centre's distance to
+    the target and whether the centre is within d_max(D) of Eq. 25 (the theory's moment of
+    detection, ``theory_hit_time``, counted like T from the end of the warm-up).
     """
+    import time
+
     from controllers.swarming import nearest_neighbour_distance, swarm_diameter
     from swarmsim.loop.simulation import Simulation
 
     if cfg.n_swarms != 1 or (cfg.n_targets != 1 and len(cfg.start.targets) != 1):
         raise ValueError("the detection trial needs one swarm and one target")
+    started = time.perf_counter()
     sim = Simulation(cfg, seed)
     target = np.asarray(sim.targets[0], dtype=float)
     rs = cfg.sensor.rs
+    warmup = float(cfg.start.warmup)
     table = _d_max_table(rs, cfg.locating.consensus)
-    acc = {"D": 0.0, "l": 0.0, "n": 0, "hit": math.nan, "last": None}
+    acc = {"D": 0.0, "l": 0.0, "n": 0, "hit": math.nan, "first": math.nan, "last": None}
+    # Control step k runs at k * control_dt; those before the warm-up's end read 0.
+    sim.advance(math.ceil(warmup / cfg.control_dt - 1e-9))
 
     def on_step(sim, record) -> None:
         pos = record.positions
         D = swarm_diameter(pos)
+        if acc["n"] == 0:
+            acc["first"] = D
         acc["D"] += D
         acc["l"] += nearest_neighbour_distance(pos)
         acc["n"] += 1
         dist = float(np.hypot(*(pos.mean(axis=0) - target)))
         if math.isnan(acc["hit"]) and dist <= _d_max_at(D, table):
-            acc["hit"] = record.time
+            acc["hit"] = record.time - warmup
         acc["last"] = (D, dist, float(np.mean(np.hypot(*(pos - target).T) < rs)))
 
     result = sim.run(on_step=on_step)
@@ -257,9 +289,11 @@ def detection_trial(cfg: SimConfig, seed: int) -> dict:
     D_end, dist_end, inside = acc["last"] if acc["last"] is not None else (math.nan,) * 3
     detected = math.isfinite(result.detection_time)
     return {"detection_time": result.detection_time, "detected": int(detected),
-            "diameter_search": acc["D"] / n, "diameter_end": D_end, "nn_distance": acc["l"] / n,
+            "diameter_search": acc["D"] / n if acc["n"] else math.nan, "diameter_start": acc["first"],
+            "diameter_end": D_end, "nn_distance": acc["l"] / n if acc["n"] else math.nan,
             "centre_distance": dist_end, "inside_frac": inside, "theory_hit_time": acc["hit"],
-            "sim_steps": result.sim_steps, "sim_time": result.sim_time, "wall_seconds": result.wall_seconds}
+            "sim_steps": result.sim_steps, "sim_time": result.sim_time,
+            "wall_seconds": time.perf_counter() - started}
 
 
 def diameter_trial(cfg: SimConfig, seed: int) -> dict:
@@ -339,17 +373,25 @@ def scaling_summary(calibration: Sequence[Mapping | None], detection: Sequence[M
                     points: Sequence[tuple[float, float]], *, rs: float, p: float, arena: float,
                     cap: float, agents: int, trials: int, calibration_trials: int,
                     calibration_time: float, grid: str, base_seed: int = 0,
-                    overrides: Mapping | None = None, target_margin: float = 0.0) -> dict:
-    """The summary.json of the experiment (floats; NaN as None) from the sweeps' records."""
+                    overrides: Mapping | None = None, target_margin: float = 0.0,
+                    warmup: float = 0.0) -> dict:
+    """The summary.json of the experiment (floats; NaN as None) from the sweeps' records.
+
+    Each row's ``D`` (Figure 7's x axis, the fit's and the optimum's D) is the mean over the
+    point's detection trials of their D over the search (``diameter_search``); ``D_calibration``
+    is the target-free runs' steady D, the cross-check.
+    """
     field_area = (float(arena) - 2.0 * float(target_margin)) ** 2
+    bound = diameter_upper_bound(rs, p)
     rows = []
     for i, (c, l) in enumerate(points):
         cal = [r for r in calibration if r is not None and r["point"] == i]
         cal_ok = _ok(cal)
         clean = [r for r in cal_ok if not r["false_alarm"]] or cal_ok
-        D, D_ci, D_n = mean_ci(r["diameter"] for r in clean)
+        D_cal, D_cal_ci, D_cal_n = mean_ci(r["diameter"] for r in clean)
         det = [r for r in detection if r is not None and r["point"] == i]
         det_ok = _ok(det)
+        D, D_ci, D_n = mean_ci(r["diameter_search"] for r in det_ok)
         hits = [r for r in det_ok if r["detected"]]
         T, T_ci, T_n = mean_ci(r["detection_time"] for r in hits)
         Tc, Tc_ci, _ = mean_ci(r["detection_time"] if r["detected"] else cap for r in det_ok)
@@ -357,10 +399,13 @@ def scaling_summary(calibration: Sequence[Mapping | None], detection: Sequence[M
         d_max = float(max_detection_distance(rs, D, p)) if math.isfinite(D) else math.nan
         rows.append({
             "point": i, "C_r": c, "l_r": l,
-            "D": D, "D_ci95": D_ci, "D_runs": D_n,
+            "D": D, "D_ci95": D_ci, "D_trials": D_n, "D_search": D,
+            "D_start": mean_ci(r.get("diameter_start") for r in det_ok)[0],
+            "D_end": mean_ci(r.get("diameter_end") for r in det_ok)[0],
+            "l": mean_ci(r.get("nn_distance") for r in det_ok)[0],
+            "D_calibration": D_cal, "D_calibration_ci95": D_cal_ci, "D_calibration_runs": D_cal_n,
             "D_sd_within": mean_ci(r["diameter_sd"] for r in clean)[0],
-            "l": mean_ci(r["nn_distance"] for r in clean)[0],
-            "D_search": mean_ci(r["diameter_search"] for r in det_ok)[0],
+            "l_calibration": mean_ci(r["nn_distance"] for r in clean)[0],
             "calibration_false_alarms": sum(int(r["false_alarm"]) for r in cal_ok),
             "trials": len(det), "ok": len(det_ok), "failed": len(det) - len(det_ok),
             "detected": len(hits), "undetected": len(det_ok) - len(hits),
@@ -370,7 +415,9 @@ def scaling_summary(calibration: Sequence[Mapping | None], detection: Sequence[M
             "theory_hit_frac": (sum(1 for r in det_ok if math.isfinite(r["theory_hit_time"])) / len(det_ok)
                                 if det_ok else math.nan),
             "lag_after_theory_hit": lag,
-            "d_max": d_max, "below_bound": bool(math.isfinite(D) and D < diameter_upper_bound(rs, p)),
+            "d_max": d_max, "below_bound": bool(math.isfinite(D) and D < bound),
+            "trials_above_bound": sum(1 for r in det_ok if _above(r, bound)),
+            "detected_above_bound": sum(1 for r in hits if _above(r, bound)),
         })
     tau, used = fit_below_bound([r["D"] for r in rows], [r["T_mean"] for r in rows], rs, field_area, p)
     for r, u in zip(rows, used):
@@ -382,10 +429,12 @@ def scaling_summary(calibration: Sequence[Mapping | None], detection: Sequence[M
     opt_capped = simulated_optimum([r["D"] for r in rows], [r["T_capped_mean"] for r in rows])
     all_det = [r for r in detection if r is not None]
     all_ok = _ok(all_det)
+    above = [r for r in all_ok if _above(r, bound)]
     summary = {
         "experiment": "scaling (Section 6, Figures 7 and 10)",
         "rs": rs, "p": p, "agents": agents, "arena": arena, "field_area": field_area, "target_margin": target_margin, "cap": cap,
         "trials_per_point": trials, "grid": grid, "points": len(points), "seed": base_seed,
+        "warmup": warmup, "D_axis": "mean over each point's detection trials of D over the search (after the warm-up)",
         "calibration": {"runs_per_point": calibration_trials, "duration": calibration_time,
                         "averaged_over": [0.5 * calibration_time, calibration_time]},
         "D_upper": diameter_upper_bound(rs, p), "D_opt_theory": D_opt, "d_max_at_opt_theory": d_opt,
@@ -394,10 +443,21 @@ def scaling_summary(calibration: Sequence[Mapping | None], detection: Sequence[M
         "totals": {"trials": len(all_det), "ok": len(all_ok), "failed": len(all_det) - len(all_ok),
                    "detected": sum(1 for r in all_ok if r["detected"]),
                    "undetected": sum(1 for r in all_ok if not r["detected"])},
+        # Eq. 22: a swarm whose D (over its search) exceeds the bound should never detect.
+        "above_bound": {"trials": len(above), "detected": sum(1 for r in above if r["detected"]),
+                        "points": sum(1 for r in rows if math.isfinite(r["D"]) and not r["below_bound"]),
+                        "detected_at_points_above": sum(r["detected"] for r in rows if math.isfinite(r["D"])
+                                                        and not r["below_bound"])},
         "overrides": dict(overrides or {}),
         "rows": rows,
     }
     return _json_clean(summary)
+
+
+def _above(record: Mapping, bound: float) -> bool:
+    """The trial's own D over its search is above the bound of Eq. 22."""
+    D = record.get("diameter_search")
+    return D is not None and math.isfinite(D) and D > bound
 
 
 def _json_clean(obj):
@@ -444,9 +504,9 @@ def figure7(summary: Mapping):
     if (~fit).any():
         ax.errorbar(D[~fit], T[~fit], yerr=E[~fit], fmt="o", mfc="none", color="C0", capsize=3,
                     label="simulation, D above the bound (not fitted)")
-    Ds = np.array([_nan(r["D_search"]) for r in rows])
-    if np.isfinite(Ds).any():
-        ax.plot(Ds, T, "d", color="0.55", ms=4, label="same mean T at the D averaged over the trials")
+    Dc = np.array([_nan(r.get("D_calibration")) for r in rows])
+    if np.isfinite(Dc).any():
+        ax.plot(Dc, T, "d", color="0.55", ms=4, label="same mean T at the calibration runs' steady D")
     Tc = np.array([_nan(r["T_capped_mean"]) for r in rows])
     cens = np.array([r["undetected"] > 0 for r in rows], dtype=bool)
     if cens.any():
@@ -468,17 +528,20 @@ def figure7(summary: Mapping):
         ax.set_ylim(0, 1.1 * float(np.max(tops)))
     ax.set_ylabel(f"mean time to detection T̄ ({TIME_UNIT})")
     ax.grid(True, alpha=0.3)
+    warm = summary.get("warmup") or 0.0
+    clock = (f"T counted after a {warm:g}-unit warm-up without signal" if warm > 0
+             else "T counted from the tight start")
     ax.set_title(textwrap.fill(f"N = {summary['agents']}, r_s = {rs:g}, p = {100 * p:g}%, A_field = {area:g} "
                                f"({summary['arena']:g} x {summary['arena']:g} arena, targets "
                                f"{summary.get('target_margin', 0):g} from the walls), "
-                               f"{summary['trials_per_point']} trials per point", 90), fontsize=8.5)
+                               f"{summary['trials_per_point']} trials per point; {clock}", 90), fontsize=8.5)
     fig.suptitle("Figure 7: time to detection against swarm diameter", fontsize=11)
     frac = np.array([r["undetected"] / r["ok"] if r["ok"] else math.nan for r in rows])
     ax2.plot(D, frac, "s-", color="C3", ms=4)
     ax2.axvline(bound, color="k", ls=":", lw=1)
     ax2.set_ylim(-0.03, max(0.1, float(np.nanmax(frac)) * 1.15) if np.isfinite(frac).any() else 1)
     ax2.set_ylabel(f"fraction undetected\nwithin {summary['cap']:g}", fontsize=8)
-    ax2.set_xlabel(f"swarm diameter D ({LENGTH_UNIT}; measured, Section 6.1)")
+    ax2.set_xlabel(f"swarm diameter D ({LENGTH_UNIT}; measured over each trial's search, Section 6.1)")
     ax2.grid(True, alpha=0.3)
     handles, labels = ax.get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=7.5)

@@ -40,7 +40,8 @@ from swarmsim.sweeps import scaling as scaling_experiment
 from swarmsim.sweeps import tables as tables_experiment
 from swarmsim.sweeps.scaling import (DEFAULT_TARGET_MARGIN, DETECTION_COLUMNS, DETECTION_META, DETECTION_TRIAL_FN,
                                      DIAMETER_COLUMNS, DIAMETER_META, DIAMETER_TRIAL_FN, GRIDS,
-                                     DEFAULT_CALIBRATION_TIME, DEFAULT_CALIBRATION_TRIALS, DEFAULT_CAP, RESERVED_KEYS,
+                                     DEFAULT_CALIBRATION_TIME, DEFAULT_CALIBRATION_TRIALS, DEFAULT_CAP, DEFAULT_WARMUP,
+                                     RESERVED_KEYS,
                                      calibration_tasks, detection_tasks, grid_points, scaling_base, scaling_summary,
                                      write_scaling_outputs)
 from swarmsim.sweeps.tables import PAPER_SETUP, ROW_KEYS, ROW_LABELS, parse_rows, table_tasks, write_table_outputs
@@ -331,6 +332,9 @@ def add_scaling_parser(sub) -> argparse.ArgumentParser:
                    help="points on the diagonal (default 11), or per side of the full grid (default 6)")
     s.add_argument("--cap", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=DEFAULT_CAP,
                    metavar="T", help="time cap of a detection trial (default: %(default)s)")
+    s.add_argument("--warmup", type=_float_arg(lambda v: v >= 0, "a finite number >= 0"), default=DEFAULT_WARMUP,
+                   metavar="T", help="time each detection trial flocks with its sensors at 0 before the clock "
+                                     "starts; a trial lasts T + --cap (default: %(default)s)")
     s.add_argument("--arena", type=_float_arg(lambda v: v > 0, "a finite number > 0"), default=20.0, metavar="L",
                    help="arena side (default: %(default)s)")
     s.add_argument("--target-margin", type=_float_arg(lambda v: v >= 0, "a finite number >= 0"),
@@ -361,7 +365,7 @@ def _scaling_command(args) -> int:
     started = time.perf_counter()
     overrides = load_overrides(args.config)
     base = scaling_base(base_config(overrides, reserved=RESERVED_KEYS), args.rs, args.agents,
-                        args.consensus / 100.0, args.cap, args.arena, args.target_margin)
+                        args.consensus / 100.0, args.cap, args.arena, args.target_margin, args.warmup)
     points = grid_points(args.grid, args.points)
     det = detection_tasks(base, points, args.trials, args.seed)
     cal = calibration_tasks(base, points, args.calibration_trials, args.calibration_time, args.seed)
@@ -377,7 +381,7 @@ def _scaling_command(args) -> int:
                               p=args.consensus / 100.0, arena=args.arena, cap=args.cap, agents=args.agents,
                               trials=args.trials, calibration_trials=args.calibration_trials,
                               calibration_time=args.calibration_time, grid=args.grid, base_seed=args.seed,
-                              overrides=overrides, target_margin=args.target_margin)
+                              overrides=overrides, target_margin=args.target_margin, warmup=args.warmup)
     written = write_scaling_outputs(out, summary)
     if not args.quiet:
         for result in (cal_result, det_result):
@@ -386,7 +390,9 @@ def _scaling_command(args) -> int:
             print(f"{result.path}: {result.total} trials ({ran}){failed}", file=sys.stderr)
         t = summary["totals"]
         fmt = lambda x: "n/a" if x is None else f"{x:.3g}"
-        print(f"detected {t['detected']}/{t['ok']} within the cap {args.cap:g}; D_opt: simulated "
+        above = summary["above_bound"]
+        print(f"detected {t['detected']}/{t['ok']} within the cap {args.cap:g} (after a {args.warmup:g} warm-up; "
+              f"{above['detected']} of the {above['trials']} trials with D above the bound); D_opt: simulated "
               f"{fmt(summary['D_opt_sim'])}, theory {fmt(summary['D_opt_theory'])}; tau {fmt(summary['tau'])}; "
               f"{time.perf_counter() - started:.0f} s; wrote " + ", ".join(str(p) for p in written),
               file=sys.stderr)
