@@ -23,7 +23,8 @@ def test_finds_targets_accurately(e2e_result):
 
 
 def test_registered_target_never_registered_again(e2e_result):
-    """Eq. 20's subtraction: each true target is behind at most one registration."""
+    """Each true target is behind at most one registration. Eq. 20's subtraction *or* the duplicate
+    guard can keep this (it passes with Eq. 20 deleted); tests/test_equations.py checks Eq. 20 alone."""
     targets = e2e_result.targets
     nearest = [int(np.argmin(np.linalg.norm(targets - [r["x"], r["y"]], axis=1)))
                for r in e2e_result.metrics.registrations if not r["false"]]
