@@ -19,15 +19,16 @@ D is varied as in the paper by the repulsion of Eq. 12 (C_a = l_a = 1):
   l_r in [0.2, 0.7].
 
 Warm-up (--warmup W, default 60): Section 6.2 treats D and l as constant in time, but a
-swarm that starts as a tight cluster widens for tens of time units (to about 0.9 of its
-steady D by t = 30 for the large swarms, 0.97 by t = 60; the calibration below). A detection
-trial therefore first runs W time units with every sensor reading exactly 0 (no target, no
-noise: ``StartParams.warmup``), so the swarm flocks to its steady shape before it can detect
-anything; then the clock starts: T counts from the end of the warm-up, the trial lasts W +
---cap. W = 60 is the end of the calibration's averaging window: by then every swarm of the
-grid has reached the D that the calibration reports (for the D <= 10 swarms at least 97% of
-the D over t = 60-100). ``--warmup 0`` gives the old set-up, the clock starting with the swarm
-still widening.
+swarm that starts as a tight cluster widens for tens of time units: with no target, the wide
+swarms of the grid (C_r >= 9) are at 0.84-0.90 of their D over t = 60-100 by t = 20-30 and at
+0.96-0.97 by t = 60 (4 runs each), after which they widen only slowly. A detection trial
+therefore first runs W time units with every sensor reading exactly 0 (no target, no noise:
+``StartParams.warmup``), so the swarm flocks to its steady shape before it can detect
+anything; then the clock starts: T counts from the end of the warm-up, and the trial lasts W
++ --cap. W = 60 is the end of the calibration's averaging window (below), so every searching
+swarm has the D the calibration reports (within a few percent) or more; its D then changes
+by a few percent over the search (``diameter_start`` / ``diameter_end``). The warm-up runs in the compiled loop and
+costs little. ``--warmup 0`` starts the clock at the tight start.
 
 D is *measured*, not assumed (Section 6.1's D = max |x_i - x_j|): each detection trial records
 its D averaged over every control step of its search, after the warm-up (``diameter_search``;
