@@ -128,7 +128,7 @@ def test_toml_ints_become_floats_and_points_tuples():
 
 
 def test_unknown_keys_name_the_allowed_ones():
-    with pytest.raises(ConfigError, match=r"unknown config key 'foo' in \[sensor\]; allowed: peak, psnr_db, rs"):
+    with pytest.raises(ConfigError, match=r"unknown config key 'foo' in \[sensor\]; allowed: peak, profile, psnr_db, rs"):
         with_overrides(SimConfig(), {"sensor": {"foo": 1}})
 
 

@@ -39,12 +39,12 @@ from controllers.filters import cusum_step, filter_agents, kalman_step, subtract
 from controllers.locating import (LM_FTOL, LM_GTOL, LM_MAX_EVALUATIONS, LM_XTOL, _has_planar_spread, estimate_target,
                                   fit_target, lm_solve, planar_spread_decision)
 from controllers.reference import reference_step
-from controllers.search import edge_margins, levy_flight_times_of, rotate_headings, steer_searching, turn_back_inward
+from controllers.search import steer_searching
 from controllers.signal_model import CUT_GAUSSIAN, TAPERED_GAUSSIAN, g_sq, make_signal, signal
 from controllers.state import ControlState, state_copy
 from controllers.step import control_step
 from controllers.swarming import swarm_forces, swarm_forces_numpy, swarm_geometry, swarm_geometry_numpy, swarm_starts
-from swarmsim.config import FaultParams, SimConfig, StartParams
+from swarmsim.config import FaultParams, SearchParams, SimConfig, StartParams
 from swarmsim.loop.simulation import Simulation
 from swarmsim.world.noise import GaussianNoise, LaplaceNoise, StudentTNoise
 from swarmsim.world.sensing import SensorModel
@@ -251,30 +251,31 @@ def test_geometry_kernel_equals_numpy():
 
 # -- Eq. 13 and the turn back inward -------------------------------------------------------------
 def test_steering_kernel_equals_numpy(reference_exp):
+    """Eq. 13's turns and the turn back inward (the paper's searching phase; our rules off)."""
     rng = np.random.default_rng(5)
+    cfg = SimConfig()
     regions = np.array([[0, 0, 10, 10], [10, 0, 20, 10], [0, 10, 10, 20], [10, 10, 20, 20]], dtype=float)
-    from controllers.search import outer_sides
-    wall_side = outer_sides(regions)
+    from controllers.reference import _steer_searching
+    from controllers.state import make_params, new_state
+    from swarmsim.loop.simulation import filter_params
+
+    p = make_params(np.repeat(np.arange(4), 8), regions, cfg.swarm, SearchParams(), cfg.locating,
+                    filter_params(cfg), 1.0, 0.5, 1.0)
     for _ in range(200):
-        phase = rng.integers(0, 2, 4).astype(np.int8)
+        st = new_state(p)
+        st.phase[:] = rng.integers(0, 2, 4)
         t = 10.0
-        next_turn = t + rng.uniform(-1, 1, 4)
-        heading = rng.standard_normal((4, 2))
-        centre, radius = rng.uniform(-1, 21, (4, 2)), rng.uniform(0, 2, 4)
-        rand = rng.random(16)
-        h_k, nt_k, pos_k = heading.copy(), next_turn.copy(), np.zeros(1, dtype=np.int64)
-        steer_searching(t, phase, nt_k, h_k, centre, radius, regions, wall_side, 0.8, 0.5, 1.5, 1.0, rand, pos_k)
-        # the reference, written out
-        h_r, nt_r = heading.copy(), next_turn.copy()
-        due = np.flatnonzero((phase == 0) & (t >= nt_r))
-        h_r[due] = rotate_headings(h_r[due], -np.pi + 2 * np.pi * rand[:len(due)])
-        nt_r[due] = t + levy_flight_times_of(rand[len(due):2 * len(due)], 1.5, 1.0)
-        margin = edge_margins(regions, wall_side, radius, 0.8, 0.5)
-        margin[phase != 0] = 0.0
-        turn_back_inward(h_r, centre, regions, margin)
-        close(h_k, h_r, what="heading")
-        close(nt_k, nt_r, what="next turn")
-        assert pos_k[0] == 2 * len(due)
+        st.next_turn[:] = t + rng.uniform(-1, 1, 4)
+        st.heading[:] = rng.standard_normal((4, 2))
+        st.centre[:], st.radius[:] = rng.uniform(-1, 21, (4, 2)), rng.uniform(0, 2, 4)
+        st = st._replace(rand=rng.random(64))
+        positions = rng.uniform(0, 20, (32, 2))
+        got, ref = state_copy(st), state_copy(st)
+        steer_searching(t, positions, p, got)
+        _steer_searching(t, positions, p, ref)
+        close(got.heading, ref.heading, what="heading")
+        close(got.next_turn, ref.next_turn, what="next turn")
+        assert got.rand_pos[0] == ref.rand_pos[0] == 3 * int(np.sum((st.phase == 0) & (t >= st.next_turn)))
 
 
 # -- Eq. 19 ---------------------------------------------------------------------------------------
@@ -407,6 +408,7 @@ def compare_steps(cfg, step_fn=control_step, fit=None, seed=3, every=1):
         ctl.ensure_room()
         before = state_copy(ctl.state)
         record = sim.step()
+        compared["registrations"] += int(ctl.state.n_registered[0] - before.n_registered[0])
         if k % every:
             continue
         valid = sim.sensor.valid.copy()
@@ -417,7 +419,6 @@ def compare_steps(cfg, step_fn=control_step, fit=None, seed=3, every=1):
         step_fn(*args, got_state, got_forces)
         reference_step(*args, ref_state, ref_forces, **({} if fit is None else {"fit": fit}))
         compared["locating"] += int(np.any(before.phase == 1))
-        compared["registrations"] += int(got_state.n_registered[0] - before.n_registered[0])
         for name in ControlState._fields:
             if name == "lm_work":  # scratch
                 continue

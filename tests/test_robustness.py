@@ -59,10 +59,13 @@ def test_faults_are_sweepable_from_toml_and_leave_fault_free_digests_alone():
     assert cfg.faults == FaultParams(fail_agents=2, fail_time=10.0, noise="laplace")
     cfg.validate()
     assert cfg.digest() != SimConfig().digest()
-    # A config at the fault defaults hashes as it did before the section existed.
+    # A config at the fault defaults hashes as if the section did not exist.
     import hashlib
 
+    from swarmsim import __version__
+
     legacy = {k: v for k, v in SimConfig().to_dict().items() if k != "faults"}
+    legacy["swarmsim_version"] = __version__
     text = json.dumps(legacy, sort_keys=True, separators=(",", ":"))
     assert SimConfig().digest() == hashlib.sha256(text.encode()).hexdigest()[:16]
 
