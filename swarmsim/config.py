@@ -19,6 +19,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from swarmsim.testbed.profiles import TestbedParams
+
 SOLVERS = ("kernel", "scipy")
 POLICIES = ("divide", "roam")
 
@@ -265,6 +267,7 @@ class SimConfig:
     locating: LocatingParams = field(default_factory=LocatingParams)
     start: StartParams = field(default_factory=StartParams)
     faults: FaultParams = field(default_factory=FaultParams)
+    testbed: TestbedParams = field(default_factory=TestbedParams)  # issue 16: swarmsim/testbed/profiles.py
 
     @property
     def agents_per_swarm(self) -> int:
@@ -326,6 +329,8 @@ class SimConfig:
         data = self.to_dict()
         if self.faults == FaultParams():
             del data["faults"]
+        if self.testbed == TestbedParams():  # likewise the testbed (issue 16)
+            del data["testbed"]
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
