@@ -218,4 +218,69 @@ class HovercraftAdapter:
                                self.kp, self.kd, self.hold_speed, self.lo, self.hi, out)
 
 
-ADAPTERS = {"holonomic": HolonomicAdapter, "differential": DifferentialDriveAdapter, "hovercraft": HovercraftAdapter}
+@njit(cache=True)
+def _discrete_law(force, vel, yaw, horizon, speed, deadband, steer, throttle):
+    for i in range(force.shape[0]):
+        wx = vel[i, 0] + horizon * force[i, 0]      # the velocity the force law asks for, a horizon ahead
+        wy = vel[i, 1] + horizon * force[i, 1]
+        throttle[i] = 1 if math.hypot(wx, wy) >= 0.5 * speed[i] else 0
+        err = (math.atan2(wy, wx) - yaw[i] + math.pi) % (2.0 * math.pi) - math.pi
+        steer[i] = 1 if err > deadband else (-1 if err < -deadband else 0)
+
+
+class DiscreteSteeringAdapter:
+    """A generation-1 micro-car: three steering states and one speed (issue 16; ``drive``, ``steer``).
+
+    The car (models/vehicles/microcar_gen1) has a forward-speed servo ``drive`` at its rear
+    axle, whose control is the target speed: 0 or the car's single speed V (the top of its
+    ctrlrange), and a yaw-rate servo ``steer``, whose control is the target yaw rate: -W, 0 or
+    W (the top of its ctrlrange: the turn rate at speed V with the steering at full lock, a
+    turning radius V / W); the rear tyre stops it moving sideways.
+
+    The command is split in two, because on a testbed the halves run in different places:
+
+    - :meth:`command`, the planner law (off-board, on the tracked pose): the velocity the
+      force law asks for a short horizon T ahead, w = v + T a, with T = 0.25, the inverse of
+      the halt brake's gain, so that the halt command -4 v asks for w = 0, a stop. Throttle
+      1 when |w| >= V / 2, else 0 (stop); steer +1 (left) or -1 (right) by the sign of w's
+      bearing against the car's heading, 0 (straight) within the dead band 0.1 rad (the
+      heading turns W dt = 0.2 rad per control step at full lock).
+    - :meth:`actuate`, the car's receiver: drive = throttle V, steer = steer W throttle (a
+      stopped car's steering turns nothing).
+
+    ``__call__`` does both, on the simulator's state (an in-process run without a testbed).
+    params: ``ctrl_lo``/``ctrl_hi`` (N, 2): drive in [0, V] with V > 0, steer in [-W, W] with W > 0.
+    """
+
+    horizon = 0.25
+    deadband = 0.1
+
+    def __init__(self, n_agents: int, params: dict):
+        lo = np.broadcast_to(np.asarray(params["ctrl_lo"], dtype=float), (n_agents, 2))
+        hi = np.broadcast_to(np.asarray(params["ctrl_hi"], dtype=float), (n_agents, 2))
+        if np.any(lo[:, 0] != 0) or not np.all(np.isfinite(hi)) or np.any(hi <= 0) or np.any(lo[:, 1] != -hi[:, 1]):
+            raise ValueError("discrete steering adapter: 'drive' needs ctrlrange 0 V and 'steer' ctrlrange -W W "
+                             "with V, W > 0 (the single speed and the full-lock turn rate)")
+        self.speed = np.ascontiguousarray(hi[:, 0])
+        self.turn_rate = np.ascontiguousarray(hi[:, 1])
+        self._steer = np.zeros(n_agents, dtype=np.int8)
+        self._throttle = np.zeros(n_agents, dtype=np.uint8)
+
+    def command(self, force, vel, yaw, steer, throttle):
+        """The planner law: steer (N,) int8 in -1, 0, 1 and throttle (N,) uint8 in 0, 1, written in place."""
+        _discrete_law(force, vel, yaw, self.horizon, self.speed, self.deadband, steer, throttle)
+        return steer, throttle
+
+    def actuate(self, steer, throttle, out):
+        """The receiver: the servos' targets (N, 2) from steer and throttle."""
+        out[:, 0] = throttle * self.speed
+        out[:, 1] = steer * throttle * self.turn_rate
+        return out
+
+    def __call__(self, force, vel, yaw, yaw_rate, out):
+        self.command(force, vel, yaw, self._steer, self._throttle)
+        return self.actuate(self._steer, self._throttle, out)
+
+
+ADAPTERS = {"holonomic": HolonomicAdapter, "differential": DifferentialDriveAdapter, "hovercraft": HovercraftAdapter,
+            "discrete_steering": DiscreteSteeringAdapter}

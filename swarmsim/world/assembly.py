@@ -33,9 +33,10 @@ ADAPTER_ACTUATORS = {
     "holonomic": ("fx", "fy"),
     "differential": ("left", "right"),
     "hovercraft": ("surge", "sway", "turn"),
+    "discrete_steering": ("drive", "steer"),  # issue 16: the generation-1 testbed car
 }
 #: Adapters that steer a heading: their vehicles must have the hinge `yaw`.
-ADAPTER_NEEDS_YAW = frozenset({"differential", "hovercraft"})
+ADAPTER_NEEDS_YAW = frozenset({"differential", "hovercraft", "discrete_steering"})
 #: Optional one-line description of a vehicle (``--list-vehicles``); the model name otherwise.
 DESCRIPTION_TEXT = "swarmsim_description"
 
