@@ -22,9 +22,10 @@ from swarmsim.analysis.metrics import Metrics, compute_metrics
 from swarmsim.loop.guards import NumericalError, NumericsGuard  # noqa: F401  (NumericalError: re-exported)
 from swarmsim.world.sensing import SensorModel, TargetField, make_noise, place_targets
 from swarmsim.world.assembly import World, build_world
+from swarmsim.testbed.link import attach_testbed
 
 #: Subsystems that each get their own child of the run's SeedSequence, in this order.
-RNG_STREAMS = ("targets", "initial_state", "sensor_noise", "controller")
+RNG_STREAMS = ("targets", "initial_state", "sensor_noise", "controller", "testbed")
 
 
 def make_rngs(seed: int) -> dict[str, np.random.Generator]:
@@ -102,14 +103,16 @@ class Simulation:
     """One trial: build the world from a config and a seed, then step it."""
 
     def __init__(self, cfg: SimConfig, seed: int, world: World | None = None, fast: bool = True,
-                 guard: bool = True):
+                 guard: bool = True, controller=None):
         """``fast=False`` runs the readable numpy reference of every fused kernel (same results).
 
         ``guard`` (default): :class:`swarmsim.loop.guards.NumericsGuard` checks MuJoCo's state, the
         controls and MuJoCo's warnings every control step and raises
         :class:`~swarmsim.loop.guards.NumericalError` (one line: quantity, agent, time) on the first
         bad number. Faults (``cfg.faults``): a failure modifies the world's model (the failed
-        agents' joint damping), so a ``world`` passed in is for this one simulation.
+        agents' joint damping), so a ``world`` passed in is for this one simulation. ``controller``: an
+        object with ``SwarmController``'s interface to drive the agents instead (issue 16: e.g.
+        ``swarmsim.testbed.link.TestbedLink``, the controller node over a transport).
         """
         cfg.validate()
         self.cfg = cfg
@@ -131,8 +134,9 @@ class Simulation:
         self.filters = filter_params(cfg)
         self.controller = SwarmController(
             self.swarm_of_agent, self.regions, cfg.swarm, cfg.search, cfg.locating, self.filters,
-            sensor.peak, sensor.width, sensor.rs, self.rngs["controller"], fast=fast)
+            sensor.peak, sensor.width, sensor.rs, self.rngs["controller"], fast=fast) if controller is None else controller
         self.adapter = ADAPTERS[self.world.vehicle.adapter](cfg.n_agents, self.world.adapter_params())
+        self.controller = attach_testbed(self, self.controller)  # issue 16: the controller unchanged without a testbed
         pos0, vel0 = initial_swarm_state(cfg, self.regions, self.rngs["initial_state"])
         # A vehicle with a heading starts facing along its initial velocity (a car cannot move sideways).
         yaw0 = np.arctan2(vel0[:, 1], vel0[:, 0]) if self.world.vehicle.has_yaw else None

@@ -1,0 +1,249 @@
+"""The testbed in the loop: the simulator's side of the link to the controller (issue 16).
+
+:class:`TestbedLink` stands in for ``SwarmController`` in ``Simulation`` (same interface:
+``reset``, ``compute_action``, ``fail_agents``, ``registrations`` and the attributes a
+recording reads). Each control step it runs the world side of the testbed profile (the
+tracker and the radio of :mod:`swarmsim.testbed.channels`, on the simulator's true state),
+hands what they deliver to a *station client*, takes the command back through the radio
+to the cars' firmware (``controllers.testbed.VehicleFirmware``: hold, time out, stop) and
+returns what the cars do. The station client is
+
+- :class:`LocalClient`: the ``controllers.testbed.ControlStation`` in this process (a run
+  or a sweep with ``[testbed]`` set and no node), or
+- ``swarmsim.testbed.remote.RemoteClient``: the controller node over Zenoh.
+
+Both run the same station code on the same messages, so a profile gives the same run in
+process and through the node in lock-step mode, bit for bit; with the ideal profile that
+is the in-process run without any testbed.
+
+:func:`attach_testbed` is the one call ``Simulation`` makes: it binds a link passed in as
+``controller=``, wraps the in-process controller when ``cfg.testbed`` is set, and returns
+the controller unchanged otherwise.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from controllers.adapters import ADAPTERS
+from controllers.node.schema import Readings
+from controllers.testbed import DISCRETE, FORCE, ControlStation, PoseEstimator, VehicleFirmware
+from swarmsim.testbed.channels import Downlink, Tracker, Uplink
+
+#: A car counts as stopped below this speed (length units per time unit; 2.5 cm/s at the microcar scale).
+STOP_SPEED = 0.05
+#: After a node is lost, every car must have stopped within command_timeout + this (time units).
+STOP_WITHIN = 3.0
+DISCRETE_ADAPTER = "discrete_steering"
+
+
+class TestbedError(RuntimeError):
+    """A run stopped by its testbed link (node lost, node refused the run); one line, with ``time``."""
+
+    __test__ = False
+
+    def __init__(self, message: str, time: float | None = None):
+        super().__init__(message)
+        self.time = time
+
+
+class NodeLostError(TestbedError):
+    """The controller node died or stalled; the cars made their safe stop first."""
+
+
+class NodeSilent(Exception):
+    """Raised by a station client whose node gives no command in time (the reason, one line)."""
+
+
+class Command:
+    """A command as the radio gets it: its time stamp and the force or discrete rows."""
+
+    __slots__ = ("stamp", "forces", "steer", "throttle")
+
+    def __init__(self, stamp, forces=None, steer=None, throttle=None):
+        self.stamp, self.forces, self.steer, self.throttle = stamp, forces, steer, throttle
+
+
+class LocalClient:
+    """The station in this process."""
+
+    def __init__(self, controller):
+        self.controller = controller
+        self.view = controller  # what a recording reads: the controller itself
+        self.station: ControlStation | None = None
+
+    @property
+    def registrations(self) -> list:
+        return self.controller.registrations
+
+    def bind(self, sim, link: "TestbedLink") -> None:
+        p, n = link.profile, sim.cfg.n_agents
+        commander = ADAPTERS[DISCRETE_ADAPTER](n, sim.world.adapter_params()) if link.discrete else None
+        self.station = ControlStation(self.controller, PoseEstimator(n, p.track_alpha, p.track_beta,
+                                                                     p.extrapolate_max), commander)
+
+    def reset(self, t: float, heading_angle: float | None) -> None:
+        self.station.reset(t, heading_angle)
+
+    def frame(self, f) -> None:
+        self.station.on_frame(f.seq, f.t, f.visible, f.positions, f.headings, f.velocities)
+
+    def readings(self, r: Readings) -> None:
+        self.station.on_readings(r.seq, r.t, r.valid, r.values)
+
+    def tick(self, k: int, t: float, failed: np.ndarray, deadline: float | None = None) -> Command:
+        st = self.station
+        st.set_failed(failed)
+        st.tick(k, t)
+        if st.kind == DISCRETE:
+            return Command(t, steer=st.steer, throttle=st.throttle)
+        return Command(t, forces=st.forces)
+
+    def close(self) -> None:
+        pass
+
+
+class TestbedLink:
+    """``SwarmController``'s interface over a testbed profile and a station client (see the module docstring)."""
+
+    __test__ = False
+    #: The compiled loop (``swarmsim.loop.stepper``) never runs a link: it needs the per-step loop.
+    fast = False
+    kernel_fit = False
+
+    def __init__(self, client, realtime: bool = False):
+        self.client = client
+        self.realtime = realtime
+        self.sim = None
+        self.k = 0
+        self.lost: tuple[float, str] | None = None
+        self.wall0: float | None = None
+        self.late_steps = 0
+        self.worst_lateness = 0.0
+
+    # -- set-up ----------------------------------------------------------------------------------
+    def bind(self, sim) -> "TestbedLink":
+        cfg = sim.cfg
+        self.sim = sim
+        self.profile = cfg.testbed.resolved()
+        n, dt, rng = cfg.n_agents, cfg.control_dt, sim.rngs["testbed"]
+        self.n, self.dt = n, dt
+        self.one_way = self.profile.radio_duplex == "one-way"
+        self.discrete = sim.world.vehicle.adapter == DISCRETE_ADAPTER
+        self.tracker = Tracker(self.profile, dt, n, rng, self.one_way)
+        self.uplink = None if self.one_way else Uplink(self.profile, dt, n, rng)
+        self.downlink = Downlink(self.profile, dt, n, rng)
+        self.firmware = VehicleFirmware(n, DISCRETE if self.discrete else FORCE, self.profile.command_timeout,
+                                        self.profile.stop_gain)
+        self.failed = np.zeros(n, dtype=bool)
+        self.readings_seq = 0
+        self.zero_forces = np.zeros((n, 2))
+        self.swarm_of_agent = sim.swarm_of_agent
+        self.n_agents = n
+        if self.discrete:
+            # The car's receiver: its servos take the firmware's steer and throttle (the force is unused).
+            car = sim.adapter
+            sim.adapter = lambda force, vel, yaw, yaw_rate, out: car.actuate(self.firmware.out_steer,
+                                                                             self.firmware.out_throttle, out)
+        self.client.bind(sim, self)
+        return self
+
+    def reset(self, t: float = 0.0, heading_angle: float | None = None) -> None:
+        self.client.reset(t, heading_angle)
+
+    def fail_agents(self, failed: np.ndarray) -> None:
+        self.failed = self.failed | np.asarray(failed, dtype=bool)
+
+    def close(self) -> None:
+        self.client.close()
+
+    # -- what Simulation and a recording read -----------------------------------------------------
+    @property
+    def any_failed(self) -> bool:
+        return bool(self.failed.any())
+
+    @property
+    def registrations(self) -> list:
+        return self.client.registrations
+
+    kalman_f = property(lambda self: self.client.view.kalman_f)
+    status_b = property(lambda self: self.client.view.status_b)
+    heading = property(lambda self: self.client.view.heading)
+    centre = property(lambda self: self.client.view.centre)
+    estimate = property(lambda self: self.client.view.estimate)
+    phase = property(lambda self: self.client.view.phase)
+
+    @property
+    def locating_mask(self) -> np.ndarray:
+        return np.asarray(self.phase) == 1
+
+    # -- one control step -------------------------------------------------------------------------
+    def compute_action(self, t: float, positions: np.ndarray, velocities: np.ndarray, readings: np.ndarray,
+                       valid: np.ndarray | None = None) -> np.ndarray:
+        k = self.k
+        self.k += 1
+        deadline = self._pace(t)
+        if self.lost is None:
+            self._send_world(k, t, positions, velocities, readings, valid)
+            try:
+                cmd = self.client.tick(k, t, self.failed, deadline)
+            except NodeSilent as exc:
+                self.lost = (t, str(exc))
+                cmd = None
+            if cmd is not None:
+                self.downlink.offer(cmd.stamp, cmd.forces, cmd.steer, cmd.throttle)
+        for cars, stamp, forces, steer, throttle in self.downlink.step(k, t):
+            self.firmware.receive(cars, stamp, forces, steer, throttle)
+        self.firmware.output(t, velocities)
+        if self.lost is not None:
+            self._check_stopped(t, velocities)
+        return self.zero_forces if self.discrete else self.firmware.out_forces
+
+    def _send_world(self, k, t, positions, velocities, readings, valid) -> None:
+        yaw = self.sim.world.read_yaw()
+        for frame, virtual in self.tracker.step(k, t, positions, velocities, yaw, readings, valid):
+            self.client.frame(frame)
+            if virtual is not None:
+                self.readings_seq += 1
+                self.client.readings(Readings(self.readings_seq, frame.t, *virtual))
+        if self.uplink is not None:
+            for t_capture, ok, values in self.uplink.step(k, t, readings, valid):
+                self.readings_seq += 1
+                self.client.readings(Readings(self.readings_seq, t_capture, ok, values))
+
+    def _pace(self, t: float) -> float | None:
+        """Realtime: wait for the wall time of ``t``; the deadline for this tick's command (None: lock-step)."""
+        if not self.realtime:
+            return None
+        now = time.monotonic()
+        if self.wall0 is None:
+            self.wall0 = now - t
+        due = self.wall0 + t
+        if now < due:
+            time.sleep(due - now)
+        elif now - due > 1e-3:
+            self.late_steps += 1
+            self.worst_lateness = max(self.worst_lateness, now - due)
+        return due + 0.5 * self.dt
+
+    def _check_stopped(self, t: float, velocities: np.ndarray) -> None:
+        t_lost, reason = self.lost
+        timeout = self.profile.command_timeout
+        speed = float(np.max(np.linalg.norm(velocities[~self.failed], axis=1))) if (~self.failed).any() else 0.0
+        stopped = bool(self.firmware.stopping.all()) and speed < STOP_SPEED
+        if stopped or t > t_lost + timeout + STOP_WITHIN:
+            outcome = (f"every car held its last command, then made its safe stop (command timeout {timeout:g}): "
+                       f"all below speed {STOP_SPEED:g} at t={t:.2f}") if stopped else \
+                      (f"the cars did NOT all stop within {timeout + STOP_WITHIN:g} (fastest {speed:.3f} at t={t:.2f})")
+            raise NodeLostError(f"controller node lost at t={t_lost:.2f}: {reason}; {outcome}", time=t)
+
+
+def attach_testbed(sim, controller):
+    """The controller ``Simulation`` uses: a link bound to ``sim``, or ``controller`` as it is (no testbed)."""
+    if isinstance(controller, TestbedLink):
+        return controller.bind(sim)
+    if not sim.cfg.testbed.active:
+        return controller
+    return TestbedLink(LocalClient(controller)).bind(sim)
