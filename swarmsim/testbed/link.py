@@ -121,6 +121,7 @@ class TestbedLink:
         self.lost: tuple[float, str] | None = None
         self.wall0: float | None = None
         self.late_steps = 0
+        self.stopped_since: float | None = None
         self.worst_lateness = 0.0
 
     # -- set-up ----------------------------------------------------------------------------------
@@ -197,8 +198,9 @@ class TestbedLink:
         for cars, stamp, forces, steer, throttle in self.downlink.step(k, t):
             self.firmware.receive(cars, stamp, forces, steer, throttle)
         self.firmware.output(t, velocities)
+        self._track_stop(t, velocities)
         if self.lost is not None:
-            self._check_stopped(t, velocities)
+            self._check_stopped(t)
         return self.zero_forces if self.discrete else self.firmware.out_forces
 
     def _send_world(self, k, t, positions, velocities, readings, valid) -> None:
@@ -228,16 +230,29 @@ class TestbedLink:
             self.worst_lateness = max(self.worst_lateness, now - due)
         return due + 0.5 * self.dt
 
-    def _check_stopped(self, t: float, velocities: np.ndarray) -> None:
+    def _track_stop(self, t: float, velocities: np.ndarray) -> None:
+        """Since when every working car has been in its safe stop and below STOP_SPEED (None: not now)."""
+        stopped = bool(self.firmware.stopping[~self.failed].all())
+        if stopped and (~self.failed).any():
+            stopped = float(np.max(np.einsum("ij,ij->i", velocities, velocities)[~self.failed])) < STOP_SPEED ** 2
+        if not stopped:
+            self.stopped_since = None
+        elif self.stopped_since is None:
+            self.stopped_since = t
+
+    def _check_stopped(self, t: float) -> None:
+        """After the node is lost: end the run (NodeLostError) once every car has stopped, or at the deadline."""
         t_lost, reason = self.lost
         timeout = self.profile.command_timeout
-        speed = float(np.max(np.linalg.norm(velocities[~self.failed], axis=1))) if (~self.failed).any() else 0.0
-        stopped = bool(self.firmware.stopping.all()) and speed < STOP_SPEED
-        if stopped or t > t_lost + timeout + STOP_WITHIN:
-            outcome = (f"every car held its last command, then made its safe stop (command timeout {timeout:g}): "
-                       f"all below speed {STOP_SPEED:g} at t={t:.2f}") if stopped else \
-                      (f"the cars did NOT all stop within {timeout + STOP_WITHIN:g} (fastest {speed:.3f} at t={t:.2f})")
-            raise NodeLostError(f"controller node lost at t={t_lost:.2f}: {reason}; {outcome}", time=t)
+        stamps = self.firmware.stamp[np.isfinite(self.firmware.stamp)]
+        last = f"t={float(stamps.max()):.2f}" if len(stamps) else "none received"
+        if self.stopped_since is not None:
+            raise NodeLostError(f"controller node lost at t={t_lost:.2f} ({reason}); the cars held their last command "
+                                f"({last}), then made their safe stop (command timeout {timeout:g}): all stopped "
+                                f"(speed < {STOP_SPEED:g}) by t={self.stopped_since:.2f}", time=t)
+        if t > t_lost + timeout + STOP_WITHIN:
+            raise NodeLostError(f"controller node lost at t={t_lost:.2f} ({reason}); the cars did NOT all stop within "
+                                f"{timeout + STOP_WITHIN:g} of it (last command {last})", time=t)
 
 
 def attach_testbed(sim, controller):

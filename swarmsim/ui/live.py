@@ -14,13 +14,14 @@ from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import RunResult, Simulation
 
 
-def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool = False, progress: bool = False) -> RunResult:
+def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool = False, progress: bool = False,
+                       controller=None) -> RunResult:
     """Run one simulation, logging to ``rrd`` (written to a temporary name, renamed when complete).
 
     If the run raises (e.g. :class:`swarmsim.loop.guards.NumericalError`), the partial recording is
     removed and the exception propagates: ``rrd`` is only ever a whole recording.
     """
-    sim = Simulation(cfg, seed)
+    sim = Simulation(cfg, seed, controller=controller)  # controller: e.g. the controller node's link (issue 16)
     recorder = None
     tmp = None
     if rrd is not None:

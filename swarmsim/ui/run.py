@@ -28,6 +28,7 @@ from pathlib import Path
 
 
 from swarmsim.config import POLICIES, SOLVERS, ConfigError, SimConfig, with_overrides
+from swarmsim.testbed import cli as testbed_cli
 from swarmsim.world.assembly import VehicleError, Vehicle, builtin_vehicles
 
 PROG = "python -m swarmsim.run"
@@ -129,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spawn", action="store_true", help="open the recording in a Rerun viewer when the run ends")
     p.add_argument("--list-vehicles", action="store_true", help="list the built-in vehicles and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    testbed_cli.add_arguments(p)  # --controller, --node, --realtime, --testbed, ... (issue 16)
     return p
 
 
@@ -161,6 +163,7 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
         locating=dataclasses.replace(cfg.locating, consensus=cfg.locating.consensus if args.consensus is None else args.consensus / 100.0,
                                      solver=pick(args.solver, cfg.locating.solver)))
     cfg = dataclasses.replace(cfg, faults=_faults_from_args(args, parser, cfg))
+    cfg = testbed_cli.apply_config(args, parser, cfg)
     try:
         cfg.validate()
         Vehicle.load(cfg.vehicle)
@@ -190,7 +193,7 @@ def _faults_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser,
 
 #: The flags that set the model or the seed: a replay takes all of them from its summary.
 MODEL_FLAGS = ("scenario", "arena", "agents", "swarms", "policy", "duration", "seed", "vehicle", "targets", "rs",
-               "consensus", "solver", "psnr", "mu", "fail_agents", "sensor_dropout", "noise", "config")
+               "consensus", "solver", "psnr", "mu", "fail_agents", "sensor_dropout", "noise", "config", "testbed")
 #: Keys a summary needs to be replayed.
 REPLAY_KEYS = ("version", "mujoco_version", "config", "seed")
 
@@ -301,6 +304,7 @@ def write_atomic(path: Path, text: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    testbed_cli.check_flags(args, parser)
     if args.list_vehicles:
         for name in builtin_vehicles():
             v = Vehicle.load(name)
@@ -337,9 +341,12 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
 
     rrd = None if args.no_rrd else (args.rrd or Path("results") / f"run_seed{seed}.rrd")
     started = time.perf_counter()
+    controller = None
     try:
-        result = run_with_recording(cfg, seed, rrd, spawn=args.spawn, progress=not args.quiet and sys.stderr.isatty())
-    except NumericalError as exc:
+        controller = testbed_cli.make_controller(args)  # the controller node's link, or None (in-process)
+        result = run_with_recording(cfg, seed, rrd, spawn=args.spawn, progress=not args.quiet and sys.stderr.isatty(),
+                                    controller=controller)
+    except (NumericalError, testbed_cli.TestbedError) as exc:
         summary = failure_summary(cfg, seed, exc, time.perf_counter() - started)
         if args.summary is not None:
             write_atomic(args.summary, json.dumps(summary, indent=1))
@@ -348,6 +355,8 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
             differs = f" (and the replay differs from {args.replay}, status {recorded.get('status', 'ok')!r})"
         sys.stderr.write(f"{PROG}: error: {exc}{differs}\n")
         return 1
+    finally:
+        testbed_cli.close_controller(controller)
     summary = summary_dict(result, cfg)
     if args.summary is not None:
         write_atomic(args.summary, json.dumps(summary, indent=1))

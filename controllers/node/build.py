@@ -1,0 +1,133 @@
+"""The controller and its station from a configure message: the one place that maps the message to objects.
+
+The configure message (JSON, ``schema`` = ``swarmsim.testbed/1``) carries every number the
+controller needs, so the node knows nothing of the simulator::
+
+    {"schema": "swarmsim.testbed/1", "kind": "configure", "run": <uint64>, "mode": "lockstep" | "realtime",
+     "controller": {"swarm_of_agent": [int, ...], "regions": [[xmin, ymin, xmax, ymax], ...],
+                    "swarm": {...}, "search": {...}, "locating": {...}, "filters": {...},
+                    "signal_peak": f, "signal_width": f, "sensing_radius": f,
+                    "rng": <numpy bit_generator.state: {"bit_generator": "PCG64", "state": {...}, ...}>},
+     "reset": {"t": f, "heading_angle": f | null},
+     "station": {"track_alpha": f, "track_beta": f, "extrapolate_max": f},
+     "vehicle": {"command": "force" | "discrete", "ctrl_lo": [[f, f], ...], "ctrl_hi": [[f, f], ...]}}
+
+``swarm``, ``search``, ``locating`` and ``filters`` are the parameter tables of
+``swarmsim.config`` (``SwarmParams`` with its ``cruise_speed``, ``SearchParams``,
+``LocatingParams``, ``controllers.filters.FilterParams``) as plain objects; the controller
+reads them by attribute. ``rng`` is the state of the controller's random generator, so
+the node draws the very numbers the simulator's own controller would.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from controllers.adapters import DiscreteSteeringAdapter
+from controllers.controller import SwarmController
+from controllers.node.schema import CONFIG_SCHEMA, SchemaError
+from controllers.testbed import ControlStation, PoseEstimator
+
+MODES = ("lockstep", "realtime")
+BIT_GENERATORS = ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937")
+_TABLES = ("swarm", "search", "locating", "filters")
+
+
+def _need(table: dict, key: str, kind, where: str):
+    if not isinstance(table, dict) or key not in table:
+        raise SchemaError(f"configure message lacks {where}{key}; allowed: the fields of schema {CONFIG_SCHEMA}")
+    value = table[key]
+    if kind is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, kind)
+    if not ok:
+        raise SchemaError(f"configure message field {where}{key} is {type(value).__name__}; allowed: "
+                          f"{getattr(kind, '__name__', kind)}")
+    return value
+
+
+def make_generator(state: dict) -> np.random.Generator:
+    """A Generator whose bit generator is in ``state`` (``Generator.bit_generator.state``)."""
+    name = state.get("bit_generator") if isinstance(state, dict) else None
+    if name not in BIT_GENERATORS:
+        raise SchemaError(f"configure message rng.bit_generator {name!r}; allowed: {', '.join(BIT_GENERATORS)}")
+    bit_generator = getattr(np.random, name)()
+    try:
+        bit_generator.state = state
+    except (TypeError, ValueError, KeyError) as exc:
+        raise SchemaError(f"configure message rng state is not a {name} state ({exc})") from None
+    return np.random.Generator(bit_generator)
+
+
+def check_configure(message: dict) -> dict:
+    """The message if its structure is that of a configure message (SchemaError naming the first problem)."""
+    if message.get("kind") != "configure":
+        raise SchemaError(f"configure message of kind {message.get('kind')!r}; allowed: 'configure'")
+    run = _need(message, "run", int, "")
+    if not 0 <= run < 2 ** 64:
+        raise SchemaError(f"configure message run {run}; allowed: an unsigned 64-bit integer")
+    if message.get("mode") not in MODES:
+        raise SchemaError(f"configure message mode {message.get('mode')!r}; allowed: {', '.join(MODES)}")
+    c = _need(message, "controller", dict, "")
+    swarm_of_agent = _need(c, "swarm_of_agent", list, "controller.")
+    if not swarm_of_agent or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in swarm_of_agent) \
+            or any(b < a for a, b in zip(swarm_of_agent, swarm_of_agent[1:])):
+        raise SchemaError("configure message controller.swarm_of_agent; allowed: a non-empty, non-decreasing list "
+                          "of swarm numbers >= 0 (each swarm's agents contiguous)")
+    for key in _TABLES:
+        _need(c, key, dict, "controller.")
+    for key in ("signal_peak", "signal_width", "sensing_radius"):
+        _need(c, key, float, "controller.")
+    _need(c, "regions", list, "controller.")
+    _need(c, "rng", dict, "controller.")
+    reset = _need(message, "reset", dict, "")
+    _need(reset, "t", float, "reset.")
+    station = _need(message, "station", dict, "")
+    for key in ("track_alpha", "track_beta", "extrapolate_max"):
+        _need(station, key, float, "station.")
+    vehicle = _need(message, "vehicle", dict, "")
+    if vehicle.get("command") not in ("force", "discrete"):
+        raise SchemaError(f"configure message vehicle.command {vehicle.get('command')!r}; allowed: force, discrete")
+    return message
+
+
+def build_controller(message: dict) -> SwarmController:
+    """The ``SwarmController`` a configure message describes (SchemaError if it cannot be built)."""
+    check_configure(message)
+    c = message["controller"]
+    tables = {key: SimpleNamespace(**c[key]) for key in _TABLES}
+    rng = make_generator(c["rng"])
+    try:
+        regions = np.asarray(c["regions"], dtype=float)
+        swarm_of_agent = np.asarray(c["swarm_of_agent"], dtype=np.int64)
+        if regions.shape != (int(swarm_of_agent[-1]) + 1, 4):
+            raise ValueError(f"regions of shape {regions.shape} for {int(swarm_of_agent[-1]) + 1} swarms")
+        return SwarmController(swarm_of_agent, regions, tables["swarm"], tables["search"], tables["locating"],
+                               tables["filters"], float(c["signal_peak"]), float(c["signal_width"]),
+                               float(c["sensing_radius"]), rng)
+    except (AttributeError, TypeError, ValueError, IndexError) as exc:
+        raise SchemaError(f"configure message cannot build a controller: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+
+
+def build_station(message: dict, controller: SwarmController | None = None) -> ControlStation:
+    """The node's :class:`~controllers.testbed.ControlStation` for a configure message (controller built if not given)."""
+    if controller is None:
+        controller = build_controller(message)
+    st, vehicle = message["station"], message["vehicle"]
+    n = controller.n_agents
+    estimator = PoseEstimator(n, float(st["track_alpha"]), float(st["track_beta"]), float(st["extrapolate_max"]))
+    commander = None
+    if vehicle["command"] == "discrete":
+        try:
+            commander = DiscreteSteeringAdapter(n, {"ctrl_lo": np.asarray(vehicle["ctrl_lo"], dtype=float),
+                                                    "ctrl_hi": np.asarray(vehicle["ctrl_hi"], dtype=float)})
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SchemaError(f"configure message vehicle: {exc}") from None
+    station = ControlStation(controller, estimator, commander)
+    reset = message["reset"]
+    heading = reset.get("heading_angle")
+    station.reset(float(reset["t"]), None if heading is None else float(heading))
+    return station

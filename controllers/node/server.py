@@ -1,0 +1,292 @@
+"""The controller node's loop: configure, then frames and readings in, one command per clock tick out.
+
+Modes (the configure message's ``mode``):
+
+- ``lockstep``: a clock tick names the newest frame and readings sent before it; the node
+  answers the tick only once it holds them, so the run is a function of its inputs alone
+  (the simulator waits for each answer: the same run as in-process, bit for bit).
+- ``realtime``: the node answers every tick at once with whatever has arrived, as a lab's
+  fixed-rate planner does; the simulator runs on the wall clock and does not wait.
+
+A tick answered before is answered again with the same bytes (the simulator asks again
+when an answer is late, e.g. while a restarted node reconnects); an older one is ignored.
+Every message that does not follow the schema, or belongs to another run, is dropped
+with one line on stderr; nothing a message holds can stop the node.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from controllers.locating import estimate_target
+from controllers.node import schema
+from controllers.node.build import build_station
+from controllers.node.state import StateError, config_digest, load_state, save_state
+from controllers.node.transport import keys, session_config
+
+PROG = "controllers.node"
+#: Lines of rejected messages logged before the log only counts them (then one line per 1000).
+LOG_LIMIT = 100
+#: A lock-step tick whose frame or readings never come is dropped after this long (s).
+PENDING_TIMEOUT = 5.0
+#: Exit status when the endpoint cannot be listened on (the simulator then tries another port).
+EXIT_LISTEN = 3
+
+
+class RejectLog:
+    """One line per rejected message on ``stream``, up to :data:`LOG_LIMIT`, then counts only."""
+
+    def __init__(self, stream=None):
+        self.stream = stream or sys.stderr
+        self.count = 0
+
+    def __call__(self, line: str) -> None:
+        self.count += 1
+        if self.count <= LOG_LIMIT:
+            self.stream.write(f"{PROG}: rejected {line}\n")
+        elif self.count % 1000 == 0:
+            self.stream.write(f"{PROG}: rejected {self.count} messages so far (lines after the first {LOG_LIMIT} "
+                              "not shown)\n")
+        self.stream.flush()
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel a run calls, before the node says it is ready."""
+    from types import SimpleNamespace
+
+    from controllers.controller import SwarmController
+    from controllers.filters import FilterParams
+    from controllers.adapters import DiscreteSteeringAdapter
+
+    swarm = SimpleNamespace(alpha=1.0, beta=0.25, C_r=2.0, l_r=0.5, C_a=1.0, l_a=1.0, C_o=0.2, C_c=1.0,
+                            heading_gain=2.0, halt_gain=4.0, halt_time=0.5, cruise_speed=2.0)
+    search = SimpleNamespace(policy="divide", mu=1.5, min_flight=1.0, wall_margin=0.8, region_margin=0.5)
+    locating = SimpleNamespace(consensus=0.25, estimate_interval=0.1, min_samples=80, window=5, tolerance=0.04,
+                               min_agents=3, lost_timeout=1.0, max_duration=10.0, duplicate_radius=0.5, solver="kernel")
+    rng = np.random.default_rng(0)
+    ctl = SwarmController(np.zeros(8, dtype=np.int64), np.array([[0.0, 0.0, 10.0, 10.0]]), swarm, search, locating,
+                          FilterParams(), 1.0, 0.5, 1.0, rng)
+    ctl.reset(0.0)
+    pos = np.array([[5.0 + 0.3 * np.cos(a), 5.0 + 0.3 * np.sin(a)] for a in np.linspace(0, 6, 8)])
+    vel = np.zeros((8, 2))
+    for k in range(80):  # a target under the swarm: consensus, locating, registers, fits
+        readings = np.exp(-0.5 * np.sum((pos - 5.0) ** 2, axis=1) / 0.25) + 0.05 * rng.standard_normal(8)
+        valid = None if k % 2 else np.arange(8) != 3
+        ctl.compute_action(0.05 * k, pos, vel, readings, valid)
+    estimate_target(pos, np.ones(8) * 0.5, 1.0, 0.5, 1.0)
+    adapter = DiscreteSteeringAdapter(8, {"ctrl_lo": np.array([[0.0, -4.0]]), "ctrl_hi": np.array([[2.0, 4.0]])})
+    adapter.command(np.ones((8, 2)), vel, np.zeros(8), np.zeros(8, dtype=np.int8), np.zeros(8, dtype=np.uint8))
+
+
+class Node:
+    """One controller node on ``listen`` (a loopback endpoint), serving one run at a time."""
+
+    def __init__(self, listen: str, fleet: str = "fleet", state_path: Path | None = None, checkpoint_every: int = 20,
+                 exit_with_parent: bool = False, log: RejectLog | None = None):
+        self.listen, self.keys = listen, keys(fleet)
+        self.state_path = Path(state_path) if state_path is not None else None
+        self.checkpoint_every = checkpoint_every
+        self.exit_with_parent = exit_with_parent
+        self.parent = os.getppid()
+        self.log = log or RejectLog()
+        self.inbox: queue.Queue = queue.Queue()
+        self.stopping = False
+        self.session = None
+        self._declared = []
+        # The run served (set by a configure message or a state file).
+        self.config: dict | None = None
+        self.run: int | None = None
+        self.digest = ""
+        self.station = None
+        self.mode = "lockstep"
+        self.last_tick = -1
+        self.last_reply = b""
+        self.pending: schema.Clock | None = None
+        self.pending_since = 0.0
+        self.since_save = 0
+
+    # -- set-up --------------------------------------------------------------------------------
+    def resume_from_state(self) -> bool:
+        """Load the state file if there is one (StateError if it is unusable); True if a run was resumed."""
+        if self.state_path is None:
+            return False
+        loaded = load_state(self.state_path)
+        if loaded is None:
+            return False
+        header, state = loaded
+        try:
+            self.config, self.station = state["config"], state["station"]
+            self.last_tick, self.last_reply = int(state["last_tick"]), bytes(state["last_reply"])
+        except (KeyError, TypeError, ValueError):
+            raise StateError(f"state file {self.state_path} is damaged (missing parts)") from None
+        self.run, self.mode, self.digest = int(self.config["run"]), self.config["mode"], config_digest(self.config)
+        return True
+
+    def open(self) -> None:
+        import zenoh
+
+        self.session = zenoh.open(session_config("peer", listen=(self.listen,)))
+        put = self.inbox.put
+        k = self.keys
+        self._declared = [
+            self.session.declare_subscriber(k["frame"], lambda s: put(("frame", bytes(s.payload)))),
+            self.session.declare_subscriber(k["up"], lambda s: put(("readings", bytes(s.payload)))),
+            self.session.declare_subscriber(k["clock"], lambda s: put(("clock", bytes(s.payload)))),
+            self.session.declare_queryable(k["configure"], lambda q: put(("configure", q))),
+        ]
+        self.publisher = self.session.declare_publisher(k["down"])
+
+    def close(self) -> None:
+        for entity in self._declared:
+            try:
+                entity.undeclare()
+            except Exception:  # noqa: BLE001 - closing anyway
+                pass
+        self._declared = []
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    # -- the loop ------------------------------------------------------------------------------
+    def serve(self, until: float | None = None) -> None:
+        """Handle messages until SIGTERM/SIGINT (``stopping``), the parent exits (``exit_with_parent``)
+        or ``until`` (a ``time.monotonic`` deadline) passes."""
+        while not self.stopping:
+            if until is not None and time.monotonic() > until:
+                return
+            try:
+                kind, payload = self.inbox.get(timeout=0.25)
+            except queue.Empty:
+                if self.exit_with_parent and os.getppid() != self.parent:
+                    return
+                self._expire_pending()
+                continue
+            self.handle(kind, payload)
+
+    def handle(self, kind: str, payload) -> None:
+        """One message from the transport (never raises for anything in it)."""
+        if kind == "configure":
+            self._configure(payload)
+            return
+        try:
+            if self.station is None:
+                raise schema.SchemaError(f"{kind} message before any configure message; allowed: a configure query "
+                                         f"on {self.keys['configure']} first")
+            n = self.station.n
+            if kind == "frame":
+                m = schema.decode(payload, schema.FRAME, self.run, n)
+                self.station.on_frame(m.seq, m.t, m.visible, m.positions, m.headings, m.velocities)
+            elif kind == "readings":
+                m = schema.decode(payload, schema.READINGS, self.run, n)
+                self.station.on_readings(m.seq, m.t, m.valid, m.values)
+            else:
+                m = schema.decode(payload, schema.CLOCK, self.run, n)
+                if m.seq == self.last_tick and self.last_reply:
+                    self.publisher.put(self.last_reply)  # asked again: the same answer
+                elif m.seq > self.last_tick:
+                    self.pending, self.pending_since = m, time.monotonic()
+        except schema.SchemaError as exc:
+            self.log(f"{kind} message: {exc}")
+            return
+        self._answer_pending()
+
+    def _answer_pending(self) -> None:
+        c = self.pending
+        if c is None:
+            return
+        st = self.station
+        if self.mode == "lockstep" and (st.last_frame_seq < c.frame_seq or st.last_readings_seq < c.readings_seq):
+            return  # its frame or readings are still on their way
+        self.pending = None
+        self._tick(c)
+
+    def _expire_pending(self) -> None:
+        if self.pending is not None and time.monotonic() - self.pending_since > PENDING_TIMEOUT:
+            self.log(f"clock message: tick {self.pending.seq} waited {PENDING_TIMEOUT:g} s for frame "
+                     f"{self.pending.frame_seq} and readings {self.pending.readings_seq}, which never came; dropped")
+            self.pending = None
+
+    def _tick(self, c: schema.Clock) -> None:
+        st = self.station
+        ctl = st.controller
+        st.set_failed(c.failed)
+        before = len(ctl.registrations)
+        st.tick(c.seq, c.t)
+        regs = ctl.registrations
+        known = min(c.registrations_known, len(regs))
+        cmd = schema.Command(seq=c.seq, t=c.t, kind=st.kind, forces=st.forces, steer=st.steer, throttle=st.throttle,
+                             registrations_total=len(regs), first=known,
+                             registrations=[(r.time, r.swarm, r.x, r.y) for r in regs[known:]],
+                             phase=ctl.phase, heading=ctl.heading, centre=ctl.centre, estimate=ctl.estimate,
+                             kalman_f=ctl.kalman_f, status_b=ctl.status_b)
+        data = schema.encode_command(self.run, cmd)
+        self.last_tick, self.last_reply = c.seq, data
+        self.since_save += 1
+        if self.state_path is not None and (len(regs) > before or self.since_save >= self.checkpoint_every):
+            self.checkpoint()  # before the registration leaves the node
+        self.publisher.put(data)
+
+    def checkpoint(self) -> None:
+        save_state(self.state_path, {"run": self.run, "tick": self.last_tick, "digest": self.digest},
+                   {"config": self.config, "station": self.station, "last_tick": self.last_tick,
+                    "last_reply": self.last_reply})
+        self.since_save = 0
+
+    def _configure(self, query) -> None:
+        with query:
+            try:
+                payload = query.payload
+                if payload is None:
+                    raise schema.SchemaError("configure query without a payload; allowed: a configure message")
+                message = schema.decode_json(bytes(payload), "configure message")
+                digest = config_digest(message)
+                if self.station is not None and message.get("run") == self.run and digest == self.digest:
+                    reply = {"ok": True, "run": self.run, "resumed": True, "tick": self.last_tick}
+                else:
+                    station = build_station(message)
+                    self.config, self.station, self.digest = message, station, digest
+                    self.run, self.mode = int(message["run"]), message["mode"]
+                    self.last_tick, self.last_reply, self.pending = -1, b"", None
+                    if self.state_path is not None:
+                        self.checkpoint()
+                    reply = {"ok": True, "run": self.run, "resumed": False, "tick": -1}
+            except schema.SchemaError as exc:
+                self.log(f"configure message: {exc}")
+                reply = {"ok": False, "error": str(exc)}
+            query.reply(self.keys["configure"], schema.encode_json({"schema": schema.CONFIG_SCHEMA, **reply}))
+
+
+def main(args) -> int:
+    node = Node(args.listen, args.fleet, args.state, args.checkpoint_every, args.exit_with_parent)
+    try:
+        resumed = node.resume_from_state()
+    except StateError as exc:
+        sys.stderr.write(f"{PROG}: error: {exc}\n")
+        return 1
+    warm_up()
+
+    def stop(signum, frame):  # noqa: ARG001
+        node.stopping = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    try:
+        node.open()
+    except Exception as exc:  # noqa: BLE001 - zenoh's ZError: the endpoint is taken or refused
+        sys.stderr.write(f"{PROG}: error: cannot listen on {args.listen}: {str(exc).strip().splitlines()[0]}\n")
+        return EXIT_LISTEN
+    try:
+        note = f" resumed run {node.run:#x} after tick {node.last_tick}" if resumed else ""
+        sys.stdout.write(f"ready {args.listen} fleet {args.fleet}{note}\n")
+        sys.stdout.flush()
+        node.serve()
+    finally:
+        node.close()
+    return 0
