@@ -43,7 +43,8 @@ VEHICLES = sorted(builtin_vehicles())
 E2E = SimConfig(arena_size=10.0, n_agents=8, n_swarms=1, n_targets=3, duration=100.0)
 CRUISE = E2E.swarm.cruise_speed  # 2
 #: Per vehicle: (min true targets found of 3, max localisation error of any registration).
-TOLERANCE = {"point_mass": (2, 0.30), "microcar": (2, 0.35), "hovercraft": (2, 0.35)}
+TOLERANCE = {"point_mass": (2, 0.30), "microcar": (2, 0.35), "hovercraft": (2, 0.35),
+             "microcar_gen1": (2, 0.70)}  # issue 16: three steering states, one speed (measured 0.60 at worst)
 #: The microcar's sideways velocity at the axle, away from contacts: 5% of the cruise speed.
 LATERAL_BOUND = 0.05 * CRUISE
 #: A car is "away from contacts" when it has touched nothing for this long (time units).

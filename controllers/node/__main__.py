@@ -1,7 +1,7 @@
 """``python -m controllers.node``: the swarm controller as its own process (issue 16).
 
     python -m controllers.node --listen tcp/127.0.0.1:7447 [--fleet NAME] [--state FILE]
-                               [--checkpoint-every K] [--exit-with-parent]
+                               [--checkpoint-every K] [--exit-with-parent] [--fault crash@K|stall@K]
 
 Listens on the loopback endpoint (Zenoh peer, no scouting), waits for a configure query on
 ``swarmsim/FLEET/configure``, then answers every clock tick with a command (key
@@ -9,7 +9,9 @@ expressions and message layouts: controllers/node/transport.py, controllers/node
 README "Testbed in the loop"). Prints ``ready ENDPOINT fleet NAME`` on stdout once it
 serves; rejected messages get one line each on stderr. ``--state FILE``: resume from FILE
 if it exists, and checkpoint to it every K ticks (and before any new registration goes
-out). Imports neither the simulator nor MuJoCo.
+out). ``--fault``: fault injection for tests and drills: at control tick K the node exits at
+once (crash, status 70) or stops answering while it keeps running (stall). Imports neither
+the simulator nor MuJoCo.
 """
 
 from __future__ import annotations
@@ -45,6 +47,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+FAULT_ALLOWED = "crash@K or stall@K with an integer tick K >= 0"
+
+
+def _fault(text: str) -> tuple[str, int]:
+    kind, at, tick = text.partition("@")
+    if kind not in ("crash", "stall") or not at or not tick.isdigit():
+        raise ValueError(text)
+    return kind, int(tick)
+
+
 def parser() -> argparse.ArgumentParser:
     p = _OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--listen", type=_typed(check_endpoint, ENDPOINT_ALLOWED), default="tcp/127.0.0.1:7447",
@@ -55,6 +67,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=_typed(_positive_int, "an integer >= 1"), default=20, metavar="K",
                    help="control ticks between checkpoints of --state (default 20)")
     p.add_argument("--exit-with-parent", action="store_true", help="exit when the process that started it exits")
+    p.add_argument("--fault", type=_typed(_fault, FAULT_ALLOWED), metavar="KIND@K",
+                   help="fault injection: crash (exit at once) or stall (stop answering) at control tick K")
     return p
 
 

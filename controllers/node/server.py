@@ -38,6 +38,8 @@ LOG_LIMIT = 100
 PENDING_TIMEOUT = 5.0
 #: Exit status when the endpoint cannot be listened on (the simulator then tries another port).
 EXIT_LISTEN = 3
+#: Exit status of an injected crash (--fault crash@K).
+EXIT_CRASH = 70
 
 
 class RejectLog:
@@ -89,11 +91,12 @@ class Node:
     """One controller node on ``listen`` (a loopback endpoint), serving one run at a time."""
 
     def __init__(self, listen: str, fleet: str = "fleet", state_path: Path | None = None, checkpoint_every: int = 20,
-                 exit_with_parent: bool = False, log: RejectLog | None = None):
+                 exit_with_parent: bool = False, log: RejectLog | None = None, fault: tuple[str, int] | None = None):
         self.listen, self.keys = listen, keys(fleet)
         self.state_path = Path(state_path) if state_path is not None else None
         self.checkpoint_every = checkpoint_every
         self.exit_with_parent = exit_with_parent
+        self.fault = fault
         self.parent = os.getppid()
         self.log = log or RejectLog()
         self.inbox: queue.Queue = queue.Queue()
@@ -214,6 +217,10 @@ class Node:
             self.pending = None
 
     def _tick(self, c: schema.Clock) -> None:
+        if self.fault is not None and c.seq >= self.fault[1]:
+            if self.fault[0] == "crash":
+                os._exit(EXIT_CRASH)  # noqa: SLF001 - an injected crash: no clean-up, as a real one
+            return  # stall: alive, connected, silent
         st = self.station
         ctl = st.controller
         st.set_failed(c.failed)
@@ -264,7 +271,7 @@ class Node:
 
 
 def main(args) -> int:
-    node = Node(args.listen, args.fleet, args.state, args.checkpoint_every, args.exit_with_parent)
+    node = Node(args.listen, args.fleet, args.state, args.checkpoint_every, args.exit_with_parent, fault=args.fault)
     try:
         resumed = node.resume_from_state()
     except StateError as exc:

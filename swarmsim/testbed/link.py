@@ -34,7 +34,11 @@ from swarmsim.testbed.channels import Downlink, Tracker, Uplink
 
 #: A car counts as stopped below this speed (length units per time unit; 2.5 cm/s at the microcar scale).
 STOP_SPEED = 0.05
-#: After a node is lost, every car must have stopped within command_timeout + this (time units).
+#: A car's safe stop takes at most this long (time units) from its command timing out to below STOP_SPEED
+#: (measured, 6 seeds x 3 loss times per vehicle, from 2: point mass 0.95, gen-1 car 0.7, microcar 1.15,
+#: hovercraft 1.4): every car stops within command_timeout + STOP_BRAKING of its last command.
+STOP_BRAKING = 1.5
+#: After a node is lost, a run whose cars have not all stopped within command_timeout + this ends anyway.
 STOP_WITHIN = 3.0
 DISCRETE_ADAPTER = "discrete_steering"
 
@@ -145,7 +149,7 @@ class TestbedLink:
         self.n_agents = n
         if self.discrete:
             # The car's receiver: its servos take the firmware's steer and throttle (the force is unused).
-            car = sim.adapter
+            car = ADAPTERS[DISCRETE_ADAPTER](n, sim.world.adapter_params())
             sim.adapter = lambda force, vel, yaw, yaw_rate, out: car.actuate(self.firmware.out_steer,
                                                                              self.firmware.out_throttle, out)
         self.client.bind(sim, self)
