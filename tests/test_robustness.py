@@ -61,7 +61,7 @@ def test_faults_are_sweepable_from_toml_and_leave_fault_free_digests_alone():
     # A config at the fault defaults hashes as it did before the section existed.
     import hashlib
 
-    legacy = {k: v for k, v in SimConfig().to_dict().items() if k != "faults"}
+    legacy = {k: v for k, v in SimConfig().to_dict().items() if k not in ("faults", "testbed")}  # testbed: issue 16
     text = json.dumps(legacy, sort_keys=True, separators=(",", ":"))
     assert SimConfig().digest() == hashlib.sha256(text.encode()).hexdigest()[:16]
 
