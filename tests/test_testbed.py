@@ -361,3 +361,23 @@ def test_the_testbed_flag_selects_its_vehicle_unless_one_is_given(tmp_path):
     toml.write_text("vehicle = \"microcar\"\n[testbed]\nprofile = \"amlt-gen2\"\nradio_loss = 0.1\n")
     cfg = config_from_args(parser.parse_args(["--config", str(toml)]), parser)
     assert cfg.testbed.resolved().radio_loss == 0.1 and cfg.vehicle == "microcar"
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=300, deadline=None)
+@given(index=st.integers(0, 4), cuts=st.lists(st.tuples(st.integers(0, 2000), st.integers(0, 255)), max_size=6),
+       truncate=st.integers(0, 2000), junk=st.binary(max_size=64))
+def test_no_byte_string_makes_a_decoder_raise_anything_but_a_schema_error(index, cuts, truncate, junk):
+    kind, encode, message = _messages()[index]
+    data = bytearray(encode(RUN, message))
+    for at, value in cuts:
+        data[at % len(data)] = value
+    data = bytes(data[:truncate]) + junk if truncate < len(data) else bytes(data) + junk
+    for expect in (kind, schema.FRAME, schema.COMMAND):
+        try:
+            schema.decode(data, expect, RUN, 5)
+        except schema.SchemaError as exc:
+            assert "\n" not in str(exc)

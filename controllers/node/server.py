@@ -198,6 +198,9 @@ class Node:
         except schema.SchemaError as exc:
             self.log(f"{kind} message: {exc}")
             return
+        except Exception as exc:  # noqa: BLE001 - nothing a message holds may stop the node
+            self.log(f"{kind} message: could not be handled ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})")
+            return
         self._answer_pending()
 
     def _answer_pending(self) -> None:

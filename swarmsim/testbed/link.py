@@ -19,6 +19,12 @@ is the in-process run without any testbed.
 :func:`attach_testbed` is the one call ``Simulation`` makes: it binds a link passed in as
 ``controller=``, wraps the in-process controller when ``cfg.testbed`` is set, and returns
 the controller unchanged otherwise.
+
+What a link reads of the simulation it is bound to (all of it in :meth:`TestbedLink.bind`,
+:meth:`TestbedLink._send_world` and ``remote.configure_message``): ``cfg``, ``rngs["testbed"]``
+and ``rngs["controller"]`` (its state, for the node), ``swarm_of_agent``, ``regions``,
+``filters``, ``world.vehicle.adapter``, ``world.adapter_params()`` and ``world.read_yaw()``;
+for a discrete car it replaces ``sim.adapter`` by the car's receiver.
 """
 
 from __future__ import annotations

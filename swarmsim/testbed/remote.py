@@ -297,6 +297,9 @@ class RemoteClient:
         except schema.SchemaError as exc:
             self.log(f"command message: {exc}")
             return None
+        except Exception as exc:  # noqa: BLE001 - nothing a message holds may stop the run
+            self.log(f"command message: could not be decoded ({type(exc).__name__})")
+            return None
         if self.newest is not None and cmd.seq <= self.newest.seq:
             return None
         have = len(self.registrations)
