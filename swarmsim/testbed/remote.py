@@ -172,16 +172,22 @@ class RemoteClient:
         self.session = None
         self.log = _Log()
         self.run = secrets.randbits(64)
-        if endpoint is None:
-            self.process = NodeProcess(node_state, checkpoint_every, fleet)
-            endpoint = self.process.start()
-        self.endpoint = endpoint
+        try:  # whatever goes wrong from here on (Ctrl-C included), the node this started is stopped
+            if endpoint is None:
+                self.process = NodeProcess(node_state, checkpoint_every, fleet)
+                endpoint = self.process.start()
+            self.endpoint = endpoint
+            self._open(endpoint)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, endpoint: str) -> None:
         import zenoh
 
         try:
             self.session = zenoh.open(session_config("client", connect=(endpoint,)))
         except Exception as exc:  # noqa: BLE001 - zenoh's ZError: nothing listens there
-            self.close()
             raise TestbedError(f"cannot reach a controller node at {endpoint}: "
                                f"{str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}") from None
         self.inbox: queue.Queue = queue.Queue()
