@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 #: The laws :func:`adapt` knows.
-HOLONOMIC, DIFFERENTIAL, HOVERCRAFT = 0, 1, 2
+HOLONOMIC, DIFFERENTIAL, HOVERCRAFT, DISCRETE = 0, 1, 2, 3
 
 
 class AdapterLaw(NamedTuple):
@@ -44,13 +44,21 @@ class AdapterLaw(NamedTuple):
     kp: float               # hovercraft: heading loop gains
     kd: float
     hold_speed: float       # hovercraft: below this speed the heading is held
+    horizon: float          # discrete car: the planner's look-ahead
+    deadband: float         # discrete car: heading error steered as straight
 
 
 def _law(kind, lo, hi, mass=1.0, damping=0.0, inertia=0.0, yaw_damping=0.0, d=0.0, track=0.0, kp=0.0, kd=0.0,
-         hold_speed=0.0) -> AdapterLaw:
+         hold_speed=0.0, horizon=0.0, deadband=0.0) -> AdapterLaw:
     return AdapterLaw(int(kind), np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float),
                       float(mass), float(damping), float(inertia), float(yaw_damping), float(d), float(track),
-                      float(kp), float(kd), float(hold_speed))
+                      float(kp), float(kd), float(hold_speed), float(horizon), float(deadband))
+
+
+def passthrough_law(lo, hi) -> AdapterLaw:
+    """The law whose controls are the commands themselves, clipped to the limits (a receiver that
+    is handed its servo targets, e.g. by a testbed's radio)."""
+    return _law(HOLONOMIC, lo, hi)
 
 
 class HolonomicAdapter:
@@ -258,9 +266,52 @@ class HovercraftAdapter:
         return adapt(self.law, force, vel, yaw, yaw_rate, out)
 
 
+@njit(cache=True, inline="always")
+def _discrete_command(fx, fy, vx, vy, yaw, horizon, speed, deadband):
+    """One car's planner law: (steer in -1, 0, 1; throttle 0 or 1) for the force (fx, fy)."""
+    wx = vx + horizon * fx      # the velocity the force law asks for, a horizon ahead
+    wy = vy + horizon * fy
+    throttle = 1 if math.hypot(wx, wy) >= 0.5 * speed else 0
+    err = (math.atan2(wy, wx) - yaw + math.pi) % (2.0 * math.pi) - math.pi
+    steer = 1 if err > deadband else (-1 if err < -deadband else 0)
+    return steer, throttle
+
+
+@njit(cache=True)
+def _discrete_law(force, vel, yaw, horizon, speed, deadband, steer, throttle):
+    for i in range(force.shape[0]):
+        steer[i], throttle[i] = _discrete_command(force[i, 0], force[i, 1], vel[i, 0], vel[i, 1], yaw[i], horizon,
+                                                  speed[i], deadband)
+
+
+@njit(cache=True, inline="always")
+def _discrete_servos(steer, throttle, speed, turn_rate):
+    """One car's receiver: drive = throttle V, steer = steer W throttle (a stopped car's steering turns nothing)."""
+    return throttle * speed, steer * throttle * turn_rate
+
+
+@njit(cache=True)
+def _discrete_receiver(steer, throttle, speed, turn_rate, out):
+    for i in range(out.shape[0]):
+        out[i, 0], out[i, 1] = _discrete_servos(steer[i], throttle[i], speed[i], turn_rate[i])
+    return out
+
+
+@njit(cache=True)
+def _discrete_controls(force, vel, yaw, law, out):
+    """Planner and receiver of the discrete car in one (DiscreteSteeringAdapter.__call__)."""
+    for i in range(force.shape[0]):
+        steer, throttle = _discrete_command(force[i, 0], force[i, 1], vel[i, 0], vel[i, 1], yaw[i], law.horizon,
+                                            law.hi[i, 0], law.deadband)
+        out[i, 0], out[i, 1] = _discrete_servos(steer, throttle, law.hi[i, 0], law.hi[i, 1])
+    return out
+
+
 @njit(cache=True)
 def adapt(law, force, vel, yaw, yaw_rate, out):
     """Controls (N, k) of the vehicles of ``law`` for the desired unit-mass forces (N, 2), into ``out``."""
+    if law.kind == DISCRETE:
+        return _discrete_controls(force, vel, yaw, law, out)
     if law.kind == DIFFERENTIAL:
         return _differential_law(force, vel, yaw, yaw_rate, law.mass, law.inertia, law.damping, law.yaw_damping,
                                  law.d, law.track, law.lo, law.hi, out)
@@ -270,4 +321,58 @@ def adapt(law, force, vel, yaw, yaw_rate, out):
     return _holonomic_law(force, vel, law.mass, law.damping, law.lo, law.hi, out)
 
 
-ADAPTERS = {"holonomic": HolonomicAdapter, "differential": DifferentialDriveAdapter, "hovercraft": HovercraftAdapter}
+class DiscreteSteeringAdapter:
+    """A generation-1 micro-car: three steering states and one speed (issue 16; ``drive``, ``steer``).
+
+    The car (models/vehicles/microcar_gen1) has a forward-speed servo ``drive`` at its rear
+    axle, whose control is the target speed: 0 or the car's single speed V (the top of its
+    ctrlrange), and a yaw-rate servo ``steer``, whose control is the target yaw rate: -W, 0 or
+    W (the top of its ctrlrange: the turn rate at speed V with the steering at full lock, a
+    turning radius V / W); the rear tyre stops it moving sideways.
+
+    The command is split in two, because on a testbed the halves run in different places:
+
+    - :meth:`command`, the planner law (off-board, on the tracked pose): the velocity the
+      force law asks for a short horizon T ahead, w = v + T a, with T = 0.25, the inverse of
+      the halt brake's gain, so that the halt command -4 v asks for w = 0, a stop. Throttle
+      1 when |w| >= V / 2, else 0 (stop); steer +1 (left) or -1 (right) by the sign of w's
+      bearing against the car's heading, 0 (straight) within the dead band 0.1 rad (the
+      heading turns W dt = 0.2 rad per control step at full lock).
+    - :meth:`actuate`, the car's receiver: drive = throttle V, steer = steer W throttle (a
+      stopped car's steering turns nothing).
+
+    ``__call__`` does both, on the simulator's state (an in-process run without a testbed).
+    params: ``ctrl_lo``/``ctrl_hi`` (N, 2): drive in [0, V] with V > 0, steer in [-W, W] with W > 0.
+    """
+
+    horizon = 0.25
+    deadband = 0.1
+
+    def __init__(self, n_agents: int, params: dict):
+        lo = np.broadcast_to(np.asarray(params["ctrl_lo"], dtype=float), (n_agents, 2))
+        hi = np.broadcast_to(np.asarray(params["ctrl_hi"], dtype=float), (n_agents, 2))
+        if np.any(lo[:, 0] != 0) or not np.all(np.isfinite(hi)) or np.any(hi <= 0) or np.any(lo[:, 1] != -hi[:, 1]):
+            raise ValueError("discrete steering adapter: 'drive' needs ctrlrange 0 V and 'steer' ctrlrange -W W "
+                             "with V, W > 0 (the single speed and the full-lock turn rate)")
+        self.speed = np.ascontiguousarray(hi[:, 0])
+        self.turn_rate = np.ascontiguousarray(hi[:, 1])
+        self.law = _law(DISCRETE, lo, hi, horizon=self.horizon, deadband=self.deadband)
+        self._steer = np.zeros(n_agents, dtype=np.int8)
+        self._throttle = np.zeros(n_agents, dtype=np.uint8)
+
+    def command(self, force, vel, yaw, steer, throttle):
+        """The planner law: steer (N,) int8 in -1, 0, 1 and throttle (N,) uint8 in 0, 1, written in place."""
+        _discrete_law(force, vel, yaw, self.horizon, self.speed, self.deadband, steer, throttle)
+        return steer, throttle
+
+    def actuate(self, steer, throttle, out):
+        """The receiver: the servos' targets (N, 2) from steer and throttle."""
+        return _discrete_receiver(np.ascontiguousarray(steer), np.ascontiguousarray(throttle), self.speed,
+                                  self.turn_rate, out)
+
+    def __call__(self, force, vel, yaw, yaw_rate, out):
+        return adapt(self.law, force, vel, yaw, yaw_rate, out)
+
+
+ADAPTERS = {"holonomic": HolonomicAdapter, "differential": DifferentialDriveAdapter, "hovercraft": HovercraftAdapter,
+            "discrete_steering": DiscreteSteeringAdapter}

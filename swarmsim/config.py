@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from swarmsim.testbed.profiles import TestbedParams
 from swarmsim.schema import ConfigError, Points, Spec, coerce, param, specs, validate_fields
 
 SOLVERS = ("kernel",)
@@ -318,6 +319,7 @@ class SimConfig:
     locating: LocatingParams = field(default_factory=LocatingParams)
     start: StartParams = field(default_factory=StartParams)
     faults: FaultParams = field(default_factory=FaultParams)
+    testbed: TestbedParams = field(default_factory=TestbedParams)  # issue 16: swarmsim/testbed/profiles.py
 
     @property
     def agents_per_swarm(self) -> int:
@@ -376,6 +378,8 @@ class SimConfig:
         data = self.to_dict()
         if self.faults == FaultParams():
             del data["faults"]
+        if self.testbed == TestbedParams():  # likewise the testbed (issue 16)
+            del data["testbed"]
         data["swarmsim_version"] = __version__
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]

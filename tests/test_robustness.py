@@ -64,7 +64,7 @@ def test_faults_are_sweepable_from_toml_and_leave_fault_free_digests_alone():
 
     from swarmsim import __version__
 
-    legacy = {k: v for k, v in SimConfig().to_dict().items() if k != "faults"}
+    legacy = {k: v for k, v in SimConfig().to_dict().items() if k not in ("faults", "testbed")}
     legacy["swarmsim_version"] = __version__
     text = json.dumps(legacy, sort_keys=True, separators=(",", ":"))
     assert SimConfig().digest() == hashlib.sha256(text.encode()).hexdigest()[:16]

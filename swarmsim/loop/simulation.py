@@ -26,9 +26,10 @@ from swarmsim.world.assembly import World, build_world
 from swarmsim.world.noise import make_noise
 from swarmsim.world.sensing import SensorModel
 from swarmsim.world.targets import TargetField, place_targets
+from swarmsim.testbed.link import attach_testbed
 
 #: Subsystems that each get their own child of the run's SeedSequence, in this order.
-RNG_STREAMS = ("targets", "initial_state", "sensor_noise", "controller")
+RNG_STREAMS = ("targets", "initial_state", "sensor_noise", "controller", "testbed")
 
 
 def make_rngs(seed: int) -> dict[str, np.random.Generator]:
@@ -126,7 +127,8 @@ class Simulation:
         interface (``compute_action``, ``registrations``, ``fail_agents``) that runs elsewhere,
         e.g. in another process; each control step then calls it between the compiled sensing
         and actuation halves. By default the controller is this process's own, and the whole
-        step loop is compiled.
+        step loop is compiled. A testbed link (``swarmsim.testbed.link.TestbedLink``:
+        a profile's tracker and radio, in this process or to the controller node) is such an object.
         """
         cfg.validate()
         self.cfg = cfg
@@ -151,8 +153,9 @@ class Simulation:
         self.own_controller = SwarmController(
             self.swarm_of_agent, self.regions, cfg.swarm, cfg.search, cfg.locating, self.filters,
             sensor.peak, sensor.width, sensor.rs, self.rngs["controller"], signal_profile=profile)
-        self.controller = self.own_controller if controller is None else controller
         self.adapter = ADAPTERS[self.world.vehicle.adapter](n, self.world.adapter_params())
+        # The controller: this process's own, or one from outside, or either behind a testbed link.
+        self.controller = attach_testbed(self, self.own_controller if controller is None else controller)
         pos0, vel0 = initial_swarm_state(cfg, self.regions, self.rngs["initial_state"])
         # A vehicle with a heading starts facing along its initial velocity (a car cannot move sideways).
         yaw0 = np.arctan2(vel0[:, 1], vel0[:, 0]) if self.world.vehicle.has_yaw else None

@@ -31,6 +31,7 @@ from pathlib import Path
 
 from swarmsim.config import ConfigError, SimConfig, field_value, with_overrides
 from swarmsim.schema import Bounds, Spec, arg_type, check_value, spec_of
+from swarmsim.testbed import cli as testbed_cli
 from swarmsim.world.assembly import VehicleError, Vehicle, builtin_vehicles
 
 PROG = "python -m swarmsim.run"
@@ -151,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spawn", action="store_true", help="open the recording in a Rerun viewer when the run ends")
     p.add_argument("--list-vehicles", action="store_true", help="list the built-in vehicles and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    testbed_cli.add_arguments(p)  # --controller, --node, --realtime, --testbed, ... (issue 16)
     return p
 
 
@@ -212,6 +214,7 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
     flags = _flag_values(args)
     for key, value in flags.items():
         cfg = _set(cfg, key, value)
+    cfg = testbed_cli.apply_config(args, parser, cfg)
     try:
         cfg.validate()
     except ConfigError as exc:
@@ -240,7 +243,7 @@ def _source(exc: ConfigError, flags: dict, toml_keys: set[str], args: argparse.N
 SEED_SPEC = Spec("seed", "int", False, Bounds(ge=0, le=2**63 - 1))
 #: The flags that set the model or the seed: a replay takes all of them from its summary.
 MODEL_FLAGS = ("scenario", "seed", "config", *(_dest(flag) for flag, _, _ in FIELD_FLAGS),
-               *(_dest(flag) for flag in COMPOSITE_FLAGS))
+               *(_dest(flag) for flag in COMPOSITE_FLAGS), "testbed")
 #: Keys a summary needs to be replayed.
 REPLAY_KEYS = ("version", "mujoco_version", "config", "seed")
 
@@ -432,6 +435,7 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    testbed_cli.check_flags(args, parser)
     if args.list_vehicles:
         for name in builtin_vehicles():
             v = Vehicle.load(name)
@@ -469,12 +473,15 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
     from swarmsim.ui.live import partial_path, run_with_recording
 
     started = time.perf_counter()
+    controller = None
     try:
-        result = run_with_recording(cfg, seed, rrd, spawn=args.spawn, progress=not args.quiet and sys.stderr.isatty())
+        controller = testbed_cli.make_controller(args)  # the controller node's link, or None (in-process)
+        result = run_with_recording(cfg, seed, rrd, spawn=args.spawn, progress=not args.quiet and sys.stderr.isatty(),
+                                    controller=controller)
     except KeyboardInterrupt:
         signals.acknowledge()  # handled (main's one line): the clean-up below is not interrupted again
         raise
-    except NumericalError as exc:
+    except (NumericalError, testbed_cli.TestbedError) as exc:
         summary = failure_summary(cfg, seed, exc, time.perf_counter() - started)
         if args.summary is not None:
             write_atomic(args.summary, json.dumps(summary, indent=1))
@@ -486,6 +493,7 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
     finally:
         if rrd is not None:  # a run that did not complete leaves no partial recording
             partial_path(rrd).unlink(missing_ok=True)
+        testbed_cli.close_controller(controller)
     summary = summary_dict(result, cfg)
     if args.summary is not None:
         try:
