@@ -76,7 +76,7 @@ class HolonomicAdapter:
         self.law = _law(HOLONOMIC, lo, hi, mass=params.get("mass", 1.0), damping=params.get("damping", 0.0))
 
     def __call__(self, force, vel, yaw, yaw_rate, out):
-        return adapt(self.law, force, vel, _zeros(force), _zeros(force), out)
+        return _call(self.law, force, vel, yaw, yaw_rate, out)
 
 
 def _limits(params: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -91,6 +91,12 @@ def _limits(params: dict) -> tuple[np.ndarray, np.ndarray]:
 
 def _zeros(force):
     return np.zeros(force.shape[0])
+
+
+def _call(law, force, vel, yaw, yaw_rate, out):
+    """``adapt`` from Python: a vehicle without a heading passes None for yaw and yaw rate."""
+    return adapt(law, force, vel, _zeros(force) if yaw is None else yaw, _zeros(force) if yaw_rate is None else yaw_rate,
+                 out)
 
 
 @njit(cache=True)
@@ -220,7 +226,7 @@ class DifferentialDriveAdapter:
                         d=self.d, track=self.track)
 
     def __call__(self, force, vel, yaw, yaw_rate, out):
-        return adapt(self.law, force, vel, yaw, yaw_rate, out)
+        return _call(self.law, force, vel, yaw, yaw_rate, out)
 
 
 class HovercraftAdapter:
@@ -263,7 +269,7 @@ class HovercraftAdapter:
                         kp=self.kp, kd=self.kd, hold_speed=self.hold_speed)
 
     def __call__(self, force, vel, yaw, yaw_rate, out):
-        return adapt(self.law, force, vel, yaw, yaw_rate, out)
+        return _call(self.law, force, vel, yaw, yaw_rate, out)
 
 
 @njit(cache=True, inline="always")
@@ -371,7 +377,7 @@ class DiscreteSteeringAdapter:
                                   self.turn_rate, out)
 
     def __call__(self, force, vel, yaw, yaw_rate, out):
-        return adapt(self.law, force, vel, yaw, yaw_rate, out)
+        return _call(self.law, force, vel, yaw, yaw_rate, out)
 
 
 ADAPTERS = {"holonomic": HolonomicAdapter, "differential": DifferentialDriveAdapter, "hovercraft": HovercraftAdapter,

@@ -20,6 +20,8 @@ import hashlib
 import json
 
 import numpy as np
+
+import swarmsim
 import pytest
 
 from controllers.adapters import DiscreteSteeringAdapter
@@ -61,6 +63,7 @@ def test_the_testbed_table_is_left_out_of_the_digest_at_its_defaults():
     data = cfg.to_dict()
     assert data["testbed"] == dataclasses.asdict(profiles.TestbedParams())
     del data["testbed"], data["faults"]
+    data["swarmsim_version"] = swarmsim.__version__
     expected = hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
     assert cfg.digest() == expected
     assert with_testbed(cfg, "ideal", radio_loss=0.1).digest() != cfg.digest()

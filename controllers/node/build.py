@@ -4,35 +4,30 @@ The configure message (JSON, ``schema`` = ``swarmsim.testbed/1``) carries every 
 controller needs, so the node knows nothing of the simulator::
 
     {"schema": "swarmsim.testbed/1", "kind": "configure", "run": <uint64>, "mode": "lockstep" | "realtime",
-     "controller": {"swarm_of_agent": [int, ...], "regions": [[xmin, ymin, xmax, ymax], ...],
-                    "swarm": {...}, "search": {...}, "locating": {...}, "filters": {...},
-                    "signal_peak": f, "signal_width": f, "sensing_radius": f,
+     "controller": {"params": {...},
                     "rng": <numpy bit_generator.state: {"bit_generator": "PCG64", "state": {...}, ...}>},
      "reset": {"t": f, "heading_angle": f | null},
      "station": {"track_alpha": f, "track_beta": f, "extrapolate_max": f},
      "vehicle": {"command": "force" | "discrete", "ctrl_lo": [[f, f], ...], "ctrl_hi": [[f, f], ...]}}
 
-``swarm``, ``search``, ``locating`` and ``filters`` are the parameter tables of
-``swarmsim.config`` (``SwarmParams`` with its ``cruise_speed``, ``SearchParams``,
-``LocatingParams``, ``controllers.filters.FilterParams``) as plain objects; the controller
-reads them by attribute. ``rng`` is the state of the controller's random generator, so
-the node draws the very numbers the simulator's own controller would.
+``params`` is the control step's :class:`controllers.state.ControlParams` as plain numbers and
+lists (``controllers.state.params_to_message``): every parameter, built once from the
+simulator's configuration, so the node runs the very step the simulator would. ``rng`` is
+the state of the controller's random generator, so the node draws the same numbers.
 """
 
 from __future__ import annotations
-
-from types import SimpleNamespace
 
 import numpy as np
 
 from controllers.adapters import DiscreteSteeringAdapter
 from controllers.controller import SwarmController
 from controllers.node.schema import CONFIG_SCHEMA, SchemaError
+from controllers.state import params_from_message
 from controllers.testbed import ControlStation, PoseEstimator
 
 MODES = ("lockstep", "realtime")
 BIT_GENERATORS = ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937")
-_TABLES = ("swarm", "search", "locating", "filters")
 
 
 def _need(table: dict, key: str, kind, where: str):
@@ -72,16 +67,7 @@ def check_configure(message: dict) -> dict:
     if message.get("mode") not in MODES:
         raise SchemaError(f"configure message mode {message.get('mode')!r}; allowed: {', '.join(MODES)}")
     c = _need(message, "controller", dict, "")
-    swarm_of_agent = _need(c, "swarm_of_agent", list, "controller.")
-    if not swarm_of_agent or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in swarm_of_agent) \
-            or any(b < a for a, b in zip(swarm_of_agent, swarm_of_agent[1:])):
-        raise SchemaError("configure message controller.swarm_of_agent; allowed: a non-empty, non-decreasing list "
-                          "of swarm numbers >= 0 (each swarm's agents contiguous)")
-    for key in _TABLES:
-        _need(c, key, dict, "controller.")
-    for key in ("signal_peak", "signal_width", "sensing_radius"):
-        _need(c, key, float, "controller.")
-    _need(c, "regions", list, "controller.")
+    _need(c, "params", dict, "controller.")
     _need(c, "rng", dict, "controller.")
     reset = _need(message, "reset", dict, "")
     _need(reset, "t", float, "reset.")
@@ -98,17 +84,14 @@ def build_controller(message: dict) -> SwarmController:
     """The ``SwarmController`` a configure message describes (SchemaError if it cannot be built)."""
     check_configure(message)
     c = message["controller"]
-    tables = {key: SimpleNamespace(**c[key]) for key in _TABLES}
     rng = make_generator(c["rng"])
     try:
-        regions = np.asarray(c["regions"], dtype=float)
-        swarm_of_agent = np.asarray(c["swarm_of_agent"], dtype=np.int64)
-        if regions.shape != (int(swarm_of_agent[-1]) + 1, 4):
-            raise ValueError(f"regions of shape {regions.shape} for {int(swarm_of_agent[-1]) + 1} swarms")
-        return SwarmController(swarm_of_agent, regions, tables["swarm"], tables["search"], tables["locating"],
-                               tables["filters"], float(c["signal_peak"]), float(c["signal_width"]),
-                               float(c["sensing_radius"]), rng)
-    except (AttributeError, TypeError, ValueError, IndexError) as exc:
+        params = params_from_message(c["params"])
+        n_swarms = params.starts.shape[0] - 1
+        if n_swarms < 1 or params.regions.shape != (n_swarms, 4) or np.any(np.diff(params.starts) < 1):
+            raise ValueError(f"regions of shape {params.regions.shape} for {n_swarms} swarms")
+        return SwarmController.from_params(params, rng)
+    except (AttributeError, KeyError, TypeError, ValueError, IndexError) as exc:
         raise SchemaError(f"configure message cannot build a controller: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
 
 

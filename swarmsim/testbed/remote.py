@@ -18,7 +18,6 @@ end (SIGTERM, then SIGKILL after 3 s; the node also exits when this process does
 
 from __future__ import annotations
 
-import dataclasses
 import queue
 import secrets
 import socket
@@ -32,6 +31,7 @@ import numpy as np
 
 from controllers.controller import Registration
 from controllers.node import schema
+from controllers.state import params_to_message
 from controllers.node.transport import keys, session_config
 from swarmsim.testbed.link import Command, NodeSilent, TestbedError
 
@@ -139,18 +139,12 @@ class _Log:
 
 def configure_message(sim, link, run: int, mode: str) -> dict:
     """Every number the node needs for this run (see controllers/node/build.py); the reset is added by ``reset``."""
-    cfg = sim.cfg
-    swarm = dataclasses.asdict(cfg.swarm)
-    swarm["cruise_speed"] = cfg.swarm.cruise_speed
     p = link.profile
     params = sim.world.adapter_params()
     return {
         "schema": schema.CONFIG_SCHEMA, "kind": "configure", "run": run, "mode": mode,
         "controller": {
-            "swarm_of_agent": [int(s) for s in sim.swarm_of_agent], "regions": np.asarray(sim.regions).tolist(),
-            "swarm": swarm, "search": dataclasses.asdict(cfg.search), "locating": dataclasses.asdict(cfg.locating),
-            "filters": {k: float(v) for k, v in vars(sim.filters).items()},
-            "signal_peak": cfg.sensor.peak, "signal_width": cfg.sensor.width, "sensing_radius": cfg.sensor.rs,
+            "params": params_to_message(sim.own_controller.params),
             # The controller's stream, untouched so far: the node draws the numbers the in-process controller would.
             "rng": sim.rngs["controller"].bit_generator.state,
         },
