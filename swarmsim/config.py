@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from swarmsim.presets import PRESETS
 from swarmsim.testbed.profiles import TestbedParams
 from swarmsim.schema import ConfigError, Points, Spec, coerce, param, specs, validate_fields
 
@@ -26,7 +27,7 @@ SOLVERS = ("kernel",)
 POLICIES = ("divide", "roam")
 SIGNAL_PROFILES = ("tapered-gaussian", "cut-gaussian")
 #: The presets of swarmsim.presets (the first is the default).
-PRESET_NAMES = ("swarmsim", "paper")
+PRESET_NAMES = tuple(PRESETS)
 
 
 @dataclass(frozen=True)
@@ -392,15 +393,30 @@ def field_value(cfg: Any, key: str) -> Any:
     return cfg
 
 
+def apply_preset(cfg: SimConfig, name: str) -> SimConfig:
+    """``cfg`` with preset ``name``'s values (``swarmsim.presets``) and ``preset = name`` recorded."""
+    if name not in PRESETS:
+        raise ConfigError(f"preset must be one of {', '.join(PRESETS)} (got {name!r})", "preset")
+    return dataclasses.replace(with_overrides(cfg, PRESETS[name]), preset=name)
+
+
 def with_overrides(cfg: Any, overrides: dict[str, Any], prefix: str = "") -> Any:
     """Return ``cfg`` with a nested dict of overrides applied (TOML sections = sub-configs).
 
-    Each value is type-checked against its declaration and converted (an integer for a float
-    field, lists of pairs for points); ranges and cross-field rules are :meth:`SimConfig.validate`'s.
-    Unknown keys raise ConfigError naming the key and the allowed names.
+    A top-level ``preset`` key applies that preset first (:func:`apply_preset`), then the
+    other keys. Each value is type-checked against its declaration and converted (an integer
+    for a float field, lists of pairs for points); ranges and cross-field rules are
+    :meth:`SimConfig.validate`'s. Unknown keys raise ConfigError naming the key and the allowed
+    names.
     """
     if not isinstance(overrides, dict):
         raise ConfigError(f"config section {prefix.rstrip('.') or '(top level)'} must be a table of values", prefix)
+    if not prefix and isinstance(cfg, SimConfig) and "preset" in overrides:
+        name = overrides["preset"]
+        if not isinstance(name, str):
+            raise ConfigError(f"preset must be one of {', '.join(PRESETS)} (got {name!r})", "preset")
+        cfg = apply_preset(cfg, name)
+        overrides = {k: v for k, v in overrides.items() if k != "preset"}
     changes: dict[str, Any] = {}
     declared = specs(type(cfg))
     for key, value in overrides.items():

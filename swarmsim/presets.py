@@ -9,39 +9,45 @@ so their results compare algorithms, never better-sensing or faster agents.
 - ``swarmsim`` (default): the project's own algorithm, ``SimConfig()``'s values.
 - ``paper``: the algorithm exactly as the paper states it. None of this project's extra rules:
   no minimum of contributing agents (``min_agents = 1``), no duplicate guard
-  (``duplicate_radius = 0``), no cap on the locating phase (``max_duration = 1e6``, beyond any run), no
+  (``duplicate_radius = 0``), no margin at the walls beyond keeping every agent off them
+  (``wall_clearance = 0.5``: the outermost agent, not the centre, decides the turn), no cap on
+  the locating phase (``max_duration = 1e6``, beyond any run), no
   CUSUM reset on returning to search (``reset_on_return = false``), no least register size
   beyond the 3 samples a fit needs (``min_samples = 3``). Its open values (the CUSUM
   thresholds Ū and L̄, the Kalman Q, the stabilisation rule's ``window`` and ``tolerance``)
   were calibrated once against Table 1's row 4* on all three
   metrics together (``python -m swarmsim.sweeps.calibration``, README "The paper preset"),
   then checked, never tuned, on every other row of both tables.
+
+This module is data only: ``swarmsim.config`` applies a preset (``apply_preset``, and
+``with_overrides`` for a ``preset`` key, as a TOML file or a summary gives it).
 """
 
 from __future__ import annotations
 
 import copy
-import dataclasses
 from typing import Any
 
-from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, with_overrides
-
 #: The default preset's name (SimConfig()'s values).
-DEFAULT_PRESET = PRESET_NAMES[0]
+DEFAULT_PRESET = "swarmsim"
 
 _SIGMA = 10.0 ** (-10.5 / 20.0)   # the paper's PSNR of 10.5 dB at peak 1
 _LLR = _SIGMA**2 / (2 * 0.1)      # one log-likelihood unit of Eq. 6 at B = 0.1, as FilterParams.for_noise uses
 
 #: The paper preset's calibrated values (python -m swarmsim.sweeps.calibration; see README).
 PAPER_CALIBRATED: dict[str, Any] = {
-    "filters": {"U_bar": 8.0 * _LLR, "L_bar": -6.0 * _LLR, "Q": 0.10383160552783444},
-    "locating": {"window": 10, "tolerance": 0.02},
+    "filters": {"U_bar": 8.0 * _LLR, "L_bar": -8.0 * _LLR, "Q": 0.10383160552783444},
+    "locating": {"window": 12, "tolerance": 0.02},
 }
 
 #: The paper's own rules in place of this project's extra ones (the preset's fixed part).
 PAPER_RULES: dict[str, Any] = {
     "locating": {"min_agents": 1, "duplicate_radius": 0.0, "max_duration": 1e6, "reset_on_return": False,
                  "min_samples": 3},
+    # The paper's agents "move freely within the domain": a swarm turns back from a wall only when
+    # its outermost agent comes near it, so every point of the domain is searched (the centre rule,
+    # wall_margin + radius, is this project's own, stricter one).
+    "search": {"wall_clearance": 0.5},
 }
 
 
@@ -56,31 +62,3 @@ PRESETS: dict[str, dict[str, Any]] = {
     DEFAULT_PRESET: {},
     "paper": _merge(PAPER_RULES, PAPER_CALIBRATED),
 }
-
-assert tuple(PRESETS) == PRESET_NAMES
-
-
-def preset_overrides(name: str) -> dict[str, Any]:
-    """The config values of preset ``name`` (a nested dict, as a TOML file would give them)."""
-    if name not in PRESETS:
-        raise ConfigError(f"unknown preset {name!r}; allowed: {', '.join(PRESETS)}")
-    return copy.deepcopy(PRESETS[name])
-
-
-def apply_preset(cfg: SimConfig, name: str) -> SimConfig:
-    """``cfg`` with preset ``name``'s values, and the preset recorded in ``cfg.preset``."""
-    return dataclasses.replace(with_overrides(cfg, preset_overrides(name)), preset=name)
-
-
-def with_preset_and_overrides(cfg: SimConfig, overrides: dict[str, Any], preset: str | None = None) -> SimConfig:
-    """``cfg`` with a preset (``preset``, else the ``preset`` key of ``overrides``, if any) and then
-    the other ``overrides``: a config file's ``preset = "paper"`` is applied before its other keys."""
-    overrides = dict(overrides)
-    name = overrides.pop("preset", None) if preset is None else preset
-    if preset is not None:
-        overrides.pop("preset", None)
-    if name is not None:
-        if not isinstance(name, str):
-            raise ConfigError(f"config key 'preset' must be a string; allowed: {', '.join(PRESETS)}")
-        cfg = apply_preset(cfg, name)
-    return with_overrides(cfg, overrides)

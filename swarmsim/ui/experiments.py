@@ -20,7 +20,7 @@ import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
-from swarmsim.config import ConfigError, SimConfig, with_overrides
+from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, with_overrides
 from swarmsim.schema import arg_type, spec_of
 from swarmsim.ui import signals
 from swarmsim.sweeps import (
@@ -112,8 +112,13 @@ def _cluster_arg(text: str) -> str:
 
 def add_sweep_arguments(p: argparse.ArgumentParser, default_out: str = "results") -> None:
     """The flags every sweep experiment shares (--trials is the experiment's own)."""
-    p.add_argument("--out", default=default_out, metavar="DIR",
-                   help="output folder; nothing is written outside it (default: %(default)s)")
+    p.add_argument("--preset", choices=PRESET_NAMES, default=None,
+                   help="the algorithm: swarmsim (default, this project's) or paper (the paper's, as it states it); "
+                        "--config values override it")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help=f"output folder; nothing is written outside it (default: {default_out}, or "
+                        f"{default_out}-paper with --preset paper)")
+    p.set_defaults(default_out=default_out)
     p.add_argument("--config", metavar="FILE",
                    help="TOML file overriding model parameters for the whole sweep "
                         "(top-level keys and [swarm], [search], [sensor], [filters], [locating] tables)")
@@ -173,8 +178,20 @@ def load_overrides(path: str | None) -> dict:
         raise UsageError(f"--config: {path!r} is not valid TOML ({e})") from None
 
 
+def resolve_preset_and_out(args, overrides: dict) -> dict:
+    """The overrides with the preset (--preset, which wins over the file's ``preset`` key), and
+    ``args.out`` set to its default for that preset when not given."""
+    if args.preset is not None:
+        overrides = {**overrides, "preset": args.preset}
+    preset = overrides.get("preset", PRESET_NAMES[0])
+    if args.out is None:
+        args.out = args.default_out if preset == PRESET_NAMES[0] else f"{args.default_out}-{preset}"
+    return overrides
+
+
 def base_config(overrides: dict, reserved: Sequence[str] = ()) -> SimConfig:
-    """The paper's setup with ``overrides`` applied; ``reserved`` dotted keys may not be set."""
+    """The paper's setup with ``overrides`` applied (a ``preset`` key first); ``reserved`` dotted
+    keys may not be set."""
     for key in reserved:
         section, _, name = key.rpartition(".")
         table = overrides.get(section, {}) if section else overrides
@@ -182,7 +199,11 @@ def base_config(overrides: dict, reserved: Sequence[str] = ()) -> SimConfig:
             raise UsageError(f"--config: key {key!r} is set by each row of this experiment; "
                              f"allowed: any key but {', '.join(reserved)}")
     try:
-        cfg = with_overrides(with_overrides(SimConfig(), PAPER_SETUP), overrides)
+        setup = with_overrides(SimConfig(), PAPER_SETUP)
+        preset = overrides.get("preset")
+        if preset is not None:
+            setup = apply_preset(setup, preset)
+        cfg = with_overrides(setup, {k: v for k, v in overrides.items() if k != "preset"})
     except ConfigError as e:
         raise UsageError(f"--config: {e}") from None
     return cfg
@@ -301,7 +322,7 @@ def run_cli_sweep(args, tasks: Sequence[Task], desc: str, *, trial_fn: str | Non
 
 
 def _tables_command(args) -> int:
-    overrides = load_overrides(args.config)
+    overrides = resolve_preset_and_out(args, load_overrides(args.config))
     base = base_config(overrides, reserved=ROW_KEYS)
     tasks = table_tasks(base, args.cases, args.rows, args.trials, args.seed)
     result = run_cli_sweep(args, tasks, desc="tables")
@@ -440,7 +461,7 @@ def _precheck(out: Path, name: str, meta: Sequence[str], columns: Mapping[str, t
 
 def _scaling_command(args) -> int:
     started = time.perf_counter()
-    overrides = load_overrides(args.config)
+    overrides = resolve_preset_and_out(args, load_overrides(args.config))
     base = scaling_base(base_config(overrides, reserved=RESERVED_KEYS), args.rs, args.agents,
                         args.consensus, args.cap, args.arena, args.target_margin, args.warmup)
     points = grid_points(args.grid, args.points)

@@ -29,7 +29,7 @@ import tomllib
 from pathlib import Path
 
 
-from swarmsim.config import ConfigError, SimConfig, field_value, with_overrides
+from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, field_value, with_overrides
 from swarmsim.schema import Bounds, Spec, arg_type, check_value, spec_of
 from swarmsim.testbed import cli as testbed_cli
 from swarmsim.world.assembly import VehicleError, Vehicle, builtin_vehicles
@@ -121,6 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0])
     d = SimConfig()
+    p.add_argument("--preset", choices=PRESET_NAMES, default=None,
+                   help="the algorithm: swarmsim (default, this project's) or paper (the paper's, as it states it); "
+                        "explicit flags and --config values override it")
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default=None,
                    help="base set-up: " + "; ".join(f"{k}: {f.__doc__.splitlines()[0]}" for k, f in sorted(SCENARIOS.items())))
     for flag, key, text in FIELD_FLAGS:
@@ -189,10 +192,13 @@ def _toml_keys(data: dict, prefix: str = "") -> set[str]:
 
 
 def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> SimConfig:
-    """The scenario, then the --config TOML, then the flags; every error one line naming its source."""
+    """The scenario, then the preset (--preset, else the TOML's ``preset`` key), then the --config
+    TOML, then the flags; every error one line naming its source."""
     from swarmsim.scenarios import SCENARIOS
 
     cfg = SCENARIOS[args.scenario or "case1"]()
+    if args.preset is not None:
+        cfg = apply_preset(cfg, args.preset)
     toml_keys: set[str] = set()
     if args.config is not None:
         where = f"argument --config: {args.config}"
@@ -207,6 +213,8 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
         except tomllib.TOMLDecodeError as exc:
             parser.error(f"{where} is not valid TOML ({exc})")
         toml_keys = _toml_keys(data)
+        if args.preset is not None:  # the flag names the preset; the file's other keys still apply
+            data.pop("preset", None)
         try:
             cfg = with_overrides(cfg, data)
         except ConfigError as exc:
@@ -242,7 +250,7 @@ def _source(exc: ConfigError, flags: dict, toml_keys: set[str], args: argparse.N
 #: --seed: not a config field, but declared the same way.
 SEED_SPEC = Spec("seed", "int", False, Bounds(ge=0, le=2**63 - 1))
 #: The flags that set the model or the seed: a replay takes all of them from its summary.
-MODEL_FLAGS = ("scenario", "seed", "config", *(_dest(flag) for flag, _, _ in FIELD_FLAGS),
+MODEL_FLAGS = ("scenario", "preset", "seed", "config", *(_dest(flag) for flag, _, _ in FIELD_FLAGS),
                *(_dest(flag) for flag in COMPOSITE_FLAGS), "testbed")
 #: Keys a summary needs to be replayed.
 REPLAY_KEYS = ("version", "mujoco_version", "config", "seed")
