@@ -20,7 +20,7 @@ from controllers.locating import (CONTINUE, LOCATED, append_sensing_numpy, estim
 from controllers.search import LEVY, edge_margins, levy_flight_times_of, rotate_headings, steer_searching, turn_back_inward
 from controllers.state import LOCATING, SEARCHING, ControlParams, ControlState
 from controllers.step import settle_registration
-from controllers.swarming import swarm_forces_numpy, swarm_geometry_numpy
+from controllers.swarming import swarm_forces_numpy, swarm_geometry_numpy, wall_force_numpy
 
 
 def _uniforms(st: ControlState, k: int) -> np.ndarray:
@@ -126,7 +126,8 @@ def _locate(s: int, t: float, positions: np.ndarray, p: ControlParams, st: Contr
     return made
 
 
-def _steer_searching(t: float, positions: np.ndarray, p: ControlParams, st: ControlState) -> None:
+def _steer_searching(t: float, positions: np.ndarray, velocities: np.ndarray, p: ControlParams,
+                     st: ControlState) -> None:
     """Eq. 13's turns and the turn back inward at region edges (the paper's searching phase).
 
     Our own rules of the searching phase (the outermost agent's wall clearance, coverage
@@ -135,7 +136,7 @@ def _steer_searching(t: float, positions: np.ndarray, p: ControlParams, st: Cont
     runs here when any of them is on.
     """
     if p.wall_clearance > 0.0 or p.coverage or p.wall_follow:
-        steer_searching.py_func(t, positions, p, st)
+        steer_searching.py_func(t, positions, velocities, p, st)
         return
     searching = st.phase == SEARCHING
     for s in np.flatnonzero(searching & (t >= st.next_turn)):
@@ -169,9 +170,11 @@ def reference_step(t: float, positions: np.ndarray, velocities: np.ndarray, read
     made = 0
     for s in np.flatnonzero(st.phase == LOCATING):
         made += _locate(int(s), t, positions, p, st, fit)
-    _steer_searching(t, positions, p, st)
+    _steer_searching(t, positions, velocities, p, st)
     st.estimate_for_force[:] = np.where(np.isfinite(st.estimate), st.estimate, 0.0)
     forces[:] = swarm_forces_numpy(positions, velocities, members, st.alpha, st.C_o, st.C_c, st.estimate_for_force,
                                    st.heading, st.steer_gain, st.brake_gain, p.beta, p.C_r, p.l_r, p.C_a, p.l_a,
                                    p.speed, working=st.working)
+    if p.wall_repulsion > 0.0:
+        forces += wall_force_numpy(positions, p.arena, p.wall_repulsion, p.wall_reach, st.working)
     return made

@@ -207,10 +207,24 @@ def _end_follow(s, t, p, st):
 
 
 @njit(cache=True)
-def _follow(s, t, positions, p, st):
+def _mean_velocity(velocities, a, b, working, axis):
+    total = 0.0
+    n = 0
+    for i in range(a, b):
+        if working[i]:
+            total += velocities[i, axis]
+            n += 1
+    return total / max(n, 1)
+
+
+@njit(cache=True)
+def _follow(s, t, positions, velocities, p, st):
     """One step of a wall-following leg: fly along wall ``follow_side`` in direction
-    ``follow_sign`` with the outermost agent held at ``wall_clearance`` from it; at a corner,
-    go on along the next wall if its band is uncovered; stop where the band ahead is covered."""
+    ``follow_sign`` with the outermost agent held at ``wall_clearance`` from it (the heading's
+    normal part is a PD law: ``follow_gain`` times the distance error, plus the swarm's mean
+    velocity toward the wall over its cruise speed, so a swarm arriving fast is turned as
+    hard as the turn-back rule would); at a corner, go on along the next wall if its band is
+    uncovered; stop where the band ahead is covered."""
     a = p.starts[s]
     b = p.starts[s + 1]
     region = st.region[s]
@@ -245,8 +259,9 @@ def _follow(s, t, positions, p, st):
         return
     outer = _extreme(positions, a, b, st.working, axis, low)
     d_outer = outer - region[k] if low else region[k] - outer
-    correction = min(max(p.follow_gain * (p.wall_clearance - d_outer), -0.7), 0.7)
-    h_n = inward * correction
+    toward = -inward * _mean_velocity(velocities, a, b, st.working, axis)
+    away = min(max(p.follow_gain * (p.wall_clearance - d_outer) + toward / p.speed, -0.7), 1.0)
+    h_n = inward * away
     norm = math.sqrt(1.0 + h_n * h_n)
     st.heading[s, tangent] = sign / norm
     st.heading[s, axis] = h_n / norm
@@ -262,7 +277,7 @@ def _release_region(s, p, st):
 
 
 @njit(cache=True)
-def steer_searching(t, positions, p, st):
+def steer_searching(t, positions, velocities, p, st):
     """The searching swarms' steering of one control step, in place.
 
     Eq. 13: a searching swarm whose flight is over turns (:func:`levy_turn`). Then each
@@ -285,7 +300,7 @@ def steer_searching(t, positions, p, st):
         if st.phase[s] != 0:
             continue
         if st.mode[s] == FOLLOW:
-            _follow(s, t, positions, p, st)
+            _follow(s, t, positions, velocities, p, st)
             continue
         if p.coverage and p.covered_cut > 0.0:
             ax = st.centre[s, 0] + p.coverage_cell * st.heading[s, 0]
@@ -326,6 +341,6 @@ def steer_searching(t, positions, p, st):
                     st.mode[s] = FOLLOW
                     st.follow_side[s] = k
                     st.follow_sign[s] = 1.0 if up >= down else -1.0
-                    _follow(s, t, positions, p, st)
+                    _follow(s, t, positions, velocities, p, st)
                     break
             st.heading[s, axis] = -h

@@ -60,6 +60,8 @@ class ControlParams(NamedTuple):
     halt_gain: float
     halt_time: float
     speed: float
+    wall_repulsion: float    # (ours) a virtual wall's stiffness (0: none)
+    wall_reach: float
     mu: float                # search, Eq. 13
     min_flight: float
     wall_margin: float
@@ -197,7 +199,8 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
         alpha=float(swarm.alpha), beta=float(swarm.beta), C_r=float(swarm.C_r), l_r=float(swarm.l_r),
         C_a=float(swarm.C_a), l_a=float(swarm.l_a), C_o=float(swarm.C_o), C_c=float(swarm.C_c),
         heading_gain=float(swarm.heading_gain), halt_gain=float(swarm.halt_gain), halt_time=float(swarm.halt_time),
-        speed=math.sqrt(swarm.alpha / swarm.beta),
+        speed=math.sqrt(swarm.alpha / swarm.beta), wall_repulsion=float(getattr(swarm, "wall_repulsion", 0.0)),
+        wall_reach=float(getattr(swarm, "wall_reach", 0.3)),
         mu=float(search.mu), min_flight=float(search.min_flight), wall_margin=float(search.wall_margin),
         region_margin=float(search.region_margin),
         wall_clearance=float(opt("wall_clearance", 0.0)), wall_follow=bool(opt("wall_follow", False)),

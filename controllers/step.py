@@ -17,7 +17,7 @@ same machine code. Per call, in order:
  5. searching swarms: Lévy turns (Eq. 13) and turns back inward at region edges
     (``search.steer_searching``);
  6. the force law of Eq. 11-12 / 15-16 with per-swarm phase coefficients
-    (``swarming.swarm_forces``).
+    (``swarming.swarm_forces``), and with ``wall_repulsion`` (ours) a virtual wall.
 
 ``controllers.reference.reference_step`` is the same flowchart in readable numpy, the
 test oracle (tests/test_oracle.py compares the two per kernel and per control step).
@@ -36,7 +36,7 @@ from controllers.locating import (CONTINUE, LOCATED, append_sensing, fit_target,
 from controllers.signal_model import g_sq
 from controllers.search import LEVY, levy_flight, steer_searching
 from controllers.state import LOCATING, SEARCHING
-from controllers.swarming import swarm_forces, swarm_geometry
+from controllers.swarming import add_wall_forces, swarm_forces, swarm_geometry
 
 
 @njit(cache=True)
@@ -289,11 +289,13 @@ def control_step(t, positions, velocities, readings, valid, p, st, forces):
     for s in range(n_swarms):
         if st.phase[s] == LOCATING:
             made += locate(s, t, positions, p, st)
-    steer_searching(t, positions, p, st)
+    steer_searching(t, positions, velocities, p, st)
     for s in range(n_swarms):
         for k in range(2):
             e = st.estimate[s, k]
             st.estimate_for_force[s, k] = e if math.isfinite(e) else 0.0
     swarm_forces(positions, velocities, p.starts, st.working, st.alpha, st.C_o, st.C_c, st.estimate_for_force,
                  st.heading, st.steer_gain, st.brake_gain, p.beta, p.C_r, p.l_r, p.C_a, p.l_a, p.speed, forces)
+    if p.wall_repulsion > 0.0:
+        add_wall_forces(positions, st.working, p.arena, p.wall_repulsion, p.wall_reach, forces)
     return made

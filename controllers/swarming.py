@@ -173,6 +173,35 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
     return out
 
 
+def wall_force_numpy(pos: np.ndarray, arena: np.ndarray, strength: float, reach: float,
+                     working: np.ndarray | None = None) -> np.ndarray:
+    """(ours) A virtual wall: strength (reach - d) pushing an agent away from each wall of the arena
+    [xmin, ymin, xmax, ymax] it is nearer than ``reach``, so no agent touches a wall, not even a
+    locating swarm whose target lies by one. Zero for failed agents."""
+    pos = np.asarray(pos, dtype=float)
+    low = np.maximum(reach - (pos - arena[:2]), 0.0)
+    high = np.maximum(reach - (arena[2:] - pos), 0.0)
+    out = strength * (low - high)
+    if working is not None:
+        out[~np.asarray(working, dtype=bool)] = 0.0
+    return out
+
+
+@njit(cache=True)
+def add_wall_forces(pos, working, arena, strength, reach, out):
+    """Compiled :func:`wall_force_numpy`, added to ``out``."""
+    for i in range(pos.shape[0]):
+        if not working[i]:
+            continue
+        for k in range(2):
+            d_low = pos[i, k] - arena[k]
+            d_high = arena[k + 2] - pos[i, k]
+            if d_low < reach:
+                out[i, k] += strength * (reach - d_low)
+            if d_high < reach:
+                out[i, k] -= strength * (reach - d_high)
+
+
 @njit(cache=True)
 def swarm_geometry(pos, starts, working, status_b, centre, radius, count):
     """Each swarm's centre (mean of its working agents), radius (largest distance of a working

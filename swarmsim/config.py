@@ -49,6 +49,10 @@ class SwarmParams:
         so with wall_margin 0.8 no agent touches a wall (closest 0.36 over 12 runs).
     halt_gain, halt_time: the halt command of Section 3.3, a brake force -halt_gain * v applied
         for halt_time after the swarm enters the locating phase.
+    wall_repulsion, wall_reach: (ours) a virtual wall, a force wall_repulsion (wall_reach - d)
+        away from each wall an agent is nearer than wall_reach (controllers.swarming
+        .wall_force_numpy), so no agent touches a wall even while its swarm locates a target by
+        one. 0: none (the paper's force law).
     """
 
     alpha: float = param(1.0, ge=1e-4, le=1e4)
@@ -62,6 +66,8 @@ class SwarmParams:
     heading_gain: float = param(2.0, ge=0.0, le=1e4)
     halt_gain: float = param(4.0, ge=0.0, le=1e4)
     halt_time: float = param(0.5, ge=0.0, le=1e6)
+    wall_repulsion: float = param(0.0, ge=0.0, le=1e4)
+    wall_reach: float = param(0.3, ge=0.0, le=1e3)
 
     @property
     def cruise_speed(self) -> float:

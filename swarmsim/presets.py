@@ -36,8 +36,8 @@ _LLR = _SIGMA**2 / (2 * 0.1)      # one log-likelihood unit of Eq. 6 at B = 0.1,
 
 #: The paper preset's calibrated values (python -m swarmsim.sweeps.calibration; see README).
 PAPER_CALIBRATED: dict[str, Any] = {
-    "filters": {"U_bar": 8.0 * _LLR, "L_bar": -8.0 * _LLR, "Q": 0.10383160552783444},
-    "locating": {"window": 12, "tolerance": 0.02},
+    "filters": {"U_bar": 10.0 * _LLR, "L_bar": -8.0 * _LLR, "Q": 0.02595790138195861},
+    "locating": {"window": 12, "tolerance": 0.015},
 }
 
 #: The paper's own rules in place of this project's extra ones (the preset's fixed part).
