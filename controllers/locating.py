@@ -795,18 +795,27 @@ def single_cost(y0, y1, positions, values, n, sig):
     return 0.5 * cost
 
 
-@njit(cache=True)
-def bic(cost, n, n_params):
-    """Schwarz's criterion of a least-squares fit: n log(RSS / n) + p log(n) (lower is better)."""
-    rss = max(2.0 * cost, 1e-300)
-    return n * math.log(rss / n) + n_params * math.log(n)
+#: The likelihood-ratio test's critical value: chi-square with 2 degrees of freedom (the second
+#: target's two coordinates) at 0.1%.
+SPLIT_CRITICAL = 13.8
 
 
 @njit(cache=True)
-def one_or_two(positions, values, n, sig, y_single0, y_single1, pair_start, min_separation, work):
+def two_explain_better(cost1, cost2, n, correlation):
+    """The likelihood-ratio test of two targets against one: m log(RSS1 / RSS2) > SPLIT_CRITICAL with
+    m = n / ``correlation`` independent errors. A register's values are Kalman outputs, each a
+    smoothed run of readings, so n samples carry far fewer independent errors; counted as n, the
+    static model's misfit of that smoothing would always favour the larger model."""
+    m = max(n / correlation, 1.0)
+    return m * math.log(max(cost1, 1e-300) / max(cost2, 1e-300)) > SPLIT_CRITICAL
+
+
+@njit(cache=True)
+def one_or_two(positions, values, n, sig, y_single0, y_single1, pair_start, min_separation, correlation, work):
     """Fits one target (from ``y_single``) and two (from ``pair_start`` (4,)) to the first ``n``
-    samples and chooses by BIC. Returns (targets 1 or 2, y (4,)): for one, y[:2]. Two are
-    chosen only if their BIC is lower, they lie at least ``min_separation`` apart and each lies
+    samples and chooses by a likelihood-ratio test (:func:`two_explain_better`, ``correlation``
+    samples per independent error). Returns (targets 1 or 2, y (4,)): for one, y[:2]. Two are
+    chosen only if they pass the test, lie at least ``min_separation`` apart and each lies
     within r_s of a sample (else the pair is not resolved by the data)."""
     out = np.zeros(4)
     ok, a0, a1, _, _ = fit_target(positions, values, n, sig, True, y_single0, y_single1, MIN_SPREAD_FRACTION, work)
@@ -820,7 +829,7 @@ def one_or_two(positions, values, n, sig, y_single0, y_single1, pair_start, min_
         return 1, out
     y2, cost2, status = lm_solve_pair(pair_start, positions, values, n, sig, LM_FTOL, LM_XTOL, LM_GTOL,
                                       LM_MAX_EVALUATIONS)
-    if status <= 0 or not (bic(cost2, n, 4) < bic(cost1, n, 2)):
+    if status <= 0 or not two_explain_better(cost1, cost2, n, correlation):
         return 1, out
     if math.hypot(y2[0] - y2[2], y2[1] - y2[3]) < min_separation:
         return 1, out

@@ -135,7 +135,7 @@ def _steer_searching(t: float, positions: np.ndarray, velocities: np.ndarray, p:
     the Python source of their compiled function (``search.steer_searching.py_func``), which
     runs here when any of them is on.
     """
-    if p.wall_clearance > 0.0 or p.coverage or p.wall_follow:
+    if p.wall_clearance > 0.0 or p.coverage or p.wall_follow or p.home_in:
         steer_searching.py_func(t, positions, velocities, p, st)
         return
     searching = st.phase == SEARCHING

@@ -268,6 +268,39 @@ def _follow(s, t, positions, velocities, p, st):
 
 
 @njit(cache=True)
+def _home_in(s, positions, p, st):
+    """(ours) A searching swarm some of whose agents sense a target (b = 1) but not yet enough for
+    the consensus heads for them: its heading points from its centre to their mean position, and
+    no Lévy turn takes it away meanwhile, so more of its agents come over the target. Returns
+    whether it is homing (the sensing agents are not at its centre already). With ``home_pull``
+    > 0 the target potential of Eq. 14, of that strength, pulls the swarm onto their mean too."""
+    sx = 0.0
+    sy = 0.0
+    k = 0
+    for i in range(p.starts[s], p.starts[s + 1]):
+        if st.working[i] and st.status_b[i] == 1:
+            sx += positions[i, 0]
+            sy += positions[i, 1]
+            k += 1
+    if k == 0:
+        return False
+    mx = sx / k
+    my = sy / k
+    if p.home_pull > 0.0:  # and the target potential of Eq. 14 pulls the swarm together on them
+        st.C_c[s] = p.home_pull
+        st.estimate[s, 0] = mx
+        st.estimate[s, 1] = my
+    dx = mx - st.centre[s, 0]
+    dy = my - st.centre[s, 1]
+    d = math.hypot(dx, dy)
+    if not d > 0.1 * p.sig.rs:
+        return False
+    st.heading[s, 0] = dx / d
+    st.heading[s, 1] = dy / d
+    return True
+
+
+@njit(cache=True)
 def _release_region(s, p, st):
     """Swarm s's region is covered: it may search the whole arena from now on."""
     for k in range(4):
@@ -313,8 +346,17 @@ def steer_searching(t, positions, velocities, p, st):
                     st.next_turn[s] = t
             else:
                 st.covered_since[s] = math.nan
-        if t >= st.next_turn[s]:
+        homing = False
+        if p.home_in:
+            st.C_c[s] = 0.0
+            st.estimate[s, 0] = math.nan
+            st.estimate[s, 1] = math.nan
+            if st.count[s] > 0:
+                homing = _home_in(s, positions, p, st)
+        if not homing and t >= st.next_turn[s]:
             levy_turn(s, t, p, st)
+        if homing and p.wall_repulsion > 0.0:
+            continue  # a homing swarm may go up to a wall: the virtual wall keeps its agents off it
         region = st.region[s]
         cap = 0.3 * min(region[2] - region[0], region[3] - region[1])
         for k in range(4):

@@ -74,6 +74,8 @@ class ControlParams(NamedTuple):
     coverage_candidates: int
     covered_cut: float
     release_fraction: float
+    home_in: bool            # a swarm heads for its agents that sense a target (ours)
+    home_pull: float
     consensus: float         # consensus switch and locating, Section 3.3 and 4
     min_samples: int
     window: int
@@ -84,8 +86,9 @@ class ControlParams(NamedTuple):
     duplicate_radius: float
     refine: bool             # a stabilised estimate near a registration refines it (ours)
     refine_radius: float
-    multi_target: bool       # one or two targets per register, by BIC (ours)
+    multi_target: bool       # one or two targets per register, by a likelihood-ratio test (ours)
     min_separation: float
+    split_correlation: float
     min_agents: int
     reset_on_return: bool    # a swarm's CUSUM restarts when it returns to search
     min_spread_fraction: float
@@ -206,14 +209,16 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
         wall_clearance=float(opt("wall_clearance", 0.0)), wall_follow=bool(opt("wall_follow", False)),
         follow_gain=float(opt("follow_gain", 2.0)), coverage=bool(opt("coverage", False)), coverage_cell=cell,
         coverage_candidates=int(opt("coverage_candidates", 12)), covered_cut=float(opt("covered_cut", 0.0)),
-        release_fraction=float(opt("release_fraction", 2.0)),
+        release_fraction=float(opt("release_fraction", 2.0)), home_in=bool(opt("home_in", False)),
+        home_pull=float(opt("home_pull", 0.0)),
         consensus=float(locating.consensus), min_samples=int(locating.min_samples), window=int(locating.window),
         tolerance=float(locating.tolerance), estimate_interval=float(locating.estimate_interval),
         lost_timeout=float(locating.lost_timeout), max_duration=float(locating.max_duration),
         duplicate_radius=float(locating.duplicate_radius), refine=bool(getattr(locating, "refine", False)),
         refine_radius=float(getattr(locating, "refine_radius", 0.0)),
         multi_target=bool(getattr(locating, "multi_target", False)),
-        min_separation=float(getattr(locating, "min_separation", 0.3)), min_agents=int(locating.min_agents),
+        min_separation=float(getattr(locating, "min_separation", 0.3)),
+        split_correlation=float(getattr(locating, "split_correlation", 10.0)), min_agents=int(locating.min_agents),
         reset_on_return=bool(getattr(locating, "reset_on_return", True)), min_spread_fraction=float(MIN_SPREAD_FRACTION),
         starts=starts, regions=regions, arena=arena, region_cells=cells,
         region_cell_count=cells.reshape(cells.shape[0], -1).sum(axis=1).astype(np.int64))

@@ -142,7 +142,7 @@ def settle_registration(s, t, y0, y1, p, st):
 
     - ``refine``: if a registered target lies within ``refine_radius`` of the estimate, its
       model signal (Eq. 20) is added back to the register, and one target (that registration,
-      imprecise, now refined) is compared with two (it and a new one) by BIC
+      imprecise, now refined) is compared with two (it and a new one) by a likelihood-ratio test
       (``locating.one_or_two``): the registration is moved to the better estimate, and a new
       one is made only if two targets explain the data better.
     - ``multi_target``: otherwise, one target is compared with two on the register itself, so
@@ -172,7 +172,8 @@ def settle_registration(s, t, y0, y1, p, st):
             start[1] = ry
             start[2] = y0
             start[3] = y1
-            count, out = one_or_two(pos, st.raw_val, size, p.sig, rx, ry, start, p.min_separation, st.lm_work)
+            count, out = one_or_two(pos, st.raw_val, size, p.sig, rx, ry, start, p.min_separation, p.split_correlation,
+                                    st.lm_work)
             st.reg_version[0] += 1
             if count == 1:
                 st.registered[nearest, 0] = out[0]
@@ -189,7 +190,8 @@ def settle_registration(s, t, y0, y1, p, st):
         start[1] = y1 - half * ay
         start[2] = y0 + half * ax
         start[3] = y1 + half * ay
-        count, out = one_or_two(pos, st.reg_val[s], size, p.sig, y0, y1, start, p.min_separation, st.lm_work)
+        count, out = one_or_two(pos, st.reg_val[s], size, p.sig, y0, y1, start, p.min_separation,
+                                p.split_correlation, st.lm_work)
         if count == 2:
             return register_estimate(s, t, out[0], out[1], p, st) + register_estimate(s, t, out[2], out[3], p, st)
     return register_estimate(s, t, y0, y1, p, st)

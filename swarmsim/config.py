@@ -66,8 +66,8 @@ class SwarmParams:
     heading_gain: float = param(2.0, ge=0.0, le=1e4)
     halt_gain: float = param(4.0, ge=0.0, le=1e4)
     halt_time: float = param(0.5, ge=0.0, le=1e6)
-    wall_repulsion: float = param(0.0, ge=0.0, le=1e4)
-    wall_reach: float = param(0.3, ge=0.0, le=1e3)
+    wall_repulsion: float = param(100.0, ge=0.0, le=1e4)
+    wall_reach: float = param(0.5, ge=0.0, le=1e3)
 
     @property
     def cruise_speed(self) -> float:
@@ -102,6 +102,10 @@ class SearchParams:
         cross; a flight that has crossed covered ground for covered_cut ends early (0: never);
         a swarm whose assigned region is covered to release_fraction searches the whole arena
         from then on (> 1: never).
+    home_in: (ours) a searching swarm some of whose agents sense a target (b = 1) heads for them,
+        with no Lévy turn meanwhile, so that a quarter of its agents come over the target and the
+        consensus switches (a wide swarm would otherwise fly past a target few of its agents sense);
+        with home_pull > 0 the target potential of Eq. 14, of that strength, pulls it onto them.
     """
 
     policy: str = param("divide", choices=POLICIES)
@@ -109,14 +113,16 @@ class SearchParams:
     min_flight: float = param(1.0, ge=1e-3, le=1e6)
     wall_margin: float = param(0.8, ge=0.0, le=1e4)
     region_margin: float = param(0.5, ge=0.0, le=1e4)
-    wall_clearance: float = param(0.0, ge=0.0, le=1e4)
-    wall_follow: bool = param(False)
+    wall_clearance: float = param(0.4, ge=0.0, le=1e4)
+    wall_follow: bool = param(True)
     follow_gain: float = param(2.0, ge=0.0, le=1e4)
-    coverage: bool = param(False)
+    coverage: bool = param(True)
     coverage_cell: float = param(1.0, ge=1e-3, le=1e4)
     coverage_candidates: int = param(12, ge=1, le=360)
-    covered_cut: float = param(0.0, ge=0.0, le=1e6)
-    release_fraction: float = param(2.0, ge=0.0, le=2.0)
+    covered_cut: float = param(1.0, ge=0.0, le=1e6)
+    release_fraction: float = param(0.9, ge=0.0, le=2.0)
+    home_in: bool = param(True)
+    home_pull: float = param(1.0, ge=0.0, le=1e4)
 
 
 @dataclass(frozen=True)
@@ -192,12 +198,15 @@ class LocatingParams:
         target just left can trip the consensus again at once.
     refine, refine_radius: (ours) a stabilised estimate within refine_radius of a registered
         target refines that registration instead of adding one: the registration's Eq. 20
-        model is added back to the register and one target is compared with two by BIC
+        model is added back to the register and one target is compared with two by a likelihood-ratio test
         (``controllers.locating.one_or_two``); a second registration only if two explain the
         readings better.
     multi_target, min_separation: (ours; the paper's future work, "to find multiple overlapping
         targets at the same time") a register is fitted with one and with two targets and the
-        two are registered when BIC prefers them and they lie min_separation apart.
+        two are registered when a likelihood-ratio test prefers them and they lie min_separation apart.
+        The test counts
+        split_correlation register samples as one independent error: the samples are Kalman
+        outputs, each a smoothed run of readings.
     solver: how Eq. 19 is solved: "kernel", Levenberg-Marquardt in the compiled control step
         (``controllers.locating.fit_target``) with ``scipy.optimize.least_squares``' stopping
         tolerances; tests hold it to least_squares' answers (tests/test_oracle.py). It is the
@@ -214,10 +223,11 @@ class LocatingParams:
     max_duration: float = param(10.0, gt=0.0, le=1e6)
     duplicate_radius: float = param(0.5, ge=0.0, le=1e4)
     reset_on_return: bool = param(True)
-    refine: bool = param(False)
+    refine: bool = param(True)
     refine_radius: float = param(1.5, ge=0.0, le=1e4)
-    multi_target: bool = param(False)
+    multi_target: bool = param(True)
     min_separation: float = param(0.3, ge=0.0, le=1e4)
+    split_correlation: float = param(10.0, ge=1.0, le=1e6)
     solver: str = param("kernel", choices=SOLVERS)
 
 

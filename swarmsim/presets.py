@@ -43,11 +43,14 @@ PAPER_CALIBRATED: dict[str, Any] = {
 #: The paper's own rules in place of this project's extra ones (the preset's fixed part).
 PAPER_RULES: dict[str, Any] = {
     "locating": {"min_agents": 1, "duplicate_radius": 0.0, "max_duration": 1e6, "reset_on_return": False,
-                 "min_samples": 3},
+                 "min_samples": 3, "refine": False, "multi_target": False},
     # The paper's agents "move freely within the domain": a swarm turns back from a wall only when
     # its outermost agent comes near it, so every point of the domain is searched (the centre rule,
     # wall_margin + radius, is this project's own, stricter one).
-    "search": {"wall_clearance": 0.5},
+    "search": {"wall_clearance": 0.5, "wall_follow": False, "coverage": False, "covered_cut": 0.0,
+               "release_fraction": 2.0, "home_in": False, "home_pull": 0.0},
+    # None of this project's improvements (issue 15): plain Eq. 11-16, one target per register.
+    "swarm": {"wall_repulsion": 0.0},
 }
 
 

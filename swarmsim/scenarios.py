@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-from swarmsim.config import SearchParams, SensorParams, SimConfig, StartParams, SwarmParams
+from swarmsim.config import SearchParams, SensorParams, SimConfig, StartParams, SwarmParams, apply_preset
 
 
 def paper_case1() -> SimConfig:
@@ -30,15 +30,17 @@ def flyover() -> SimConfig:
     no Lévy turn during the run, 22 units before the target, so it has spread out when it
     flies over it (t = 11.6): fewer than 25% of its agents (at most 3 of 24) are ever inside
     the target's disc at once, so it never detects it. The run ends (t = 14) before the swarm
-    reaches the east wall's turning margin.
+    reaches the east wall's turning margin. The algorithm is the paper's (the ``paper`` preset),
+    as Section 6 is about it: our own rules (homing in on sensing agents above all) exist to
+    detect exactly such targets.
     """
-    return SimConfig(
+    return apply_preset(SimConfig(
         arena_size=40.0, n_agents=24, n_swarms=1, n_targets=1, duration=14.0,
         swarm=SwarmParams(C_r=10.0, l_r=0.9, C_a=1.0, l_a=1.0, C_o=0.2, heading_gain=2.0),  # pinned: D depends on them
         search=SearchParams(policy="roam", min_flight=1000.0),
         sensor=SensorParams(rs=1.5),
         start=StartParams(centres=((4.0, 20.0),), heading_deg=0.0, targets=((26.0, 20.0),)),
-    )
+    ), "paper")
 
 
 SCENARIOS: dict[str, Callable[[], SimConfig]] = {

@@ -44,7 +44,9 @@ def test_vehicles_stay_in_arena_and_regions(policy, seed):
         if policy == "divide":
             centre = q.reshape(cfg.n_swarms, cfg.agents_per_swarm, 2).mean(axis=1)
             inside = np.all((centre >= regions[:, :2]) & (centre <= regions[:, 2:]), axis=1)
-            assert inside.all(), f"step {k}: swarm(s) {np.flatnonzero(~inside)} left their region; centres {centre}"
+            # Only a swarm whose own region is covered (coverage memory releases it) may leave it.
+            left = ~inside & ~sim.controller.state.released
+            assert not left.any(), f"step {k}: swarm(s) {np.flatnonzero(left)} left their region; centres {centre}"
     assert sim.time == pytest.approx(cfg.duration)
 
 

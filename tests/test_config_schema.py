@@ -23,12 +23,12 @@ from swarmsim.schema import arg_type, check_value, iter_specs, spec_of
 # add only metadata, so building, validating and rebuilding a config must not change them. (0.1.0's,
 # before the schema, were the same values with the schema; 0.2.0 added fields and the version.)
 DIGESTS = {
-    "default": "21f2d4b8b6224afd",
-    "case2": "f4c1b1c72ef1bf10",
-    "flyover": "c39c07c51479cf85",
-    "filters": "d5667dd14a7f3a2f",
-    "faults": "02414728d0a2ec11",
-    "psnr-roam-8": "ea3d3fa2516a8b60",
+    "default": "81d059a894a2cdd6",
+    "case2": "5c24ed4612b4a421",
+    "flyover": "62333541b81ffbeb",
+    "filters": "16c8e3bbdba4d6ca",
+    "faults": "c96e343c71b8aa5f",
+    "psnr-roam-8": "59c653c647fd0007",
 }
 
 

@@ -12,6 +12,7 @@ import numpy as np
 from controllers.coverage import band_uncovered, cell_of, mark_coverage, ray_uncovered, region_cell_mask
 from swarmsim.config import SearchParams, SimConfig
 from swarmsim.loop.simulation import Simulation
+from swarmsim.presets import PRESETS
 
 ARENA = np.array([0.0, 0.0, 10.0, 10.0])
 
@@ -62,10 +63,15 @@ def test_the_band_ahead_along_a_wall_is_the_row_of_cells_next_to_it():
     assert band_uncovered(coverage, 0, 0, 9.5, 1.0, 3, ARENA, ARENA, 1.0) == 0   # xmin's band at y 9.5: (0, 9) covered, then the end
 
 
-def _walls_run(seed: int, **search) -> tuple[float, int]:
+#: The searching phase with every rule of ours off (the centre rule at the walls).
+CENTRE_RULE = dict(PRESETS["paper"]["search"], wall_clearance=0.0)
+
+
+def _walls_run(seed: int, wall_repulsion: float = 0.0, **search) -> tuple[float, int]:
     """The closest any agent's hull came to a wall (its centre's distance less the hull's radius)
     and the number of agent-wall contacts, over a whole case-1 run stepped control step by control step."""
-    cfg = dataclasses.replace(SimConfig(), duration=50.0, search=SearchParams(**search))
+    cfg = dataclasses.replace(SimConfig(), duration=50.0, search=SearchParams(**{**CENTRE_RULE, **search}),
+                              swarm=dataclasses.replace(SimConfig().swarm, wall_repulsion=wall_repulsion))
     sim = Simulation(cfg, seed)
     m, d = sim.world.model, sim.world.data
     walls = {m.geom(f"wall_{side}").id for side in ("south", "north", "west", "east")}
@@ -85,11 +91,15 @@ def _walls_run(seed: int, **search) -> tuple[float, int]:
 
 
 def test_outermost_agent_clearance_searches_nearer_the_walls_without_touching_them():
-    """With wall_clearance the agents come much nearer the walls than under the centre rule, and
-    never touch them (a clearance judged by the centre, or one the reversal overshoot eats, would)."""
+    """With the default preset's wall rules (outermost-agent clearance, wall-following legs, the virtual
+    wall) the agents come much nearer the walls than under the centre rule, and never touch them, not
+    even while locating a target by a wall (a clearance the reversal overshoot eats, or wall-following
+    without its damping, or locating without the virtual wall, would: measured before each was added)."""
     centre_rule = min(_walls_run(seed)[0] for seed in range(3))
+    default = SimConfig().search
     for seed in range(3):
-        closest, contacts = _walls_run(seed, wall_clearance=0.5, coverage=True, wall_follow=True)
+        closest, contacts = _walls_run(seed, wall_repulsion=SimConfig().swarm.wall_repulsion,
+                                       **dataclasses.asdict(default))
         assert contacts == 0 and closest > 0.02, (seed, closest, contacts)
-    clearance = min(_walls_run(seed, wall_clearance=0.5)[0] for seed in range(3))
+    clearance = min(_walls_run(seed, wall_clearance=0.4)[0] for seed in range(3))
     assert clearance < 0.5 * centre_rule, (clearance, centre_rule)

@@ -28,16 +28,19 @@ from controllers.state import LOCATING
 from controllers.swarming import locating_energy, pair_potential, swarm_forces
 from swarmsim.config import LocatingParams, SensorParams, SimConfig, StartParams, SwarmParams
 from swarmsim.loop.simulation import Simulation, filter_params, signal_profile
+from swarmsim.config import with_overrides
+from swarmsim.presets import PRESETS
 
 
 # --------------------------------------------------------------------------
 # Eq. 20: a registered target's signal is subtracted from later readings
 # --------------------------------------------------------------------------
 EQ20_TARGET = (5.0, 5.0)
-#: One swarm of 8 starting on one target, the duplicate guard off: after its first registration
-#: only Eq. 20 keeps the swarm from detecting the same target again.
+#: One swarm of 8 starting on one target, the duplicate guard and the refinement of registrations
+#: off: after its first registration only Eq. 20 keeps the swarm from detecting the same target again.
 EQ20_CFG = SimConfig(arena_size=10.0, n_agents=8, n_swarms=1, n_targets=1, duration=12.0,
-                     locating=dataclasses.replace(LocatingParams(), duplicate_radius=0.0),
+                     locating=dataclasses.replace(LocatingParams(), duplicate_radius=0.0, refine=False,
+                                                  multi_target=False),
                      start=StartParams(centres=(EQ20_TARGET,), targets=(EQ20_TARGET,)))
 
 
@@ -211,6 +214,9 @@ def test_kalman_q_and_r_come_from_the_simulators_step_and_noise(profile):
     ignored."""
     cfg = SimConfig(arena_size=20.0, n_agents=8, n_swarms=1, n_targets=0, duration=30.0, timestep=0.02,
                     control_interval=3, sensor=dataclasses.replace(SensorParams(), psnr_db=12.0, profile=profile))
+    # The paper's searching phase (no wall-following legs or virtual wall slowing the swarm by the walls),
+    # so that the swarm flies at its cruise speed, which the speed check below measures.
+    cfg = with_overrides(cfg, {"search": PRESETS["paper"]["search"], "swarm": PRESETS["paper"]["swarm"]})
     sim = Simulation(cfg, 1)
     t0 = sim.time
     sim.step()

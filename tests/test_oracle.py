@@ -46,6 +46,7 @@ from controllers.step import control_step
 from controllers.swarming import swarm_forces, swarm_forces_numpy, swarm_geometry, swarm_geometry_numpy, swarm_starts
 from swarmsim.config import FaultParams, SearchParams, SimConfig, StartParams
 from swarmsim.loop.simulation import Simulation
+from swarmsim.presets import PRESETS
 from swarmsim.world.noise import GaussianNoise, LaplaceNoise, StudentTNoise
 from swarmsim.world.sensing import SensorModel
 from swarmsim.world.targets import TargetField
@@ -259,7 +260,8 @@ def test_steering_kernel_equals_numpy(reference_exp):
     from controllers.state import make_params, new_state
     from swarmsim.loop.simulation import filter_params
 
-    p = make_params(np.repeat(np.arange(4), 8), regions, cfg.swarm, SearchParams(), cfg.locating,
+    paper_search = dataclasses.replace(SearchParams(), **{**PRESETS["paper"]["search"], "wall_clearance": 0.0})
+    p = make_params(np.repeat(np.arange(4), 8), regions, cfg.swarm, paper_search, cfg.locating,
                     filter_params(cfg), 1.0, 0.5, 1.0)
     for _ in range(200):
         st = new_state(p)

@@ -33,7 +33,9 @@ Bodies (arrays are row-major, ``f8`` = little-endian float64, ``u1`` = uint8, ``
                 force:    f8[n,2] desired planar force (unit-mass acceleration)
                 discrete: i1[n] steer (-1 right, 0 straight, +1 left), u1[n] throttle (0 stop, 1 go)
               then the state for logging: u4 n_swarms, u4 registrations_total,
-              u4 first, u4 count, count x (f8 time, u4 swarm, f8 x, f8 y),
+              u4 first, u4 count, count x (f8 time, u4 swarm, f8 x, f8 y): the registrations from
+              index ``first`` on, which replace the receiver's from there (new ones, and any the
+              controller has refined since it sent them),
               u1[s] phase, f8[s,2] heading, f8[s,2] centre, f8[s,2] estimate (NaN: none),
               f8[n] kalman_f, u1[n] status_b
 

@@ -229,11 +229,15 @@ class Node:
         st.set_failed(c.failed)
         before = len(ctl.registrations)
         st.tick(c.seq, c.t)
-        regs = ctl.registrations
+        regs = [(r.time, r.swarm, r.x, r.y) for r in ctl.registrations]
         known = min(c.registrations_known, len(regs))
+        # A registration refined since it was sent (a later estimate moved it) is sent again, and
+        # every one after it: the simulator replaces its list from ``first`` on.
+        sent = getattr(self, "sent_registrations", [])
+        first = next((i for i in range(min(known, len(sent))) if sent[i] != regs[i]), known)
+        self.sent_registrations = regs
         cmd = schema.Command(seq=c.seq, t=c.t, kind=st.kind, forces=st.forces, steer=st.steer, throttle=st.throttle,
-                             registrations_total=len(regs), first=known,
-                             registrations=[(r.time, r.swarm, r.x, r.y) for r in regs[known:]],
+                             registrations_total=len(regs), first=first, registrations=regs[first:],
                              phase=ctl.phase, heading=ctl.heading, centre=ctl.centre, estimate=ctl.estimate,
                              kalman_f=ctl.kalman_f, status_b=ctl.status_b)
         data = schema.encode_command(self.run, cmd)

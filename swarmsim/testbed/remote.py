@@ -302,10 +302,9 @@ class RemoteClient:
             return None
         if self.newest is not None and cmd.seq <= self.newest.seq:
             return None
-        have = len(self.registrations)
-        if cmd.first <= have:
-            self.registrations.extend(Registration(time=a, swarm=b, x=c, y=d)
-                                      for a, b, c, d in cmd.registrations[have - cmd.first:])
+        if cmd.first <= len(self.registrations):  # from ``first`` on: new ones, and any refined since sent
+            self.registrations[cmd.first:] = [Registration(time=a, swarm=b, x=c, y=d)
+                                              for a, b, c, d in cmd.registrations]
         v = self.view
         v.kalman_f, v.status_b, v.heading, v.centre, v.estimate, v.phase = (
             cmd.kalman_f, cmd.status_b, cmd.heading, cmd.centre, cmd.estimate, cmd.phase)

@@ -181,11 +181,13 @@ def load_overrides(path: str | None) -> dict:
 def resolve_preset_and_out(args, overrides: dict) -> dict:
     """The overrides with the preset (--preset, which wins over the file's ``preset`` key), and
     ``args.out`` set to its default for that preset when not given."""
+    default = getattr(args, "default_preset", PRESET_NAMES[0])
     if args.preset is not None:
         overrides = {**overrides, "preset": args.preset}
-    preset = overrides.get("preset", PRESET_NAMES[0])
+    overrides.setdefault("preset", default)
+    preset = overrides["preset"]
     if args.out is None:
-        args.out = args.default_out if preset == PRESET_NAMES[0] else f"{args.default_out}-{preset}"
+        args.out = args.default_out if preset == default else f"{args.default_out}-{preset}"
     return overrides
 
 
@@ -446,7 +448,9 @@ def add_scaling_parser(sub) -> argparse.ArgumentParser:
                    default=DEFAULT_CALIBRATION_TIME, metavar="T",
                    help="length of a calibration run; D is averaged over its second half (default: %(default)s)")
     add_sweep_arguments(s, default_out="results/scaling")
-    s.set_defaults(handler=_scaling_command, trial_fn=DETECTION_TRIAL_FN)
+    # Section 6 is about the paper's algorithm: its preset by default (our homing in on sensing
+    # agents, above all, would detect the targets Eq. 22 says a wide swarm misses).
+    s.set_defaults(handler=_scaling_command, trial_fn=DETECTION_TRIAL_FN, default_preset="paper")
     return s
 
 

@@ -1,0 +1,119 @@
+"""The ablation table of README's "Beyond the paper": each of our improvements alone and all together.
+
+    python benchmarks/ablation.py --trials 100 --out results/ablation
+
+Case 1 4* and case 2 4* (the paper's Tables 1-2 rows with 4 swarms of 8 under divide), 100
+trials each, for the ``paper`` preset, the project's algorithm before these improvements
+(``before``: the default preset with every part off), each part switched on alone, and the
+default preset (every part on). Each condition is a config of one sweep, through the
+experiments' sweep runner, so a killed run resumes; the cells are mean ± 95% CI over the
+trials. Prints the markdown table README quotes; writes it to ``--out``/ablation.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+from swarmsim.config import SimConfig, apply_preset, with_overrides
+from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
+from swarmsim.sweeps.files import atomic_write_text
+from swarmsim.sweeps.runner import run_sweep
+from swarmsim.sweeps.seeds import derive_seed
+from swarmsim.sweeps.stats import mean_ci
+from swarmsim.sweeps.tables import table_config
+from swarmsim.sweeps.tasks import Task
+
+#: Every part off: the default preset as it was before these improvements.
+OFF = {"swarm": {"wall_repulsion": 0.0},
+       "search": {"wall_clearance": 0.0, "wall_follow": False, "coverage": False, "covered_cut": 0.0,
+                  "release_fraction": 2.0, "home_in": False, "home_pull": 0.0},
+       "locating": {"refine": False, "multi_target": False}}
+#: Each part on its own (on top of OFF); the default preset has all of them.
+PARTS = {
+    "walls: outermost-agent clearance and virtual wall": {"swarm": {"wall_repulsion": 100.0},
+                                                          "search": {"wall_clearance": 0.4}},
+    "coverage memory (with wall-following legs)": {"search": {"coverage": True, "covered_cut": 1.0,
+                                                              "release_fraction": 0.9, "wall_follow": True,
+                                                              "wall_clearance": 0.4},
+                                                   "swarm": {"wall_repulsion": 100.0}},
+    "home in on sensing agents": {"search": {"home_in": True, "home_pull": 1.0}},
+    "multi-target locating": {"locating": {"multi_target": True}},
+    "registration refinement": {"locating": {"refine": True}},
+}
+METRICS = (("time_per_registration", "time / reg.", 2), ("avg_error", "error", 3),
+           ("false_register_pct", "false reg. %", 1), ("found_fraction", "found", 2), ("duplicates", "duplicates", 2),
+           ("wall_band_found_pct", "wall-band found %", 0), ("interior_found_pct", "interior found %", 0),
+           ("all_found", "all found", 2))
+
+
+def _merge(a: dict, b: dict) -> dict:
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in a.items()}
+    for k, v in b.items():
+        out[k] = {**out.get(k, {}), **v} if isinstance(v, dict) else v
+    return out
+
+
+def conditions() -> dict[str, SimConfig]:
+    base = SimConfig()
+    out = {"paper preset": apply_preset(base, "paper"), "before (every part off)": with_overrides(base, OFF)}
+    for name, part in PARTS.items():
+        out[f"+ {name} alone"] = with_overrides(base, _merge(OFF, part))
+    out["default preset (all parts)"] = base
+    return out
+
+
+def trial(cfg: SimConfig, seed: int) -> dict:
+    """run_trial plus whether every target was found (case 2's all-found fraction)."""
+    from swarmsim.loop.simulation import run_trial
+
+    result = run_trial(cfg, seed)
+    result["metrics"]["all_found"] = float(result["metrics"]["true_found"] == cfg.n_targets)
+    return result
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--trials", type=int, default=100)
+    p.add_argument("--out", default="results/ablation")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=None)
+    args = p.parse_args(argv)
+    from swarmsim.sweeps.tasks import RESULT_COLUMNS
+
+    columns = {**RESULT_COLUMNS, "all_found": float}
+    tasks = []
+    for case in (1, 2):
+        for name, cfg in conditions().items():
+            row = dataclasses.replace(table_config(cfg, case, "4*"), preset=cfg.preset)
+            for k in range(args.trials):
+                tasks.append(Task(row, derive_seed(args.seed, case, "4*", k), {"case": case, "condition": name,
+                                                                                "trial": k}))
+    out = Path(args.out)
+    with ProcessPoolEngine(args.workers or default_workers()) as engine:
+        result = run_sweep(tasks, out / "trials.csv", trial_fn=trial, executor=engine,
+                           progress=True, desc="ablation", result_columns=columns)
+    lines = []
+    for case in (1, 2):
+        lines += [f"#### Case {case}, 4 swarms of 8 under divide ({args.trials} trials each, mean ± 95% CI)", "",
+                  "| condition | " + " | ".join(label for _, label, _ in METRICS) + " |",
+                  "|---|" + "---:|" * len(METRICS)]
+        for name in conditions():
+            recs = [r for r in result.records if r and r["status"] == "ok" and r["case"] == case
+                    and r["condition"] == name]
+            cells = []
+            for metric, _, digits in METRICS:
+                mean, half, n = mean_ci(r[metric] for r in recs)
+                cells.append(f"{mean:.{digits}f} ± {half:.{digits}f}" if n > 1 else "–")
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append("")
+    text = "\n".join(lines)
+    atomic_write_text(out / "ablation.md", text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
