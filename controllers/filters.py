@@ -34,13 +34,19 @@ EXIT_THRESHOLD_LLR = 4.5
 
 
 def subtract_registered(positions: np.ndarray, readings: np.ndarray, registered: np.ndarray, peak: float,
-                        width: float, sensing_radius: float, profile: int = CUT_GAUSSIAN) -> np.ndarray:
-    """Eq. 20: the readings (N,) less the model signal g of every registered target (M', 2)."""
+                        width: float, sensing_radius: float, profile: int = CUT_GAUSSIAN,
+                        skip: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 20: the readings (N,) less the model signal g of every registered target (M', 2);
+    ``skip`` (N,): the registration an agent does not subtract (-1: none; ours, see
+    ``controllers.step.start_locating``)."""
     out = np.array(readings, dtype=float)
     if len(registered):
         diff = positions[:, None, :] - registered[None, :, :]
         r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        out -= signal(r, peak, width, sensing_radius, profile).sum(axis=1)
+        g = signal(r, peak, width, sensing_radius, profile)
+        if skip is not None:
+            g[np.asarray(skip)[:, None] == np.arange(len(registered))[None, :]] = 0.0
+        out -= g.sum(axis=1)
     return out
 
 
@@ -214,13 +220,13 @@ class FilterParams:
 
 
 @njit(cache=True)
-def filter_agents(positions, readings, valid, working, registered, n_registered, sig, Q, R, B, U_bar, L_bar,
+def filter_agents(positions, readings, valid, working, registered, n_registered, skip, sig, Q, R, B, U_bar, L_bar,
                   kalman_f, kalman_P, cusum_U, cusum_L, status_b, corrected):
     """Eq. 20, 2-3 and 7-9 for every agent in one pass, in place (the control step's filters).
 
     ``corrected`` gets the reading less the model signal of the first ``n_registered`` rows of
-    ``registered`` (Eq. 20); then Eq. 2-3 on ``kalman_f``/``kalman_P`` and Eq. 7-9 on
-    ``cusum_U``/``cusum_L``/``status_b``, exactly as :func:`kalman_step` and
+    ``registered`` (Eq. 20), but for row ``skip[i]`` of agent i (-1: none); then Eq. 2-3 on
+    ``kalman_f``/``kalman_P`` and Eq. 7-9 on ``cusum_U``/``cusum_L``/``status_b``, exactly as :func:`kalman_step` and
     :func:`cusum_step` define them (a reading is missing where ``valid`` is False or the
     corrected value is not finite, and for every agent not ``working``: prediction only,
     CUSUM unchanged).
@@ -230,6 +236,8 @@ def filter_agents(positions, readings, valid, working, registered, n_registered,
         px = positions[i, 0]
         py = positions[i, 1]
         for k in range(n_registered):
+            if k == skip[i]:
+                continue
             dx = px - registered[k, 0]
             dy = py - registered[k, 1]
             d2 = dx * dx + dy * dy

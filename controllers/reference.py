@@ -18,6 +18,7 @@ from controllers.filters import cusum_step, kalman_step, subtract_registered
 from controllers.locating import (CONTINUE, LOCATED, append_sensing_numpy, estimate_target, latest_estimate,
                                   locating_verdict, record_estimate)
 from controllers.search import LEVY, edge_margins, levy_flight_times_of, rotate_headings, steer_searching, turn_back_inward
+from controllers.signal_model import signal
 from controllers.state import LOCATING, SEARCHING, ControlParams, ControlState
 from controllers.step import settle_registration
 from controllers.swarming import swarm_forces_numpy, swarm_geometry_numpy, wall_force_numpy
@@ -60,6 +61,13 @@ def _start_locating(s: int, t: float, positions: np.ndarray, p: ControlParams, s
     st.mon_count[s] = st.mon_next[s] = st.reg_size[s] = 0
     st.contributed[p.starts[s]:p.starts[s + 1]] = False
     _stand_in_estimate(s, positions, p, st)
+    st.suspended[s] = -1
+    n = int(st.n_registered[0])
+    if p.refine and n:  # our rule: re-examine the nearest registration (controllers.step.start_locating)
+        d = np.linalg.norm(st.registered[:n] - st.estimate[s], axis=1)
+        if d.min() < p.refine_radius + p.sig.rs:
+            st.suspended[s] = int(np.argmin(d))
+            _shift_kalman(s, positions, st.suspended[s], 1.0, p, st)
 
 
 def _register(s: int, t: float, y: np.ndarray, p: ControlParams, st: ControlState) -> int:
@@ -72,13 +80,22 @@ def _register(s: int, t: float, y: np.ndarray, p: ControlParams, st: ControlStat
     return 1
 
 
-def _return_to_search(s: int, t: float, p: ControlParams, st: ControlState) -> None:
+def _shift_kalman(s: int, positions: np.ndarray, k: int, sign: float, p: ControlParams, st: ControlState) -> None:
+    a, b = p.starts[s], p.starts[s + 1]
+    r = np.linalg.norm(positions[a:b] - st.registered[k], axis=1)
+    st.kalman_f[a:b] += sign * signal(r, p.sig.peak, p.sig.width, p.sig.rs, p.sig.profile)
+
+
+def _return_to_search(s: int, t: float, positions: np.ndarray, p: ControlParams, st: ControlState) -> None:
     a, b = p.starts[s], p.starts[s + 1]
     st.phase[s] = SEARCHING
     st.alpha[s], st.C_o[s], st.steer_gain[s] = p.alpha, p.C_o, p.heading_gain
     st.C_c[s] = st.brake_gain[s] = 0.0
     st.estimate[s] = np.nan
     st.reg_size[s] = 0
+    if st.suspended[s] >= 0:
+        _shift_kalman(s, positions, int(st.suspended[s]), -1.0, p, st)
+    st.suspended[s] = -1
     if p.reset_on_return:
         st.cusum_U[a:b] = st.cusum_L[a:b] = 0.0
         st.status_b[a:b] = 0
@@ -122,7 +139,7 @@ def _locate(s: int, t: float, positions: np.ndarray, p: ControlParams, st: Contr
         else:
             made = _register(s, t, y, p, st)
     if verdict != CONTINUE:
-        _return_to_search(s, t, p, st)
+        _return_to_search(s, t, positions, p, st)
     return made
 
 
@@ -158,11 +175,12 @@ def reference_step(t: float, positions: np.ndarray, velocities: np.ndarray, read
     sig = p.sig
     usable = np.asarray(valid, dtype=bool) & st.working
     n_reg = int(st.n_registered[0])
+    members = swarm_of_agent(p)
+    st.skip[:] = st.suspended[members]
     st.corrected[:] = subtract_registered(positions, readings, st.registered[:n_reg], sig.peak, sig.width, sig.rs,
-                                          sig.profile)
+                                          sig.profile, skip=st.skip)
     kalman_step(st.kalman_f, st.kalman_P, st.corrected, p.Q, p.R, usable)
     cusum_step(st.cusum_U, st.cusum_L, st.status_b, st.corrected, p.B, p.U_bar, p.L_bar, usable)
-    members = swarm_of_agent(p)
     st.centre[:], st.radius[:], st.count[:] = swarm_geometry_numpy(positions, members, st.working, st.status_b,
                                                                    p.n_swarms)
     for s in np.flatnonzero((st.phase == SEARCHING) & (st.count >= st.consensus_count)):

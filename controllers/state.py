@@ -157,13 +157,14 @@ class ControlState(NamedTuple):
     reg_pos: np.ndarray         # (S, capacity, 2)
     reg_val: np.ndarray         # (S, capacity)
     reg_size: np.ndarray        # int64 (S,)
-    raw_val: np.ndarray         # (capacity,) scratch: a register's values with a registration's Eq. 20 undone
     # registrations (the first n_registered[0] rows)
     registered: np.ndarray      # (capacity, 2)
     reg_time: np.ndarray
     reg_swarm: np.ndarray       # int64
     n_registered: np.ndarray    # int64 (1,)
     reg_version: np.ndarray     # int64 (1,): counts every change of the registrations (new or refined)
+    suspended: np.ndarray       # int64 (S,): the registration a locating swarm re-examines (-1: none; ours)
+    skip: np.ndarray            # int64 (N,): the registration an agent leaves out of Eq. 20 (its swarm's suspended)
     # random numbers and scratch
     rand: np.ndarray            # uniform doubles in [0, 1)
     rand_pos: np.ndarray        # int64 (1,): the next one to use
@@ -292,7 +293,8 @@ def new_state(params: ControlParams, register_capacity: int = 1024, registered_c
         region_covered=np.zeros(s, dtype=np.int64), mon_recent=np.zeros((s, w, 2)), mon_count=np.zeros(s, dtype=np.int64), mon_next=np.zeros(s, dtype=np.int64),
         mon_start=np.zeros(s),
         reg_pos=np.zeros((s, capacity, 2)), reg_val=np.zeros((s, capacity)), reg_size=np.zeros(s, dtype=np.int64),
-        raw_val=np.zeros(capacity), reg_version=np.zeros(1, dtype=np.int64),
+        reg_version=np.zeros(1, dtype=np.int64), suspended=np.full(s, -1, dtype=np.int64),
+        skip=np.full(n, -1, dtype=np.int64),
         registered=np.zeros((registered_capacity, 2)), reg_time=np.zeros(registered_capacity),
         reg_swarm=np.zeros(registered_capacity, dtype=np.int64), n_registered=np.zeros(1, dtype=np.int64),
         rand=np.zeros(0), rand_pos=np.zeros(1, dtype=np.int64), lm_work=np.zeros(10))
@@ -333,7 +335,7 @@ def grow_state(state: ControlState, need: int, rng: np.random.Generator, random_
         pos, val = np.zeros((s, capacity, 2)), np.zeros((s, capacity))
         pos[:, :state.reg_pos.shape[1]] = state.reg_pos
         val[:, :state.reg_val.shape[1]] = state.reg_val
-        return state._replace(reg_pos=pos, reg_val=val, raw_val=np.zeros(capacity))
+        return state._replace(reg_pos=pos, reg_val=val)
     if need == NEED_REGISTERED:
         grown = {}
         for name in ("registered", "reg_time", "reg_swarm"):

@@ -31,8 +31,9 @@ import numpy as np
 from numba import njit
 
 from controllers.filters import filter_agents
-from controllers.locating import (CONTINUE, LOCATED, append_sensing, fit_target, one_or_two, record_estimate_kernel,
-                                  verdict_kernel, weighted_centre)
+from controllers.locating import (CONTINUE, LM_FTOL, LM_GTOL, LM_MAX_EVALUATIONS, LM_XTOL, LOCATED, append_sensing,
+                                  fit_target, lm_solve_pair, one_or_two, record_estimate_kernel, single_cost,
+                                  two_explain_better, verdict_kernel, weighted_centre)
 from controllers.signal_model import g_sq
 from controllers.search import LEVY, levy_flight, steer_searching
 from controllers.state import LOCATING, SEARCHING
@@ -98,6 +99,27 @@ def start_locating(s, t, positions, p, st):
     for i in range(p.starts[s], p.starts[s + 1]):
         st.contributed[i] = False
     _stand_in_estimate(s, positions, p, st)
+    st.suspended[s] = -1
+    if p.refine:  # re-examine the registration nearest to where this phase starts
+        best = p.refine_radius + p.sig.rs  # a consensus forms up to r_s from the target it reads
+        for k in range(st.n_registered[0]):
+            d = math.hypot(st.registered[k, 0] - st.estimate[s, 0], st.registered[k, 1] - st.estimate[s, 1])
+            if d < best:
+                best = d
+                st.suspended[s] = k
+        if st.suspended[s] >= 0:
+            _shift_kalman(s, positions, st.suspended[s], 1.0, p, st)
+
+
+@njit(cache=True)
+def _shift_kalman(s, positions, k, sign, p, st):
+    """Swarm s's agents stop (sign +1) or resume (-1) subtracting registration k in Eq. 20: their
+    Kalman outputs move by its model signal at their positions, so the filters agree at once with
+    readings now taken the other way."""
+    for i in range(p.starts[s], p.starts[s + 1]):
+        ox = positions[i, 0] - st.registered[k, 0]
+        oy = positions[i, 1] - st.registered[k, 1]
+        st.kalman_f[i] += sign * g_sq(ox * ox + oy * oy, p.sig)
 
 
 @njit(cache=True)
@@ -140,65 +162,122 @@ def settle_registration(s, t, y0, y1, p, st):
     """What swarm s's stabilised estimate (y0, y1) becomes (Section 4's registration, with our
     rules). Returns the number of new registrations.
 
-    - ``refine``: if a registered target lies within ``refine_radius`` of the estimate, its
-      model signal (Eq. 20) is added back to the register, and one target (that registration,
-      imprecise, now refined) is compared with two (it and a new one) by a likelihood-ratio test
-      (``locating.one_or_two``): the registration is moved to the better estimate, and a new
-      one is made only if two targets explain the data better.
+    - ``refine``: a swarm that started locating within ``refine_radius`` + r_s of a registered
+      target j (its consensus may form up to r_s from the target it reads) has re-examined j:
+      its agents left j out of Eq. 20 meanwhile (:func:`start_locating`), so its register holds
+      j's signal. If one target within ``refine_radius`` of j explains the register better than
+      j where it is plus another target (:func:`_j_moved_or_another`), j moves to it: an
+      imprecise registration corrected. Otherwise the other target is registered, and j moves
+      only if fitting both together explains the register significantly better
+      (:func:`_refit_beside`).
     - ``multi_target``: otherwise, one target is compared with two on the register itself, so
       overlapping targets are registered separately.
     - else the estimate is registered (unless within ``duplicate_radius`` of one).
     """
+    j = st.suspended[s]
+    if p.refine and j >= 0:
+        moved, z0, z1 = _j_moved_or_another(s, y0, y1, j, p, st)
+        if moved:
+            st.registered[j, 0] = y0
+            st.registered[j, 1] = y1
+            st.reg_version[0] += 1
+            return 0
+        out = _refit_beside(s, j, z0, z1, p, st)
+        if out[0] != st.registered[j, 0] or out[1] != st.registered[j, 1]:
+            st.registered[j, 0] = out[0]
+            st.registered[j, 1] = out[1]
+            st.reg_version[0] += 1
+        return register_estimate(s, t, out[2], out[3], p, st)
     size = st.reg_size[s]
     pos = st.reg_pos[s]
-    n_reg = st.n_registered[0]
-    start = np.zeros(4)
-    if p.refine:
-        nearest = -1
-        best = p.refine_radius
-        for k in range(n_reg):
-            d = math.hypot(st.registered[k, 0] - y0, st.registered[k, 1] - y1)
-            if d < best:
-                best = d
-                nearest = k
-        if nearest >= 0:
-            rx = st.registered[nearest, 0]
-            ry = st.registered[nearest, 1]
-            for k in range(size):
-                ox = pos[k, 0] - rx
-                oy = pos[k, 1] - ry
-                st.raw_val[k] = st.reg_val[s, k] + g_sq(ox * ox + oy * oy, p.sig)
-            start[0] = rx
-            start[1] = ry
-            start[2] = y0
-            start[3] = y1
-            count, out = one_or_two(pos, st.raw_val, size, p.sig, rx, ry, start, p.min_separation, p.split_correlation,
-                                    st.lm_work)
-            st.reg_version[0] += 1
-            if count == 1:
-                st.registered[nearest, 0] = out[0]
-                st.registered[nearest, 1] = out[1]
-                return 0
-            first = 0 if math.hypot(out[0] - rx, out[1] - ry) <= math.hypot(out[2] - rx, out[3] - ry) else 1
-            st.registered[nearest, 0] = out[2 * first]
-            st.registered[nearest, 1] = out[2 * first + 1]
-            return register_estimate(s, t, out[2 - 2 * first], out[3 - 2 * first], p, st)
     if p.multi_target and size >= 8:
         ax, ay = _principal_axis(pos, st.reg_val[s], size)
         half = 0.4 * p.sig.rs
+        start = np.zeros(4)
         start[0] = y0 - half * ax
         start[1] = y1 - half * ay
         start[2] = y0 + half * ax
         start[3] = y1 + half * ay
-        count, out = one_or_two(pos, st.reg_val[s], size, p.sig, y0, y1, start, p.min_separation,
-                                p.split_correlation, st.lm_work)
-        if count == 2:
+        two, out = one_or_two(pos, st.reg_val[s], size, p.sig, y0, y1, start, p.min_separation,
+                              p.split_correlation, st.lm_work)
+        if two == 2:
             return register_estimate(s, t, out[0], out[1], p, st) + register_estimate(s, t, out[2], out[3], p, st)
     return register_estimate(s, t, y0, y1, p, st)
 
 
 @njit(cache=True)
-def return_to_search(s, t, p, st):
+def _j_moved_or_another(s, y0, y1, j, p, st):
+    """Swarm s re-examined registration j and found one target at (y0, y1): either j was
+    imprecise and that target is j (the register, which holds j's signal, is explained by
+    (y0, y1) alone), or it is another target beside j (explained by j where it is plus a
+    target fitted with j's model as background). Both explanations fit two coordinates, so the
+    smaller sum of squares decides; j moves only to within ``refine_radius``. Returns
+    (moved, z0, z1): z the other target's estimate when not moved."""
+    size = st.reg_size[s]
+    pos = st.reg_pos[s]
+    vals = st.reg_val[s]
+    rx = st.registered[j, 0]
+    ry = st.registered[j, 1]
+    beside = np.empty(size)
+    for k in range(size):
+        ox = pos[k, 0] - rx
+        oy = pos[k, 1] - ry
+        beside[k] = vals[k] - g_sq(ox * ox + oy * oy, p.sig)
+    ok, z0, z1, _, _ = fit_target(pos, beside, size, p.sig, True, y0, y1, p.min_spread_fraction, st.lm_work)
+    cost_moved = single_cost(y0, y1, pos, vals, size, p.sig)
+    cost_beside = single_cost(z0, z1, pos, beside, size, p.sig) if ok else np.inf
+    near = math.hypot(y0 - rx, y1 - ry) < p.refine_radius
+    if near and cost_moved <= cost_beside:
+        return True, y0, y1
+    if ok:
+        return False, z0, z1
+    return False, y0, y1
+
+
+@njit(cache=True)
+def _refit_beside(s, j, z0, z1, p, st):
+    """Registration j and another target found beside it at z: returns (4,) j's and the
+    other's positions. Fitted together (the two-target Eq. 19 from j and z) when the register
+    demands it: the pair fit converges, explains the register better than j kept where it is by
+    the likelihood-ratio test (``controllers.locating.two_explain_better``: two more
+    coordinates), its two lie ``min_separation`` apart, j's part moves less than
+    ``refine_radius`` and lies within r_s of a sample. Otherwise j stays and z is returned."""
+    size = st.reg_size[s]
+    pos = st.reg_pos[s]
+    vals = st.reg_val[s]
+    out = np.zeros(4)
+    out[0] = st.registered[j, 0]
+    out[1] = st.registered[j, 1]
+    out[2] = z0
+    out[3] = z1
+    if size < 8:
+        return out
+    y, cost_pair, status = lm_solve_pair(out.copy(), pos, vals, size, p.sig, LM_FTOL, LM_XTOL, LM_GTOL,
+                                         LM_MAX_EVALUATIONS)
+    if status <= 0 or math.hypot(y[0] - y[2], y[1] - y[3]) < p.min_separation:
+        return out
+    if math.hypot(y[0] - out[0], y[1] - out[1]) >= p.refine_radius:
+        return out
+    cost_kept = 0.0
+    for k in range(size):
+        ax = pos[k, 0] - out[0]
+        ay = pos[k, 1] - out[1]
+        bx = pos[k, 0] - z0
+        by = pos[k, 1] - z1
+        cost_kept += (g_sq(ax * ax + ay * ay, p.sig) + g_sq(bx * bx + by * by, p.sig) - vals[k]) ** 2
+    if not two_explain_better(0.5 * cost_kept, cost_pair, size, p.split_correlation):
+        return out
+    for k in range(2):
+        near = np.inf
+        for i in range(size):
+            near = min(near, math.hypot(y[2 * k] - pos[i, 0], y[2 * k + 1] - pos[i, 1]))
+        if not near < p.sig.rs:
+            return out
+    return y
+
+
+@njit(cache=True)
+def return_to_search(s, t, positions, p, st):
     """Swarm s leaves the locating phase: Eq. 11 restored, with ``reset_on_return`` its agents'
     CUSUM reset (they still read the residual of the target just left, and would trip the
     consensus again at once), a new random heading and flight time."""
@@ -211,6 +290,9 @@ def return_to_search(s, t, p, st):
     st.estimate[s, 0] = math.nan
     st.estimate[s, 1] = math.nan
     st.reg_size[s] = 0
+    if st.suspended[s] >= 0:
+        _shift_kalman(s, positions, st.suspended[s], -1.0, p, st)
+    st.suspended[s] = -1
     if p.reset_on_return:
         for i in range(p.starts[s], p.starts[s + 1]):
             st.cusum_U[i] = 0.0
@@ -264,7 +346,7 @@ def locate(s, t, positions, p, st):
         j = (st.mon_next[s] - 1) % p.window
         made = settle_registration(s, t, st.mon_recent[s, j, 0], st.mon_recent[s, j, 1], p, st)
     if verdict != CONTINUE:
-        return_to_search(s, t, p, st)
+        return_to_search(s, t, positions, p, st)
     return made
 
 
@@ -280,7 +362,10 @@ def control_step(t, positions, velocities, readings, valid, p, st, forces):
     ``forces`` (N, 2); returns the number of registrations made.
     """
     n_reg = st.n_registered[0]
-    filter_agents(positions, readings, valid, st.working, st.registered, n_reg, p.sig, p.Q, p.R, p.B, p.U_bar,
+    for s in range(st.phase.shape[0]):
+        for i in range(p.starts[s], p.starts[s + 1]):
+            st.skip[i] = st.suspended[s]
+    filter_agents(positions, readings, valid, st.working, st.registered, n_reg, st.skip, p.sig, p.Q, p.R, p.B, p.U_bar,
                   p.L_bar, st.kalman_f, st.kalman_P, st.cusum_U, st.cusum_L, st.status_b, st.corrected)
     swarm_geometry(positions, p.starts, st.working, st.status_b, st.centre, st.radius, st.count)
     n_swarms = st.phase.shape[0]

@@ -196,11 +196,12 @@ class LocatingParams:
     reset_on_return: (ours, not the paper's) a swarm returning to search restarts its agents'
         CUSUM (U = L = 0, b = 0); otherwise agents still at b = 1 over the residual of the
         target just left can trip the consensus again at once.
-    refine, refine_radius: (ours) a stabilised estimate within refine_radius of a registered
-        target refines that registration instead of adding one: the registration's Eq. 20
-        model is added back to the register and one target is compared with two by a likelihood-ratio test
-        (``controllers.locating.one_or_two``); a second registration only if two explain the
-        readings better.
+    refine, refine_radius: (ours) a swarm that starts locating within refine_radius + r_s of a
+        registered target j (a consensus forms up to r_s from the target it reads) re-examines j:
+        its agents leave j out of Eq. 20 until the phase ends, so they read j's own signal, and an estimate within refine_radius of j refines j (moves
+        it) instead of adding a registration (controllers.step.settle_registration). An imprecise
+        first estimate, whose Eq. 20 residual would otherwise be detected and registered again,
+        is corrected instead.
     multi_target, min_separation: (ours; the paper's future work, "to find multiple overlapping
         targets at the same time") a register is fitted with one and with two targets and the
         two are registered when a likelihood-ratio test prefers them and they lie min_separation apart.

@@ -103,10 +103,13 @@ def defective():
         ("                if u > U_bar:\n                    status_b[i] = 1\n                    u = 0.0\n"
          "                    lo = 0.0\n",
          "                if u > U_bar:\n                    status_b[i] = 1\n")])
+    skip_ignored = compile_variant(filters_module, [
+        ("            if k == skip[i]:\n                continue\n", "")])
     import controllers.step as step_module
     step_wrong_sign = compile_variant(step_module, [], {"swarm_forces": wrong_sign.swarm_forces})
     step_no_reset = compile_variant(step_module, [], {"filter_agents": no_reset.filter_agents})
     return types.SimpleNamespace(swarm_forces=wrong_sign.swarm_forces, filter_agents=no_reset.filter_agents,
+                                 filter_skip_ignored=skip_ignored.filter_agents,
                                  step_wrong_sign=step_wrong_sign.control_step,
                                  step_no_reset=step_no_reset.control_step)
 
@@ -174,11 +177,14 @@ def check_filters(kernel, n_registered=5, missing=True, steps=400):
         valid = rng.random(n) > (0.2 if missing else 0.0)
         working = np.ones(n, dtype=bool)
         working[:3] = not missing
+        skip = np.full(n, -1, dtype=np.int64)  # half the agents leave one registration out (refinement)
+        if n_registered:
+            skip[n // 2:] = step % n_registered
         got = [a.copy() for a in ref]
         corrected = np.zeros(n)
-        kernel(positions, readings, valid, working, registered, n_registered, sig, Q, R, B, U_bar, L_bar,
+        kernel(positions, readings, valid, working, registered, n_registered, skip, sig, Q, R, B, U_bar, L_bar,
                got[0], got[1], got[2], got[3], got[4], corrected)
-        expected_corrected = subtract_registered(positions, readings, registered, PEAK, WIDTH, RS)
+        expected_corrected = subtract_registered(positions, readings, registered, PEAK, WIDTH, RS, skip=skip)
         usable = valid & working
         kalman_step(ref[0], ref[1], expected_corrected, Q, R, usable)
         cusum_step(ref[2], ref[3], ref[4], expected_corrected, B, U_bar, L_bar, usable)
@@ -203,6 +209,11 @@ DIFFERS = r"differ beyond|Arrays are not equal"
 def test_filter_oracle_catches_a_dropped_cusum_reset(defective):
     with pytest.raises(AssertionError, match=DIFFERS):
         check_filters(defective.filter_agents)
+
+
+def test_filter_oracle_catches_a_suspended_registration_still_subtracted(defective):
+    with pytest.raises(AssertionError, match=DIFFERS):
+        check_filters(defective.filter_skip_ignored)
 
 
 # -- Eq. 11-16 ----------------------------------------------------------------------------------
