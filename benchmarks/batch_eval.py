@@ -2,10 +2,13 @@
 
     python benchmarks/batch_eval.py                 # B = 1, 4, 16; medians of 5 rounds
     python benchmarks/batch_eval.py --batches 1 4 16 32 --rounds 7
+    python benchmarks/batch_eval.py --batches 1 2 --rounds 1 --warm-steps 20 --calls 20 --control-steps 32 \
+        --duration 5                                # a quick look
 
 For B trials of the default world (SimConfig defaults: 32 point-mass agents in 4 swarms, 20
-targets, arena 20, timestep 0.025, control_interval 2), each replicated from the *flocked*
-state of a real Simulation after ``--warm-steps`` control steps, measures:
+targets, arena 20, timestep 0.025, control_interval 2; ``--duration`` overrides the
+duration, 50), each replicated from the *flocked* state of a real Simulation after
+``--warm-steps`` control steps, measures:
 
 (a) the physics floor of ONE MjModel holding B arenas side by side: a fresh parent MjSpec;
     for trial b a frame at ((L + 5) b, 0, 0) gets ``Arena(L, dt).spec`` attached with the
@@ -18,23 +21,46 @@ state of a real Simulation after ``--warm-steps`` control steps, measures:
 (b) the same with B MjData of the single-trial model (``build_world``): a Python loop of
     ``mj_step(nstep=2)`` per MjData, and ``mujoco.rollout.Rollout(nthread=2)`` stepping all B
     MjData for nstep=2 per call (closed loop: each call starts from the states the last left);
-(c) the controller per trial-control-step: ONE SwarmController of B*4 swarms / B*32 agents
-    (regions, positions and targets offset per arena like the model) versus B SwarmControllers
-    called once each. The consensus count is set out of reach so every swarm keeps searching
-    (no locating, no fits: those are (d)). Also the sensing (SensorModel.read of B*20 targets)
-    and the glue (read positions/velocities, adapter, write controls, numerics guard) on the
-    batched World versus B single Worlds;
-(d) the Eq. 19 fit: ``controllers.locating.estimate_target`` on a register of 200 samples
-    around a target (µs per call), and the number of fits a case-1 trial makes, counted by
-    wrapping ``controllers.controller.estimate_target`` during one default Simulation.run()
-    (restored afterwards), with their in-situ cost;
+(c) the rest of the compiled loop per trial-control-step, each part run ``--control-steps``
+    K times by a small compiled driver that calls the loop's own kernels (no Python per step,
+    as in ``swarmsim.loop.stepper.run_steps``), on one batched set of arrays versus B sets
+    (B driver calls, one per trial, as B trials run):
+    - the controller: ``controllers.step.control_step`` on ONE controller state of B*4 swarms /
+      B*32 agents (``controllers.state``, via ``SwarmController``; regions and positions offset
+      per arena like the model, walls per arena) versus B states of 4 swarms; the state's room
+      grown from Python between driver calls, as ``Simulation`` does. The consensus count is
+      set out of reach so every swarm keeps searching (no locating, no fits: those are (d)).
+      The batched state's arena is the union of the B arenas: its virtual wall acts on the
+      union's outer sides only and its coverage grid spans all B arenas (cells up to side/256
+      wide, ``controllers.state.MAX_COVERAGE_CELLS``), the same kind of work, not the same numbers;
+    - the sensing: ``swarmsim.world.sensing.sense`` (Eq. 1 and noise) of one field of B*20
+      targets for B*32 agents versus B fields of 20 targets; the controller then reads these
+      readings (the batched state all of them, each of the B states trial 0's);
+    - the glue: ``world.assembly.read_planar_state`` then ``stepper.actuate_phase`` with
+      ``interval`` 0 (adapter, failed agents, numerical guard, write controls; no mj_step, no
+      early-end bookkeeping) on the batched World versus B single Worlds;
+(d) the Eq. 19 fit: the compiled ``controllers.locating.fit_target`` (what the loop runs) and the
+    scipy reference ``estimate_target`` on a register of 200 samples around a target (µs per
+    call), and the fits one default trial of ``--seed`` makes over its whole duration, with their
+    cost in situ: the registers recorded from the real run and solved again by the compiled fit
+    (``benchmarks/loop_breakdown.py``'s ``record_registers`` and ``fit_costs``);
 (e) whether a trial in the one-MjModel batch of (a) steps as it does alone
     (:func:`one_model_divergence`).
 
 Then the model of the full loop per trial-step,
     floor_B + (controller_B + sensing_B + glue_B) / control_interval + fits per trial-step,
-checked at B = 1 against the real single-trial loop (benchmarks/step_cost.py's loop_us and
-floor_us, measured here in the same process). The last line printed is JSON.
+checked at B = 1 against the real single-trial loop (benchmarks/step_cost.py's ``loop_us``,
+``floor_us`` (one ``nstep`` call from the initial state) and ``replay_us`` (mj_step on the loop's
+own trajectory), measured here in the same process). The last line printed is JSON.
+
+Changed with the compiled loop (no part dropped): (c) used to call
+``SwarmController.compute_action``, ``SensorModel.read`` and the ``World`` methods from
+Python once per trial-control-step; the loop runs none of them per step now, so their Python
+call overhead is no part of a run's cost, and (c) times the compiled kernels the loop calls
+(with Gaussian noise z drawn up front, as the sensor's noise block is). (d) used to count the
+fits by wrapping the Python ``estimate_target`` during an early-ending run; the fits now
+happen inside compiled code, so they are recorded by replay over the whole duration, as
+``loop_us`` runs it.
 """
 
 from __future__ import annotations
@@ -42,6 +68,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import platform
 import statistics
@@ -52,21 +79,26 @@ from pathlib import Path
 import mujoco
 import mujoco.rollout
 import numpy as np
+from numba import njit
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # this checkout's packages, before any installed copy
+sys.path.insert(1, str(ROOT / "benchmarks"))
+import loop_breakdown  # noqa: E402  (the fits recorded from real runs, and their in-situ cost)
 import step_cost  # noqa: E402  (the project's floor/loop measurement, reused for the single-trial baseline)
 
-import controllers.controller as controller_module  # noqa: E402
 from controllers.adapters import ADAPTERS  # noqa: E402
 from controllers.controller import LOCATING, SwarmController  # noqa: E402
-from controllers.locating import estimate_target  # noqa: E402
+from controllers.locating import MIN_SPREAD_FRACTION, estimate_target, fit_target  # noqa: E402
 from controllers.search import outer_sides  # noqa: E402
-from controllers.signal_model import gaussian_signal  # noqa: E402
+from controllers.signal_model import make_signal, signal  # noqa: E402
+from controllers.state import ROOM_OK, room_for_step  # noqa: E402
+from controllers.step import control_step  # noqa: E402
 from swarmsim.config import SimConfig  # noqa: E402
-from swarmsim.loop.guards import NumericsGuard  # noqa: E402
-from swarmsim.loop.simulation import Simulation, filter_params, swarm_regions  # noqa: E402
-from swarmsim.world.sensing import SensorModel, TargetField, make_noise  # noqa: E402
-from swarmsim.world.assembly import Arena, Vehicle, World, build_world  # noqa: E402
+from swarmsim.loop.simulation import Simulation, filter_params, signal_profile, swarm_regions  # noqa: E402
+from swarmsim.loop.stepper import DONE, LoopArrays, LoopSettings, actuate_phase  # noqa: E402
+from swarmsim.world.assembly import Arena, Vehicle, World, build_world, read_planar_state  # noqa: E402
+from swarmsim.world.sensing import sense  # noqa: E402
 
 GAP = 5.0  # arenas are L + GAP apart along x
 
@@ -93,7 +125,7 @@ def flocked_state(cfg: SimConfig, seed: int, warm_steps: int) -> dict:
     w.read_velocities(vel)
     return {"qpos": w.data.qpos.copy(), "qvel": w.data.qvel.copy(), "positions": pos, "velocities": vel,
             "targets": sim.targets.copy(), "ncon": int(w.data.ncon), "time": sim.time,
-            "locating": int(np.count_nonzero(sim.controller.phase == LOCATING))}
+            "locating": int(np.count_nonzero(sim.own_controller.state.phase == LOCATING))}
 
 
 # -- (a) B arenas in one MjModel --------------------------------------------------------------------
@@ -207,8 +239,38 @@ def floor_rollout(model, qpos, qvel, n_calls: int, per_call: int, rounds: int, B
     n = n_calls * per_call * B
     return w / n * 1e6, c / n * 1e6, mode
 
+# -- (c) controller, sensing and glue: the loop's compiled kernels, K steps per driver call -------------
+@njit(cache=True)
+def _control_steps(k, K, t0, dt, positions, velocities, readings, valid, p, st, forces):
+    """control_step for steps k..K-1 (readings row k at step k); stops early, returning the next step,
+    when the state needs room (the caller grows it, as Simulation does)."""
+    while k < K:
+        if room_for_step(p, st) != ROOM_OK:
+            return k
+        control_step(t0 + k * dt, positions, velocities, readings[k], valid, p, st, forces)
+        k += 1
+    return k
 
-# -- (c) controller, sensing and glue ---------------------------------------------------------------
+
+@njit(cache=True)
+def _sense_steps(K, positions, targets, sig, sigma, z, drop, disabled, true_signal, readings, valid):
+    """Eq. 1 with noise for K sensing steps; step k's readings into row k of ``readings`` (K, N)."""
+    for k in range(K):
+        sense(positions, targets, sig, sigma, z[k], drop[k], 0.0, disabled, true_signal, readings[k], valid)
+
+
+@njit(cache=True)
+def _glue_steps(K, qpos, qvel, ctrl, warnings, seen, index, law, la, settings, registered):
+    """K times: MjData -> planar state, then the loop's actuation half with no physics step
+    (``settings.interval`` 0): adapter, failed agents, guard, controls written. Returns steps done."""
+    for k in range(K):
+        read_planar_state(qpos, qvel, index, la.positions, la.velocities, la.yaw, la.yaw_rate)
+        if actuate_phase(0, 0, qpos, qvel, ctrl, warnings, seen, index, law, la, settings, registered, 0,
+                         False) != DONE:
+            return k
+    return K
+
+
 def _controller(cfg: SimConfig, B: int, seed: int) -> SwarmController:
     L = cfg.arena_size
     regions1 = swarm_regions(cfg)
@@ -216,11 +278,11 @@ def _controller(cfg: SimConfig, B: int, seed: int) -> SwarmController:
     swarm_of_agent = np.repeat(np.arange(cfg.n_swarms * B), cfg.agents_per_swarm)
     s = cfg.sensor
     ctl = SwarmController(swarm_of_agent, regions, cfg.swarm, cfg.search, cfg.locating, filter_params(cfg),
-                          s.peak, s.width, s.rs, np.random.default_rng(seed))
+                          s.peak, s.width, s.rs, np.random.default_rng(seed), signal_profile=signal_profile(cfg))
     # Which region sides are walls: per arena, as in one trial (outer_sides of the union would
     # count the inner arenas' walls as shared sides; the cost is the same either way).
-    ctl.wall_side = np.tile(outer_sides(regions1), (B, 1))
-    ctl.consensus_count[:] = 10 ** 9  # never locate: searching swarms only
+    ctl.state.wall_side[:] = np.tile(outer_sides(regions1), (B, 1))
+    ctl.state.consensus_count[:] = 10 ** 9  # never locate: searching swarms only
     ctl.reset(0.0)
     return ctl
 
@@ -232,61 +294,62 @@ def _offsets(cfg: SimConfig, B: int, n_per: int) -> np.ndarray:
 
 
 def controller_costs(cfg: SimConfig, state: dict, B: int, K: int, rounds: int, seed: int) -> dict:
-    """µs per trial-control-step: sensing, controller (one call for B trials vs B calls), glue."""
+    """µs per trial-control-step: sensing (one field for B trials vs B fields), controller (one state
+    for B trials vs B states); each from compiled drivers of K steps."""
     N, s = cfg.n_agents, cfg.sensor
+    sig = make_signal(s.peak, s.width, s.rs, signal_profile(cfg))
     pos_B = np.tile(state["positions"], (B, 1)) + _offsets(cfg, B, N)
     vel_B = np.tile(state["velocities"], (B, 1))
     targets_B = np.tile(state["targets"], (B, 1)) + _offsets(cfg, B, len(state["targets"]))
+    rng = np.random.default_rng(seed)
+    z_B = rng.standard_normal((K, B * N))
 
-    # Sensing: one SensorModel of B*20 targets for B*32 agents vs B SensorModels.
-    def sensing_once(batched: bool):
+    def sensing_set(batched: bool) -> list[tuple]:
         if batched:
-            sensors = [SensorModel(TargetField(targets_B, s.peak, s.width, s.rs), make_noise("gaussian", s.sigma),
-                                   np.random.default_rng(seed))]
-            args = [pos_B]
-        else:
-            sensors = [SensorModel(TargetField(state["targets"], s.peak, s.width, s.rs),
-                                   make_noise("gaussian", s.sigma), np.random.default_rng(seed + b)) for b in range(B)]
-            args = [state["positions"]] * B
-        out = []
-        t0, c0 = time.perf_counter(), time.process_time()
-        for _ in range(K):
-            for sen, p in zip(sensors, args):
-                out.append(sen.read(p))
-        w, c = time.perf_counter() - t0, time.process_time() - c0
-        return (w, c), out
+            return [(pos_B, targets_B, z_B)]
+        return [(state["positions"], state["targets"], np.ascontiguousarray(z_B[:, b * N:(b + 1) * N]))
+                for b in range(B)]
 
-    res = {}
-    readings_B = None
+    res, readings_B = {}, None
     for batched in (True, False):
-        walls, cpus = [], []
+        items = []
+        for positions, targets, z in sensing_set(batched):
+            n = positions.shape[0]
+            items.append((positions, np.ascontiguousarray(targets), z, np.zeros_like(z), np.zeros(n, dtype=bool),
+                          np.zeros(n), np.zeros((K, n)), np.ones(n, dtype=bool)))
+        for it in items:  # loaded
+            _sense_steps(1, it[0], it[1], sig, s.sigma, it[2], it[3], it[4], it[5], it[6], it[7])
+        walls = []
         for _ in range(rounds):
-            (w, c), out = sensing_once(batched)
-            walls.append(w)
-            cpus.append(c)
-            if batched:
-                readings_B = [r.copy() for r in out]
+            t0 = time.perf_counter()
+            for it in items:
+                _sense_steps(K, it[0], it[1], sig, s.sigma, it[2], it[3], it[4], it[5], it[6], it[7])
+            walls.append(time.perf_counter() - t0)
         res["sensing_batched" if batched else "sensing_separate"] = statistics.median(walls) / (K * B) * 1e6
-    readings_1 = [r[:N].copy() for r in readings_B]  # trial 0's readings: the same values for every trial
+        if batched:
+            readings_B = items[0][6]
+    readings_1 = np.ascontiguousarray(readings_B[:, :N])  # trial 0's readings: the same values for every trial
     dt = cfg.control_dt
 
     def ctl_once(batched: bool):
         if batched:
-            ctls = [_controller(cfg, B, seed)]
-            calls = [(pos_B, vel_B, readings_B)]
+            runs = [(_controller(cfg, B, seed), pos_B, vel_B, readings_B)]
         else:
-            ctls = [_controller(cfg, 1, seed + b) for b in range(B)]
-            calls = [(state["positions"], state["velocities"], readings_1)] * B
-        for k in range(3):  # numba kernels and first-call paths warm
-            for ctl, (p, v, r) in zip(ctls, calls):
-                ctl.compute_action(k * dt, p, v, r[k])
+            runs = [(_controller(cfg, 1, seed + b), state["positions"], state["velocities"], readings_1)
+                    for b in range(B)]
+        drive = [(ctl, p, v, r, np.ones(p.shape[0], dtype=bool), np.zeros_like(p)) for ctl, p, v, r in runs]
+        for ctl, p, v, r, ok, f in drive:  # kernels loaded, first-call paths warm: 3 steps at t < 0
+            ctl.ensure_room()
+            _control_steps(0, 3, -3 * dt, dt, p, v, r, ok, ctl.params, ctl.state, f)
         t0, c0 = time.perf_counter(), time.process_time()
-        for k in range(K):
-            t = (k + 3) * dt
-            for ctl, (p, v, r) in zip(ctls, calls):
-                ctl.compute_action(t, p, v, r[k])
+        for ctl, p, v, r, ok, f in drive:
+            k = 0
+            while k < K:
+                k = _control_steps(k, K, 0.0, dt, p, v, r, ok, ctl.params, ctl.state, f)
+                if k < K:
+                    ctl.ensure_room()
         w, c = time.perf_counter() - t0, time.process_time() - c0
-        locating = sum(int(np.count_nonzero(ctl.phase == LOCATING)) for ctl in ctls)
+        locating = sum(int(np.count_nonzero(ctl.state.phase == LOCATING)) for ctl, *_ in drive)
         return w, c, locating
 
     for batched in (True, False):
@@ -302,15 +365,22 @@ def controller_costs(cfg: SimConfig, state: dict, B: int, K: int, rounds: int, s
 
 def glue_costs(cfg: SimConfig, state: dict, B: int, model_B, vehicle: Vehicle, single_world: World, K: int,
                rounds: int) -> dict:
-    """µs per trial-control-step of the loop's glue: read positions and velocities, adapter, guard, write."""
+    """µs per trial-control-step of the loop's glue: read the planar state, adapter, failed agents, guard,
+    write controls (the compiled kernels of the loop)."""
     N = cfg.n_agents
+    settings = LoopSettings(timestep=cfg.timestep, interval=0, rs=cfg.sensor.rs, early_end=False,
+                            stop_at_detection=False, guard=True, fail_time=float("inf"), warmup=0.0)
+    M = len(state["targets"])
 
     def make(world: World, n: int):
-        adapter = ADAPTERS[vehicle.adapter](n, world.adapter_params())
-        pos, vel, ctrl = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, world.n_controls))
-        forces = np.full((n, 2), 0.5)
-        guard = NumericsGuard(world.model, world.data, ctrl)
-        return world, adapter, pos, vel, ctrl, forces, guard
+        law = ADAPTERS[vehicle.adapter](n, world.adapter_params()).law
+        la = LoopArrays(
+            positions=np.zeros((n, 2)), velocities=np.zeros((n, 2)), yaw=np.zeros(n), yaw_rate=np.zeros(n),
+            forces=np.full((n, 2), 0.5), controls=np.zeros((n, world.n_controls)), failed=np.zeros(n, dtype=bool),
+            found=np.zeros(M, dtype=bool), targets=np.zeros((M, 2)), sim_steps=np.zeros(1, dtype=np.int64),
+            detected_at=np.full(1, np.nan))
+        warnings = world.data.warning.number
+        return (world.data.qpos, world.data.qvel, world.data.ctrl, warnings, warnings.copy(), world.index, law, la)
 
     world_B = World(model_B, vehicle, N * B, cfg.arena_size, 0.2)
     world_B.data.qpos[:] = np.tile(state["qpos"], B)
@@ -324,68 +394,73 @@ def glue_costs(cfg: SimConfig, state: dict, B: int, model_B, vehicle: Vehicle, s
         mujoco.mj_forward(w.model, w.data)
         singles.append(w)
     sets = {"batched": [make(world_B, N * B)], "separate": [make(w, N) for w in singles]}
+    registered = np.zeros((1, 2))
     out = {}
     for name, items in sets.items():
+        for it in items:  # loaded
+            assert _glue_steps(1, *it, settings, registered) == 1, "the guard found a bad number"
         walls = []
         for _ in range(rounds):
             t0 = time.perf_counter()
-            for k in range(K):
-                for world, adapter, pos, vel, ctrl, forces, guard in items:
-                    world.read_positions(pos)
-                    world.read_velocities(vel)
-                    adapter(forces, vel, world.read_yaw(), world.read_yaw_rate(), ctrl)
-                    guard.check(k * cfg.control_dt)
-                    world.write_controls(ctrl)
+            for it in items:
+                if _glue_steps(K, *it, settings, registered) != K:
+                    raise RuntimeError("the guard found a bad number in the glue measurement")
             walls.append(time.perf_counter() - t0)
         out[f"glue_{name}"] = statistics.median(walls) / (K * B) * 1e6
     return out
 
 
 # -- (d) Eq. 19 fits --------------------------------------------------------------------------------
-def fit_cost_synthetic(cfg: SimConfig, n_samples: int, calls: int, rounds: int, seed: int) -> float:
-    """µs per estimate_target call on a register of n_samples readings around one target."""
+@njit(cache=True)
+def _fit_repeat(calls, positions, values, n, sig, min_spread, work):
+    ok = False
+    for _ in range(calls):
+        ok, _, _, _, _ = fit_target(positions, values, n, sig, False, 0.0, 0.0, min_spread, work)
+    return ok
+
+
+def fit_cost_synthetic(cfg: SimConfig, n_samples: int, calls: int, rounds: int, seed: int) -> dict:
+    """µs per fit of the compiled fit_target (from a compiled loop) and of estimate_target (scipy) on a
+    register of n_samples readings around one target."""
     rng = np.random.default_rng(seed)
     s = cfg.sensor
+    profile = signal_profile(cfg)
+    sig = make_signal(s.peak, s.width, s.rs, profile)
     target = np.array([7.3, 11.1])
     r = s.rs * np.sqrt(rng.random(n_samples)) * 0.9
     a = rng.uniform(-np.pi, np.pi, n_samples)
     positions = target + np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
-    values = gaussian_signal(np.hypot(*(positions - target).T), s.peak, s.width, s.rs)
+    values = signal(np.hypot(*(positions - target).T), s.peak, s.width, s.rs, profile)  # the world's g
     values = values + 0.3 * s.sigma * rng.standard_normal(n_samples)  # Kalman-filtered: less than raw noise
-    y, ok = estimate_target(positions, values, s.peak, s.width, s.rs)
+    y, ok = estimate_target(positions, values, s.peak, s.width, s.rs, profile=profile)
     assert ok and np.hypot(*(y - target)) < 0.2, (y, ok)
-    walls = []
+    work = np.zeros(10)
+    assert _fit_repeat(1, positions, values, n_samples, sig, MIN_SPREAD_FRACTION, work)
+    kernel, scipy_walls = [], []
     for _ in range(rounds):
         t0 = time.perf_counter()
-        for _ in range(calls):
-            estimate_target(positions, values, s.peak, s.width, s.rs)
-        walls.append(time.perf_counter() - t0)
-    return statistics.median(walls) / calls * 1e6
-
-
-def fit_count_case1(cfg: SimConfig, seed: int) -> dict:
-    """Count (and time) the fits one default case-1 Simulation.run() makes."""
-    original = controller_module.estimate_target
-    sizes, spent = [], [0.0]
-
-    def counting(positions, values, *args, **kwargs):
+        _fit_repeat(calls, positions, values, n_samples, sig, MIN_SPREAD_FRACTION, work)
+        kernel.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        result = original(positions, values, *args, **kwargs)
-        spent[0] += time.perf_counter() - t0
-        sizes.append(len(values))
-        return result
+        for _ in range(max(1, calls // 10)):
+            estimate_target(positions, values, s.peak, s.width, s.rs, profile=profile)
+        scipy_walls.append(time.perf_counter() - t0)
+    return {"kernel": statistics.median(kernel) / calls * 1e6,
+            "scipy": statistics.median(scipy_walls) / max(1, calls // 10) * 1e6}
 
-    controller_module.estimate_target = counting
-    try:
-        t0 = time.perf_counter()
-        result = Simulation(cfg, seed).run()
-        wall = time.perf_counter() - t0
-    finally:
-        controller_module.estimate_target = original
-    return {"fits": len(sizes), "sim_steps": result.sim_steps, "sim_time": result.sim_time,
-            "registered": len(result.registrations), "fit_seconds": spent[0], "run_seconds": wall,
-            "median_register": float(np.median(sizes)) if sizes else 0.0,
-            "max_register": int(max(sizes)) if sizes else 0}
+
+def fit_count_trial(cfg: SimConfig, seed: int) -> dict:
+    """The fits one default trial makes over its whole duration (no early end, as step_cost.loop_us
+    runs it), recorded from the real run, and their cost solved again by the compiled fit."""
+    registers = loop_breakdown.record_registers(cfg, [seed])
+    sim_steps = Simulation(cfg, seed).n_control_steps * cfg.control_interval
+    out = {"fits": len(registers), "sim_steps": sim_steps, "fit_us": 0.0, "median_register": 0.0, "max_register": 0}
+    if registers:
+        costs = loop_breakdown.fit_costs(cfg, registers)
+        sizes = [len(v) for _, v in registers]
+        out.update(fit_us=costs["kernel_us_per_fit"], median_register=float(np.median(sizes)),
+                   max_register=int(max(sizes)))
+    return out
 
 
 # -- main -------------------------------------------------------------------------------------------
@@ -431,30 +506,39 @@ def main(argv=None) -> dict:
     p.add_argument("--warm-steps", type=int, default=200, help="control steps before the flocked state is taken")
     p.add_argument("--calls", type=int, default=200, help="mj_step(nstep=control_interval) calls per trial per round")
     p.add_argument("--control-steps", type=int, default=256,
-                   help="control steps per round in (c) (256: one noise block of SensorModel per round)")
+                   help="control steps per round in (c) (256: one noise block of SensorModel)")
     p.add_argument("--nthread", type=int, default=2, help="Rollout threads")
+    p.add_argument("--duration", type=float, default=None,
+                   help="override SimConfig.duration (default 50) for the single-trial loop, the fits and (e)")
     args = p.parse_args(argv)
+    if min(args.batches) < 1 or args.rounds < 1 or args.calls < 1 or args.control_steps < 1 or args.warm_steps < 0:
+        p.error("--batches, --rounds, --calls and --control-steps must be >= 1, --warm-steps >= 0")
 
     cfg = SimConfig()
+    if args.duration is not None:
+        cfg = dataclasses.replace(cfg, duration=args.duration)
+    cfg.validate()
+    if args.warm_steps > math.ceil(round(cfg.duration / cfg.control_dt, 9)):
+        p.error("--warm-steps must not exceed the duration's control steps")
     ci, N = cfg.control_interval, cfg.n_agents
     vehicle = Vehicle.load(cfg.vehicle)
     state = flocked_state(cfg, args.seed, args.warm_steps)
     single = build_world(cfg.arena_size, N, vehicle, cfg.timestep)
 
     # Single-trial baseline, the project's own way (same process, same machine).
-    base = Simulation(cfg, args.seed)
-    for _ in range(200):
-        base.step()  # kernels loaded
-    loop1, loop1_cpu, loop1_phys, n_steps = step_cost.loop_us(cfg, args.seed, args.rounds)
-    floor1, _ = step_cost.floor_us(cfg, args.seed, n_steps, args.rounds, per_call=ci)
+    Simulation(cfg, args.seed).run(early_end=False)  # kernels loaded
+    loop1, loop1_cpu, n_steps = step_cost.loop_us(cfg, args.seed, args.rounds)
+    floor1, _ = step_cost.floor_us(cfg, args.seed, n_steps, args.rounds)
+    loop1_phys, _ = step_cost.replay_us(cfg, args.seed, args.rounds)
 
     # (d) fits.
-    fit_us = fit_cost_synthetic(cfg, 200, 200, args.rounds, args.seed)
-    fits = fit_count_case1(cfg, args.seed)
-    fits_per_trial_step_us = fits["fit_seconds"] * 1e6 / fits["sim_steps"]
+    synth = fit_cost_synthetic(cfg, 200, 200, args.rounds, args.seed)
+    fit_us = synth["kernel"]
+    fits = fit_count_trial(cfg, args.seed)
+    fits_per_trial_step_us = fits["fits"] * fits["fit_us"] / fits["sim_steps"]
     fits_per_trial_step_synth = fits["fits"] * fit_us / fits["sim_steps"]
 
-    rows, per_b = [], {}
+    per_b = {}
     for B in args.batches:
         model_B, build_s = build_batched(cfg, B, vehicle)
         qpos_B, qvel_B = np.tile(state["qpos"], B), np.tile(state["qvel"], B)
@@ -490,8 +574,8 @@ def main(argv=None) -> dict:
         ("(b) floor, B MjData, Python loop", "floor_separate_mjdata_us"),
         (f"(b) floor, Rollout(nthread={args.nthread}), nstep={ci}/call, wall", "floor_rollout_us"),
         ("(b)   same, CPU time (all threads)", "floor_rollout_cpu_us"),
-        ("(c) controller, one call for B trials [/ctl step]", "controller_batched"),
-        ("(c) controller, B separate calls      [/ctl step]", "controller_separate"),
+        ("(c) controller, one state for B trials [/ctl step]", "controller_batched"),
+        ("(c) controller, B states               [/ctl step]", "controller_separate"),
         ("(c) sensing, one field of B*20 targets [/ctl step]", "sensing_batched"),
         ("(c) sensing, B fields                  [/ctl step]", "sensing_separate"),
         ("(c) glue (read, adapter, guard, write), one World [/ctl]", "glue_batched"),
@@ -512,12 +596,13 @@ def main(argv=None) -> dict:
         print(f"  {label:<{width}}  " + "  ".join(f"{per_b[B][key]:9.2f}" for B in Bs))
     print(f"  {'   batched model: build s / contacts per trial':<{width}}  "
           + "  ".join(f"{per_b[B]['build_s']:4.1f}/{per_b[B]['ncon_per_trial']:4.1f}" for B in Bs))
-    print(f"single-trial loop (step_cost.loop_us): {loop1:.2f} µs/step (CPU {loop1_cpu:.2f}, inside mj_step "
-          f"{loop1_phys:.2f}); floor (step_cost.floor_us, nstep={ci}/call) {floor1:.2f} µs/step")
-    print(f"(d) estimate_target on a 200-sample register: {fit_us:.1f} µs/call; case-1 trial (seed {args.seed}): "
-          f"{fits['fits']} fits in {fits['sim_steps']} physics steps (t = {fits['sim_time']:.1f}, "
-          f"{fits['registered']} registered; register median {fits['median_register']:.0f}, max "
-          f"{fits['max_register']}), {fits['fit_seconds'] * 1e6 / max(fits['fits'], 1):.1f} µs/fit in situ "
+    print(f"single-trial loop (step_cost.loop_us, duration {cfg.duration}): {loop1:.2f} µs/step (CPU "
+          f"{loop1_cpu:.2f}; mj_step on its own trajectory, step_cost.replay_us, {loop1_phys:.2f}); floor "
+          f"(step_cost.floor_us, one nstep call from the initial state) {floor1:.2f} µs/step")
+    print(f"(d) on a 200-sample register: fit_target {fit_us:.1f} µs/fit, estimate_target (scipy) "
+          f"{synth['scipy']:.0f} µs/fit; trial of seed {args.seed}, whole duration: {fits['fits']} fits in "
+          f"{fits['sim_steps']} physics steps (register median {fits['median_register']:.0f}, max "
+          f"{fits['max_register']}), {fits['fit_us']:.2f} µs/fit on its own registers "
           f"= {fits_per_trial_step_us:.2f} µs per trial-step ({fits_per_trial_step_synth:.2f} at the 200-sample cost)")
 
     B1, Bmax = Bs[0], Bs[-1]
@@ -536,8 +621,9 @@ def main(argv=None) -> dict:
                      ("Rollout", rb["floor_rollout_us"]), key=lambda kv: kv[1])
     print("conclusion:")
     print(f"  model check at B=1: modelled {model1:.1f} vs measured loop {loop1:.1f} µs/trial-step; residual "
-          f"{residual:.1f} (locating swarms' per-swarm Python in _locate, Simulation.step's own Python, "
-          f"extra contacts inside the loop's mj_step {loop1_phys - per_b[B1]['floor_separate_mjdata_us']:.1f})")
+          f"{residual:.1f} (locating beyond the fits: registers, monitor, registration checks; room checks "
+          f"and Simulation.run's Python; the loop trajectory's own physics, mj_step on it less the flocked-state "
+          f"floor: {loop1_phys - per_b[B1]['floor_separate_mjdata_us']:.1f})")
     print(f"  modelled parts at B={Bmax}: {rb['full_model_batched_us']:.1f} vs {model1:.1f} at B=1: x{gain_modelled:.2f}")
     print(f"  whole loop at B={Bmax} (residual kept): {batched_full:.1f} µs/trial-step vs single-trial loop "
           f"{loop1:.1f}: x{gain_vs_loop:.2f} ({'pays' if gain_vs_loop > 1.15 else 'does not pay enough'})")
@@ -552,12 +638,13 @@ def main(argv=None) -> dict:
                                    f"differs after control step {e['first_differing_control_step']} "
                                    f"by {e['difference_then']:.1e}") for e in divergence))
 
-    result = {"batches": {str(B): per_b[B] for B in Bs}, "one_model_divergence": divergence, "single_loop_us": round(loop1, 2),
+    result = {"batches": {str(B): per_b[B] for B in Bs}, "one_model_divergence": divergence,
+              "single_loop_us": round(loop1, 2),
               "single_loop_cpu_us": round(loop1_cpu, 2), "single_loop_in_mj_step_us": round(loop1_phys, 2),
               "single_floor_us": round(floor1, 2),
-              "fit_us_200_samples": round(fit_us, 2), "case1_fits": fits["fits"],
-              "case1_sim_steps": fits["sim_steps"], "case1_fit_us_in_situ": round(
-                  fits["fit_seconds"] * 1e6 / max(fits["fits"], 1), 2),
+              "fit_us_200_samples": round(fit_us, 2), "scipy_fit_us_200_samples": round(synth["scipy"], 1),
+              "case1_fits": fits["fits"], "case1_sim_steps": fits["sim_steps"],
+              "case1_fit_us_in_situ": round(fits["fit_us"], 2), "duration": cfg.duration,
               "fits_us_per_trial_step": round(fits_per_trial_step_us, 3),
               "model_check_B1_us": round(model1, 2), "residual_B1_us": round(residual, 2),
               "batched_full_with_residual_us": round(batched_full, 2),
