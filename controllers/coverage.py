@@ -7,8 +7,9 @@ it (an agent senses targets within r_s around it, and the cell is of the order o
 The map is plain state (``ControlState.coverage``, (S, G, G) booleans), so a testbed's
 planner carries it like any other state. It is read by:
 
-- :func:`ray_uncovered`: the uncovered cells a straight flight would cross, which scores the
-  candidate headings of a Lévy turn (``search.steer_searching``);
+- :func:`ray_uncovered`: the uncovered cells a straight flight would cross, and
+  :func:`wall_leg_uncovered`: those of the wall band it would follow after reaching a wall,
+  which together score the candidate headings of a Lévy turn (``search.steer_searching``);
 - :func:`band_uncovered`: the uncovered cells of the wall band ahead, which decides whether a
   swarm at a wall follows it (a wall-following leg) or turns back;
 - the covered fraction of a swarm's own region, which releases it to the whole arena once
@@ -103,6 +104,34 @@ def band_uncovered(coverage, s, side, along, sign, ahead, region, arena, cell):
         if not coverage[s, i, j]:
             count += 1
     return count
+
+
+@njit(cache=True)
+def wall_leg_uncovered(coverage, s, x0, y0, hx, hy, length, region, wall_side, arena, cell):
+    """Uncovered cells of the wall band a flight from (x0, y0) along (hx, hy) for ``length``
+    would follow after reaching a wall of ``region`` (a side where ``wall_side``): the flight
+    left at the wall, in whichever direction along it holds more (a swarm at a wall with an
+    uncovered band follows it: ``search.steer_searching``). 0 if it reaches no wall."""
+    hit = length
+    side = -1
+    for k in range(4):
+        axis = k % 2
+        h = hx if axis == 0 else hy
+        origin = x0 if axis == 0 else y0
+        if (k < 2 and h < 0.0) or (k >= 2 and h > 0.0):
+            d = (region[k] - origin) / h
+            if 0.0 <= d < hit:
+                hit = d
+                side = k
+    if side < 0 or not wall_side[side]:
+        return 0
+    ahead = int((length - hit) / cell)
+    if ahead <= 0:
+        return 0
+    along = y0 + hit * hy if side % 2 == 0 else x0 + hit * hx
+    up = band_uncovered(coverage, s, side, along, 1.0, ahead, region, arena, cell)
+    down = band_uncovered(coverage, s, side, along, -1.0, ahead, region, arena, cell)
+    return max(up, down)
 
 
 def region_cell_mask(regions: np.ndarray, arena: np.ndarray, cell: float, n: int) -> np.ndarray:

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from controllers.coverage import band_uncovered, cell_of, mark_coverage, ray_uncovered
+from controllers.coverage import band_uncovered, cell_of, mark_coverage, ray_uncovered, wall_leg_uncovered
 
 
 def levy_flight_times(rng: np.random.Generator, mu: float, min_flight: float, size: int | None = None) -> np.ndarray | float:
@@ -152,7 +152,8 @@ def levy_turn(s, t, p, st):
     """Eq. 13's turn of swarm s: a uniform random angle and a new flight time. With coverage
     memory, the heading is instead the best of ``coverage_candidates`` evenly spaced directions
     (a random rotation of the fan) by the uncovered cells a flight of that length would cross in
-    the swarm's region; the random turn is kept when every candidate crosses covered ground only."""
+    the swarm's region, with ``wall_follow`` those of the wall band it would then follow too
+    (else a ray toward a wall scores only up to the wall, and walls go unvisited); the random turn is kept when every candidate crosses covered ground only."""
     i = _take(st, 3)
     flight = levy_flight(st.rand[i + 1], p.mu, p.min_flight)
     turned = False
@@ -166,6 +167,10 @@ def levy_turn(s, t, p, st):
             hy = math.sin(angle)
             score = ray_uncovered(st.coverage, s, st.centre[s, 0], st.centre[s, 1], hx, hy, p.speed * flight,
                                   st.region[s], p.arena, p.coverage_cell)
+            if p.wall_follow:
+                score += wall_leg_uncovered(st.coverage, s, st.centre[s, 0], st.centre[s, 1], hx, hy,
+                                            p.speed * flight, st.region[s], st.wall_side[s], p.arena,
+                                            p.coverage_cell)
             if score > best:
                 best = score
                 bx = hx

@@ -125,7 +125,10 @@ def _shift_kalman(s, positions, k, sign, p, st):
 @njit(cache=True)
 def register_estimate(s, t, y0, y1, p, st):
     """Registers (y0, y1) for swarm s unless it lies within ``duplicate_radius`` of a target
-    already registered. Returns 1 if registered, else 0."""
+    already registered. Returns 1 if registered, else 0. With ``refine``, another swarm
+    locating near it (within ``refine_radius`` + r_s of its estimate) and re-examining no
+    registration yet re-examines this one (:func:`settle_registration`), so two swarms that
+    locate one target at once register it once."""
     n = st.n_registered[0]
     for k in range(n):
         if math.hypot(st.registered[k, 0] - y0, st.registered[k, 1] - y1) < p.duplicate_radius:
@@ -136,6 +139,11 @@ def register_estimate(s, t, y0, y1, p, st):
     st.reg_swarm[n] = s
     st.n_registered[0] = n + 1
     st.reg_version[0] += 1
+    if p.refine:  # another swarm locating the same target re-examines this registration
+        for s2 in range(st.phase.shape[0]):
+            if s2 != s and st.phase[s2] == LOCATING and st.suspended[s2] < 0:
+                if math.hypot(st.estimate[s2, 0] - y0, st.estimate[s2, 1] - y1) < p.refine_radius + p.sig.rs:
+                    st.suspended[s2] = n  # its agents never subtracted it: nothing to shift
     return 1
 
 
@@ -165,21 +173,23 @@ def settle_registration(s, t, y0, y1, p, st):
     - ``refine``: a swarm that started locating within ``refine_radius`` + r_s of a registered
       target j (its consensus may form up to r_s from the target it reads) has re-examined j:
       its agents left j out of Eq. 20 meanwhile (:func:`start_locating`), so its register holds
-      j's signal. If one target within ``refine_radius`` of j explains the register better than
-      j where it is plus another target (:func:`_j_moved_or_another`), j moves to it: an
-      imprecise registration corrected. Otherwise the other target is registered, and j moves
-      only if fitting both together explains the register significantly better
-      (:func:`_refit_beside`).
+      j's signal. :func:`_j_moved_or_another` decides whether the target found is j (then j
+      moves to it: an imprecise registration corrected) or another beside j (then it is
+      registered, and j moves only if fitting both together explains the register
+      significantly better: :func:`_refit_beside`), or that the register cannot tell (nothing
+      changes).
     - ``multi_target``: otherwise, one target is compared with two on the register itself, so
       overlapping targets are registered separately.
     - else the estimate is registered (unless within ``duplicate_radius`` of one).
     """
     j = st.suspended[s]
     if p.refine and j >= 0:
-        moved, z0, z1 = _j_moved_or_another(s, y0, y1, j, p, st)
-        if moved:
-            st.registered[j, 0] = y0
-            st.registered[j, 1] = y1
+        verdict, z0, z1 = _j_moved_or_another(s, y0, y1, j, p, st)
+        if verdict == UNDECIDED:
+            return 0
+        if verdict == MOVED:  # (z0, z1): the one target
+            st.registered[j, 0] = z0
+            st.registered[j, 1] = z1
             st.reg_version[0] += 1
             return 0
         out = _refit_beside(s, j, z0, z1, p, st)
@@ -205,14 +215,28 @@ def settle_registration(s, t, y0, y1, p, st):
     return register_estimate(s, t, y0, y1, p, st)
 
 
+ANOTHER = 0  # the target found is another beside j
+MOVED = 1    # the target found is j, imprecisely registered
+UNDECIDED = 2
+#: The evidence one explanation of a register needs over another with as many coordinates:
+#: 2 log(likelihood ratio) > 2, Kass and Raftery's "positive" evidence (likelihood ratio e).
+REFINE_EVIDENCE = 2.0
+
+
 @njit(cache=True)
 def _j_moved_or_another(s, y0, y1, j, p, st):
     """Swarm s re-examined registration j and found one target at (y0, y1): either j was
-    imprecise and that target is j (the register, which holds j's signal, is explained by
-    (y0, y1) alone), or it is another target beside j (explained by j where it is plus a
-    target fitted with j's model as background). Both explanations fit two coordinates, so the
-    smaller sum of squares decides; j moves only to within ``refine_radius``. Returns
-    (moved, z0, z1): z the other target's estimate when not moved."""
+    imprecise and that target is j (the register, which holds j's signal, is explained by one
+    target alone, fitted from (y0, y1) or from j, whichever fits better: *moved*), or it is
+    another target beside j (explained by j where it is plus a target z fitted with j's model
+    as background: *another*). *Another* is two targets where one may do, so it needs the test that splits one target into two
+    (``controllers.locating.two_explain_better``), or (y0, y1) ``refine_radius`` or more from j.
+    *Moved* needs its likelihood ratio over *another* (m log(RSS_another / RSS_moved), m = n /
+    ``split_correlation`` independent errors) above ``REFINE_EVIDENCE``, or the one target
+    within ``duplicate_radius`` of j, and no other registration within ``duplicate_radius``.
+    Otherwise the register cannot tell (it holds too little of j's disc): *undecided*, and
+    nothing changes, since moving j could lose a target and registering z count one twice.
+    Returns (verdict, z0, z1): z the other target for *another*, the one target for *moved*."""
     size = st.reg_size[s]
     pos = st.reg_pos[s]
     vals = st.reg_val[s]
@@ -224,14 +248,40 @@ def _j_moved_or_another(s, y0, y1, j, p, st):
         oy = pos[k, 1] - ry
         beside[k] = vals[k] - g_sq(ox * ox + oy * oy, p.sig)
     ok, z0, z1, _, _ = fit_target(pos, beside, size, p.sig, True, y0, y1, p.min_spread_fraction, st.lm_work)
+    if not ok:
+        z0 = y0
+        z1 = y1
+    # one target: the best fit of the whole register, from the swarm's estimate or from j
     cost_moved = single_cost(y0, y1, pos, vals, size, p.sig)
-    cost_beside = single_cost(z0, z1, pos, beside, size, p.sig) if ok else np.inf
-    near = math.hypot(y0 - rx, y1 - ry) < p.refine_radius
-    if near and cost_moved <= cost_beside:
-        return True, y0, y1
-    if ok:
-        return False, z0, z1
-    return False, y0, y1
+    ok_j, j0, j1, _, _ = fit_target(pos, vals, size, p.sig, True, rx, ry, p.min_spread_fraction, st.lm_work)
+    if ok_j:
+        cost_j = single_cost(j0, j1, pos, vals, size, p.sig)
+        if cost_j < cost_moved:
+            y0 = j0
+            y1 = j1
+            cost_moved = cost_j
+    away = math.hypot(y0 - rx, y1 - ry)
+    if away >= p.refine_radius:
+        return ANOTHER, z0, z1
+    cost_beside = single_cost(z0, z1, pos, beside, size, p.sig)
+    m = max(size / p.split_correlation, 1.0)
+    evidence = m * math.log(max(cost_moved, 1e-300) / max(cost_beside, 1e-300))
+    if ok and two_explain_better(cost_moved, cost_beside, size, p.split_correlation):
+        return ANOTHER, z0, z1
+    if away < p.duplicate_radius or evidence < -REFINE_EVIDENCE:
+        if _near_another(y0, y1, j, p, st):
+            return UNDECIDED, y0, y1  # j would become a copy of another registration
+        return MOVED, y0, y1
+    return UNDECIDED, y0, y1
+
+
+@njit(cache=True)
+def _near_another(y0, y1, j, p, st):
+    """Whether (y0, y1) lies within ``duplicate_radius`` of a registration other than j."""
+    for k in range(st.n_registered[0]):
+        if k != j and math.hypot(st.registered[k, 0] - y0, st.registered[k, 1] - y1) < p.duplicate_radius:
+            return True
+    return False
 
 
 @njit(cache=True)
@@ -256,7 +306,7 @@ def _refit_beside(s, j, z0, z1, p, st):
                                          LM_MAX_EVALUATIONS)
     if status <= 0 or math.hypot(y[0] - y[2], y[1] - y[3]) < p.min_separation:
         return out
-    if math.hypot(y[0] - out[0], y[1] - out[1]) >= p.refine_radius:
+    if math.hypot(y[0] - out[0], y[1] - out[1]) >= p.refine_radius or _near_another(y[0], y[1], j, p, st):
         return out
     cost_kept = 0.0
     for k in range(size):

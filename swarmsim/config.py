@@ -66,8 +66,8 @@ class SwarmParams:
     heading_gain: float = param(2.0, ge=0.0, le=1e4)
     halt_gain: float = param(4.0, ge=0.0, le=1e4)
     halt_time: float = param(0.5, ge=0.0, le=1e6)
-    wall_repulsion: float = param(100.0, ge=0.0, le=1e4)
-    wall_reach: float = param(0.5, ge=0.0, le=1e3)
+    wall_repulsion: float = param(200.0, ge=0.0, le=1e4)
+    wall_reach: float = param(0.3, ge=0.0, le=1e3)
 
     @property
     def cruise_speed(self) -> float:
@@ -113,7 +113,7 @@ class SearchParams:
     min_flight: float = param(1.0, ge=1e-3, le=1e6)
     wall_margin: float = param(0.8, ge=0.0, le=1e4)
     region_margin: float = param(0.5, ge=0.0, le=1e4)
-    wall_clearance: float = param(0.4, ge=0.0, le=1e4)
+    wall_clearance: float = param(0.2, ge=0.0, le=1e4)
     wall_follow: bool = param(True)
     follow_gain: float = param(2.0, ge=0.0, le=1e4)
     coverage: bool = param(True)

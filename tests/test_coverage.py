@@ -9,7 +9,8 @@ import dataclasses
 
 import numpy as np
 
-from controllers.coverage import band_uncovered, cell_of, mark_coverage, ray_uncovered, region_cell_mask
+from controllers.coverage import (band_uncovered, cell_of, mark_coverage, ray_uncovered, region_cell_mask,
+                                 wall_leg_uncovered)
 from swarmsim.config import SearchParams, SimConfig
 from swarmsim.loop.simulation import Simulation
 from swarmsim.presets import PRESETS
@@ -61,6 +62,27 @@ def test_the_band_ahead_along_a_wall_is_the_row_of_cells_next_to_it():
     coverage[0, 0, 9] = True
     assert band_uncovered(coverage, 0, 3, 0.5, 1.0, 1, ARENA, ARENA, 1.0) == 1   # ymax's band is row 9, not row 0
     assert band_uncovered(coverage, 0, 0, 9.5, 1.0, 3, ARENA, ARENA, 1.0) == 0   # xmin's band at y 9.5: (0, 9) covered, then the end
+
+
+def test_a_flight_reaching_a_wall_scores_the_band_it_would_then_follow():
+    """A flight of 8 from (5, 3) heading south reaches the south wall after 3 and has 5 left: it
+    scores the uncovered band cells within 5 of x = 5 on the better side. Catches counting the
+    whole band (no length left), the nearer side only, the hit point's wrong coordinate, and a
+    region side that is not an arena wall counted as one."""
+    coverage = np.zeros((1, 10, 10), dtype=bool)
+    coverage[0, 5:, 0] = True                 # the band east of x = 5 covered
+    walls = np.array([True, True, True, True])
+    assert wall_leg_uncovered(coverage, 0, 5.0, 3.0, 0.0, -1.0, 8.0, ARENA, walls, ARENA, 1.0) == 5  # west: 4..0
+    coverage[0, :5, 0] = True
+    assert wall_leg_uncovered(coverage, 0, 5.0, 3.0, 0.0, -1.0, 8.0, ARENA, walls, ARENA, 1.0) == 0  # all covered
+    coverage[0, :, 0] = False
+    assert wall_leg_uncovered(coverage, 0, 5.0, 3.0, 0.0, -1.0, 5.0, ARENA, walls, ARENA, 1.0) == 2  # 2 left: 2 cells
+    assert wall_leg_uncovered(coverage, 0, 5.0, 3.0, 0.0, -1.0, 2.5, ARENA, walls, ARENA, 1.0) == 0  # ends before
+    assert wall_leg_uncovered(coverage, 0, 5.0, 3.0, 0.0, -1.0, 8.0, ARENA, ~walls, ARENA, 1.0) == 0  # a border
+    coverage[0, 9, :] = True                  # the east band covered except row 2
+    coverage[0, 9, 2] = False
+    east = wall_leg_uncovered(coverage, 0, 7.0, 2.5, 1.0, 0.0, 5.0, ARENA, walls, ARENA, 1.0)
+    assert east == 1  # hits x = 10 at y = 2.5 with 2 left: north rows 3, 4 covered; south row 2 open, row 1 not
 
 
 #: The searching phase with every rule of ours off (the centre rule at the walls).

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarmsim.config import SimConfig
+from swarmsim.config import SimConfig, apply_preset
 from swarmsim.ui.experiments import main
 from swarmsim.analysis.scaling import diameter_upper_bound, fit_tau, optimal_diameter
 from swarmsim.sweeps.scaling import (
@@ -35,6 +35,8 @@ from swarmsim.sweeps.scaling import (
 )
 from swarmsim.loop.simulation import Simulation
 from swarmsim.sweeps import derive_seed, trial_columns
+
+PAPER = apply_preset(SimConfig(), "paper")  # Section 6 runs the paper's algorithm (experiments scaling)
 
 TINY = ["--points", "2", "--trials", "3", "--cap", "15", "--calibration-trials", "1",
         "--calibration-time", "6"]
@@ -118,7 +120,7 @@ def test_detection_trial_measures_d_over_the_search_after_the_warm_up():
     end. Catches D averaged over the warm-up too, and a clock started at t = 0."""
     from controllers.swarming import swarm_diameter
 
-    base = scaling_base(SimConfig(), rs=3.0, agents=16, consensus=0.25, cap=10.0, warmup=40.0)
+    base = scaling_base(PAPER, rs=3.0, agents=16, consensus=0.25, cap=10.0, warmup=40.0)
     task = detection_tasks(base, [(12.0, 0.7)], 1)[0]
     out = detection_trial(task.config, task.seed)
     seen = {}
