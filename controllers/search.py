@@ -153,7 +153,8 @@ def levy_turn(s, t, p, st):
     memory, the heading is instead the best of ``coverage_candidates`` evenly spaced directions
     (a random rotation of the fan) by the uncovered cells a flight of that length would cross in
     the swarm's region, with ``wall_follow`` those of the wall band it would then follow too
-    (else a ray toward a wall scores only up to the wall, and walls go unvisited); the random turn is kept when every candidate crosses covered ground only."""
+    (else a ray toward a wall scores only up to the wall, and walls go unvisited); the random
+    turn is kept when every candidate crosses covered ground only."""
     i = _take(st, 3)
     flight = levy_flight(st.rand[i + 1], p.mu, p.min_flight)
     turned = False

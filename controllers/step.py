@@ -229,8 +229,9 @@ def _j_moved_or_another(s, y0, y1, j, p, st):
     imprecise and that target is j (the register, which holds j's signal, is explained by one
     target alone, fitted from (y0, y1) or from j, whichever fits better: *moved*), or it is
     another target beside j (explained by j where it is plus a target z fitted with j's model
-    as background: *another*). *Another* is two targets where one may do, so it needs the test that splits one target into two
-    (``controllers.locating.two_explain_better``), or (y0, y1) ``refine_radius`` or more from j.
+    as background: *another*). *Another* is two targets where one may do, so it needs the test
+    that splits one target into two (``controllers.locating.two_explain_better``), or (y0, y1)
+    ``refine_radius`` or more from j.
     *Moved* needs its likelihood ratio over *another* (m log(RSS_another / RSS_moved), m = n /
     ``split_correlation`` independent errors) above ``REFINE_EVIDENCE``, or the one target
     within ``duplicate_radius`` of j, and no other registration within ``duplicate_radius``.

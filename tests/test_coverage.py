@@ -61,7 +61,8 @@ def test_the_band_ahead_along_a_wall_is_the_row_of_cells_next_to_it():
     assert band_uncovered(coverage, 0, 1, 2.0, -1.0, 3, ARENA, ARENA, 1.0) == 0  # cells 1, 0 covered, then the end
     coverage[0, 0, 9] = True
     assert band_uncovered(coverage, 0, 3, 0.5, 1.0, 1, ARENA, ARENA, 1.0) == 1   # ymax's band is row 9, not row 0
-    assert band_uncovered(coverage, 0, 0, 9.5, 1.0, 3, ARENA, ARENA, 1.0) == 0   # xmin's band at y 9.5: (0, 9) covered, then the end
+    # xmin's band at y 9.5: (0, 9) covered, then the end
+    assert band_uncovered(coverage, 0, 0, 9.5, 1.0, 3, ARENA, ARENA, 1.0) == 0
 
 
 def test_a_flight_reaching_a_wall_scores_the_band_it_would_then_follow():
