@@ -31,15 +31,17 @@ OFF = {"swarm": {"wall_repulsion": 0.0},
        "search": {"wall_clearance": 0.0, "wall_follow": False, "coverage": False, "covered_cut": 0.0,
                   "release_fraction": 2.0, "home_in": False, "home_pull": 0.0},
        "locating": {"refine": False, "multi_target": False}}
-#: Each part on its own (on top of OFF); the default preset has all of them.
+#: Each part on its own (on top of OFF), at the default preset's values; the default preset has all of them.
+_D = SimConfig()
+_WALLS = {"swarm": {"wall_repulsion": _D.swarm.wall_repulsion, "wall_reach": _D.swarm.wall_reach},
+          "search": {"wall_clearance": _D.search.wall_clearance}}
 PARTS = {
-    "walls: outermost-agent clearance and virtual wall": {"swarm": {"wall_repulsion": 100.0},
-                                                          "search": {"wall_clearance": 0.4}},
-    "coverage memory (with wall-following legs)": {"search": {"coverage": True, "covered_cut": 1.0,
-                                                              "release_fraction": 0.9, "wall_follow": True,
-                                                              "wall_clearance": 0.4},
-                                                   "swarm": {"wall_repulsion": 100.0}},
-    "home in on sensing agents": {"search": {"home_in": True, "home_pull": 1.0}},
+    "walls: outermost-agent clearance and virtual wall": _WALLS,
+    "coverage memory (with wall-following legs)": {
+        "search": {**_WALLS["search"], "coverage": True, "covered_cut": _D.search.covered_cut,
+                   "release_fraction": _D.search.release_fraction, "wall_follow": True},
+        "swarm": _WALLS["swarm"]},
+    "home in on sensing agents": {"search": {"home_in": True, "home_pull": _D.search.home_pull}},
     "multi-target locating": {"locating": {"multi_target": True}},
     "registration refinement": {"locating": {"refine": True}},
 }
