@@ -204,10 +204,9 @@ class LocatingParams:
         is corrected instead.
     multi_target, min_separation: (ours; the paper's future work, "to find multiple overlapping
         targets at the same time") a register is fitted with one and with two targets and the
-        two are registered when a likelihood-ratio test prefers them and they lie min_separation apart.
-        The test counts
-        split_correlation register samples as one independent error: the samples are Kalman
-        outputs, each a smoothed run of readings.
+        two are registered when a likelihood-ratio test prefers them and they lie min_separation
+        apart. The test counts split_correlation register samples as one independent error: the
+        samples are Kalman outputs, each a smoothed run of readings.
     solver: how Eq. 19 is solved: "kernel", Levenberg-Marquardt in the compiled control step
         (``controllers.locating.fit_target``) with ``scipy.optimize.least_squares``' stopping
         tolerances; tests hold it to least_squares' answers (tests/test_oracle.py). It is the

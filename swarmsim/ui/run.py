@@ -57,7 +57,7 @@ FIELD_FLAGS = (
     ("--targets", "n_targets", "number of targets M"),
     ("--rs", "sensor.rs", "sensing radius r_s"),
     ("--consensus", "locating.consensus", "percent of a swarm at b = 1 that starts locating"),
-    ("--solver", "locating.solver", "solver of Eq. 19: the numba kernel or scipy's least_squares"),
+    ("--solver", "locating.solver", "solver of Eq. 19: kernel (the compiled Levenberg-Marquardt, the only one)"),
     ("--psnr", "sensor.psnr_db", "peak signal-to-noise ratio in dB"),
     ("--mu", "search.mu", "Lévy exponent of Eq. 13"),
     ("--sensor-dropout", "faults.sensor_dropout", "each reading is lost with this probability, per agent per step"),
