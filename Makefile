@@ -26,7 +26,7 @@ tables: $(STAMP)
 	$(PY) -m swarmsim.experiments tables --trials 100 --out results/tables $(ARGS)
 
 scaling: $(STAMP)
-	$(PY) -m swarmsim.experiments scaling --rs 3 --agents 16 --trials 200 --out results/scaling $(ARGS)
+	$(PY) -m swarmsim.experiments scaling --rs 3 --agents 16 --trials 100 --out results/scaling $(ARGS)
 
 screenshot: $(STAMP)
 	$(PY) -m swarmsim.ui.screenshot $(ARGS)

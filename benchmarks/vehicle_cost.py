@@ -34,7 +34,12 @@ from concurrent.futures import ProcessPoolExecutor
 
 import mujoco
 
-from swarmsim.loop import stepper as compiled_loop
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages first
+sys.path.insert(1, str(Path(__file__).resolve().parent))
+import step_cost as step_cost_module  # noqa: E402  (the floor, loop and replay measurements)
 from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import Simulation, run_trial
 from swarmsim.sweeps import mean_ci
@@ -43,45 +48,18 @@ from swarmsim.world.assembly import builtin_vehicles
 METRICS = ("avg_time", "avg_error", "false_register_pct")
 
 
-def floor_us(cfg: SimConfig, seed: int) -> float:
-    """µs per physics step of bare mj_step with zero controls, from the trial's initial state."""
-    sim = Simulation(cfg, seed)
-    m, d = sim.world.model, sim.world.data
-    n_steps = sim.n_control_steps * cfg.control_interval
-    d.ctrl[:] = 0.0
-    mujoco.mj_forward(m, d)
-    t0 = time.perf_counter()
-    mujoco.mj_step(m, d, nstep=n_steps)
-    return (time.perf_counter() - t0) / n_steps * 1e6
-
-
-def loop_us(cfg: SimConfig, seed: int) -> float:
-    """µs per physics step of the loop a run of this vehicle uses, over the whole duration (no
-    early end): the compiled loop where it covers the vehicle (swarmsim.loop.stepper.supports),
-    else Simulation.step repeated."""
-    sim = Simulation(cfg, seed)
-    t0 = time.perf_counter()
-    if compiled_loop.supports(sim):
-        compiled_loop.run_compiled(sim, early_end=False)
-    else:
-        for _ in range(sim.n_control_steps):
-            sim.step()
-    return (time.perf_counter() - t0) / sim.sim_steps * 1e6
-
-
 def step_cost(cfg: SimConfig, seed: int, rounds: int) -> dict:
-    """Floor and loop over ``rounds`` rounds, each round measuring both back to back: medians,
-    the median of the rounds' ratios, and the minima (least disturbed by other load) and
-    their ratio."""
-    floors, loops, ratios = [], [], []
-    for _ in range(rounds):
-        f, l = floor_us(cfg, seed), loop_us(cfg, seed)
-        floors.append(f)
-        loops.append(l)
-        ratios.append(l / f)
-    return {"floor_us_per_step": statistics.median(floors), "loop_us_per_step": statistics.median(loops),
-            "step_cost_ratio": statistics.median(ratios), "floor_us_min": min(floors), "loop_us_min": min(loops),
-            "step_cost_ratio_of_minima": min(loops) / min(floors)}
+    """benchmarks/step_cost.py's measurements for this vehicle: the loop (``Simulation.run``, the
+    compiled loop every vehicle uses, whole duration, no early end), the floor (bare mj_step,
+    zero controls, same world and start, as many steps) and the loop's own trajectory replayed
+    through bare mj_step (its physics without the algorithm); medians of ``rounds``, CPU time
+    of this process (wall time beside it)."""
+    loop_wall, loop_cpu, steps = step_cost_module.loop_us(cfg, seed, rounds)
+    floor_wall, floor_cpu = step_cost_module.floor_us(cfg, seed, steps, rounds)
+    replay_wall, replay_cpu = step_cost_module.replay_us(cfg, seed, rounds)
+    return {"floor_us_per_step": floor_cpu, "loop_us_per_step": loop_cpu, "replay_us_per_step": replay_cpu,
+            "step_cost_ratio": loop_cpu / floor_cpu, "replay_ratio": replay_cpu / floor_cpu,
+            "floor_wall_us": floor_wall, "loop_wall_us": loop_wall, "step_cost_ratio_wall": loop_wall / floor_wall}
 
 
 def main(argv=None) -> dict:
@@ -121,13 +99,13 @@ def main(argv=None) -> dict:
           f"{base.n_targets} targets, T = {base.duration:g}, dt = {base.timestep:g}); {which}; "
           f"{args.workers} workers, sweep {sweep_seconds:.0f} s")
     print(f"{'vehicle':12s} {'avg time':>16s} {'avg error':>16s} {'false %':>14s} {'found/20':>9s} "
-          f"{'floor us':>9s} {'loop us':>8s} {'ratio':>6s} {'min ratio':>9s}")
+          f"{'floor us':>9s} {'loop us':>8s} {'ratio':>6s} {'replay us':>9s} {'replay ratio':>12s}")
     for v, e in report.items():
         cell = lambda m, f: f"{e[m]['mean']:{f}} +- {e[m]['ci95']:{f}}" if m in e else "-"
         print(f"{v:12s} {cell('avg_time', '.3f'):>16s} {cell('avg_error', '.3f'):>16s} "
               f"{cell('false_register_pct', '.2f'):>14s} {e['true_found_mean']:9.2f} "
               f"{e['floor_us_per_step']:9.1f} {e['loop_us_per_step']:8.1f} {e['step_cost_ratio']:6.2f} "
-              f"{e['step_cost_ratio_of_minima']:9.2f}")
+              f"{e['replay_us_per_step']:9.1f} {e['replay_ratio']:12.2f}")
     out = {"config": "case1 SimConfig() defaults", "seeds": args.seeds, "workers": args.workers, "rounds": args.rounds,
            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                        "mujoco": mujoco.__version__},
