@@ -357,12 +357,18 @@ def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=5, help="case-1 trials (seeds 1..N) per measurement")
     p.add_argument("--duration", type=float, default=None, help="override SimConfig.duration (default 50: case 1)")
+    p.add_argument("--timestep", type=float, default=None, help="override SimConfig.timestep (default 0.025)")
+    p.add_argument("--control-interval", type=int, default=None, help="override SimConfig.control_interval (default 2)")
     args = p.parse_args(argv)
     if args.trials < 1:
         p.error("--trials must be >= 1")
     cfg = SimConfig()
     if args.duration is not None:
         cfg = dataclasses.replace(cfg, duration=args.duration)
+    if args.timestep is not None:
+        cfg = dataclasses.replace(cfg, timestep=args.timestep)
+    if args.control_interval is not None:
+        cfg = dataclasses.replace(cfg, control_interval=args.control_interval)
     cfg.validate()
     seeds = list(range(1, args.trials + 1))
     parts = loop_parts(cfg, seeds)

@@ -18,9 +18,9 @@ Measures, for one world and one seed:
     ``Simulation.step`` repeated (one compiled step per Python call, what a run with a
     per-step callback such as a Rerun recording does);
 
-each the median of ``--rounds`` rounds from a freshly built simulation, and their ratio, in
-wall-clock time and in this process's CPU time (the machine may be shared: CPU time is the
-steadier number). Then trials per minute on one core for the paper's case 1 (duration 50,
+each the median of ``--rounds`` rounds from a freshly built simulation, the four measured back
+to back in each round and the ratio the median of the rounds' ratios (a shared machine's speed
+drifts), in wall-clock time and in this process's CPU time (CPU time is the steadier number). Then trials per minute on one core for the paper's case 1 (duration 50,
 20 targets) and case 2 (duration 200, 5 targets), from ``--trials`` timed ``run_trial`` calls
 (build included, early end included); then a batch of ``--batch`` B trials on ``--threads``
 T threads (``swarmsim.loop.batch``); ``--batch 0`` skips it. The last line printed is JSON
@@ -211,17 +211,33 @@ def numba_compile_times() -> dict:
 
 def measure(cfg: SimConfig, seed: int, rounds: int, trials: int) -> dict:
     _fresh(cfg, seed).run(early_end=False)  # kernels loaded, caches hot
-    loop, loop_cpu, n_steps = loop_us(cfg, seed, rounds)
-    step_loop, step_cpu, _ = loop_us(cfg, seed, rounds, stepped=True)
-    floor, floor_cpu = floor_us(cfg, seed, n_steps, rounds)
-    replay, replay_cpu = replay_us(cfg, seed, rounds)
+    # Interleaved rounds (loop, floor, replay, stepped loop back to back), the ratios taken within
+    # each round: a shared machine's speed drifts over seconds, and a ratio of medians measured
+    # minutes apart would carry the drift.
+    per = {k: [] for k in ("loop", "loop_cpu", "floor", "floor_cpu", "replay", "replay_cpu", "step")}
+    ratios, ratios_cpu, replay_ratios = [], [], []
+    for _ in range(rounds):
+        loop_r, loop_cpu_r, n_steps = loop_us(cfg, seed, 1)
+        floor_r, floor_cpu_r = floor_us(cfg, seed, n_steps, 1)
+        replay_r, replay_cpu_r = replay_us(cfg, seed, 1)
+        step_r, _, _ = loop_us(cfg, seed, 1, stepped=True)
+        for k, v in (("loop", loop_r), ("loop_cpu", loop_cpu_r), ("floor", floor_r), ("floor_cpu", floor_cpu_r),
+                     ("replay", replay_r), ("replay_cpu", replay_cpu_r), ("step", step_r)):
+            per[k].append(v)
+        ratios.append(loop_r / floor_r)
+        ratios_cpu.append(loop_cpu_r / floor_cpu_r)
+        replay_ratios.append(replay_cpu_r / floor_cpu_r)
+    med = {k: statistics.median(v) for k, v in per.items()}
+    loop, loop_cpu, floor, floor_cpu = med["loop"], med["loop_cpu"], med["floor"], med["floor_cpu"]
+    replay, replay_cpu, step_loop = med["replay"], med["replay_cpu"], med["step"]
     seeds = list(range(100, 100 + trials))
     tpm1, s1 = trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), seeds)
     tpm2, s2 = trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), seeds)
     return {
-        "floor_us": round(floor, 2), "loop_us": round(loop, 2), "ratio": round(loop / floor, 3),
+        "floor_us": round(floor, 2), "loop_us": round(loop, 2), "ratio": round(statistics.median(ratios), 3),
         "floor_cpu_us": round(floor_cpu, 2), "loop_cpu_us": round(loop_cpu, 2),
-        "ratio_cpu": round(loop_cpu / floor_cpu, 3),
+        "ratio_cpu": round(statistics.median(ratios_cpu), 3),
+        "physics_ratio_cpu": round(statistics.median(replay_ratios), 3),
         "step_loop_us": round(step_loop, 2), "step_loop_ratio": round(step_loop / floor, 3),
         "physics_of_loop_us": round(replay, 2), "physics_of_loop_cpu_us": round(replay_cpu, 2),
         "algorithm_us_per_control_step": round((loop - replay) * cfg.control_interval, 1),
@@ -235,10 +251,11 @@ def _table(r: dict, cfg: SimConfig, trials: int) -> list[tuple[str, str]]:
     rows = [
         ("floor: bare mj_step, zero controls", f"{r['floor_us']:8.2f} µs/step  (CPU {r['floor_cpu_us']:.2f})"),
         ("full loop: Simulation.run (compiled)", f"{r['loop_us']:8.2f} µs/step  (CPU {r['loop_cpu_us']:.2f})"),
-        ("ratio loop / floor", f"{r['ratio']:8.2f} x      (CPU {r['ratio_cpu']:.2f} x)"),
+        ("ratio loop / floor (median of the rounds' ratios)", f"{r['ratio']:8.2f} x      (CPU {r['ratio_cpu']:.2f} x)"),
         ("Simulation.step repeated", f"{r['step_loop_us']:8.2f} µs/step  (ratio {r['step_loop_ratio']:.2f} x)"),
         ("mj_step on the loop's own trajectory (its controls replayed)",
-         f"{r['physics_of_loop_us']:8.2f} µs/step  (CPU {r['physics_of_loop_cpu_us']:.2f})"),
+         f"{r['physics_of_loop_us']:8.2f} µs/step  (CPU {r['physics_of_loop_cpu_us']:.2f}; "
+         f"{r['physics_ratio_cpu']:.2f} x the floor)"),
         ("the algorithm: loop less its own physics, per control step", f"{r['algorithm_us_per_control_step']:8.1f} µs"),
         ("work beyond the floor per control step", f"{r['work_us_per_control_step']:8.1f} µs"),
         (f"case 1 (duration 50, 20 targets), {trials} trials",
