@@ -359,6 +359,7 @@ def main(argv=None) -> dict:
     p.add_argument("--duration", type=float, default=None, help="override SimConfig.duration (default 50: case 1)")
     p.add_argument("--timestep", type=float, default=None, help="override SimConfig.timestep (default 0.025)")
     p.add_argument("--control-interval", type=int, default=None, help="override SimConfig.control_interval (default 2)")
+    p.add_argument("--vehicle", default=None, help="override SimConfig.vehicle (default point_mass)")
     args = p.parse_args(argv)
     if args.trials < 1:
         p.error("--trials must be >= 1")
@@ -369,6 +370,8 @@ def main(argv=None) -> dict:
         cfg = dataclasses.replace(cfg, timestep=args.timestep)
     if args.control_interval is not None:
         cfg = dataclasses.replace(cfg, control_interval=args.control_interval)
+    if args.vehicle is not None:
+        cfg = dataclasses.replace(cfg, vehicle=args.vehicle)
     cfg.validate()
     seeds = list(range(1, args.trials + 1))
     parts = loop_parts(cfg, seeds)

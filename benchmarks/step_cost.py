@@ -209,13 +209,16 @@ def numba_compile_times() -> dict:
             "numba_first_call_cached_s": round(warm["first_run_s"] - warm["second_run_s"], 2)}
 
 
-def measure(cfg: SimConfig, seed: int, rounds: int, trials: int) -> dict:
+def interleaved(cfg: SimConfig, seed: int, rounds: int) -> dict:
+    """Loop, floor, replay and stepped loop measured back to back in each of ``rounds`` rounds.
+
+    A shared machine's speed drifts over seconds, and a ratio of medians measured minutes apart
+    would carry the drift; so each ratio is taken within its round and the median of the rounds'
+    ratios is reported (µs per physics step; the loop runs the whole duration, no early end)."""
     _fresh(cfg, seed).run(early_end=False)  # kernels loaded, caches hot
-    # Interleaved rounds (loop, floor, replay, stepped loop back to back), the ratios taken within
-    # each round: a shared machine's speed drifts over seconds, and a ratio of medians measured
-    # minutes apart would carry the drift.
     per = {k: [] for k in ("loop", "loop_cpu", "floor", "floor_cpu", "replay", "replay_cpu", "step")}
     ratios, ratios_cpu, replay_ratios = [], [], []
+    n_steps = 0
     for _ in range(rounds):
         loop_r, loop_cpu_r, n_steps = loop_us(cfg, seed, 1)
         floor_r, floor_cpu_r = floor_us(cfg, seed, n_steps, 1)
@@ -228,16 +231,22 @@ def measure(cfg: SimConfig, seed: int, rounds: int, trials: int) -> dict:
         ratios_cpu.append(loop_cpu_r / floor_cpu_r)
         replay_ratios.append(replay_cpu_r / floor_cpu_r)
     med = {k: statistics.median(v) for k, v in per.items()}
-    loop, loop_cpu, floor, floor_cpu = med["loop"], med["loop_cpu"], med["floor"], med["floor_cpu"]
-    replay, replay_cpu, step_loop = med["replay"], med["replay_cpu"], med["step"]
+    return {**med, "ratio": statistics.median(ratios), "ratio_cpu": statistics.median(ratios_cpu),
+            "replay_ratio_cpu": statistics.median(replay_ratios), "physics_steps": n_steps}
+
+
+def measure(cfg: SimConfig, seed: int, rounds: int, trials: int) -> dict:
+    m = interleaved(cfg, seed, rounds)
+    loop, loop_cpu, floor, floor_cpu = m["loop"], m["loop_cpu"], m["floor"], m["floor_cpu"]
+    replay, replay_cpu, step_loop, n_steps = m["replay"], m["replay_cpu"], m["step"], m["physics_steps"]
     seeds = list(range(100, 100 + trials))
     tpm1, s1 = trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), seeds)
     tpm2, s2 = trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), seeds)
     return {
-        "floor_us": round(floor, 2), "loop_us": round(loop, 2), "ratio": round(statistics.median(ratios), 3),
+        "floor_us": round(floor, 2), "loop_us": round(loop, 2), "ratio": round(m["ratio"], 3),
         "floor_cpu_us": round(floor_cpu, 2), "loop_cpu_us": round(loop_cpu, 2),
-        "ratio_cpu": round(statistics.median(ratios_cpu), 3),
-        "physics_ratio_cpu": round(statistics.median(replay_ratios), 3),
+        "ratio_cpu": round(m["ratio_cpu"], 3),
+        "physics_ratio_cpu": round(m["replay_ratio_cpu"], 3),
         "step_loop_us": round(step_loop, 2), "step_loop_ratio": round(step_loop / floor, 3),
         "physics_of_loop_us": round(replay, 2), "physics_of_loop_cpu_us": round(replay_cpu, 2),
         "algorithm_us_per_control_step": round((loop - replay) * cfg.control_interval, 1),

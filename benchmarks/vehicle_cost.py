@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 sys.path.insert(1, str(Path(__file__).resolve().parent))
 import step_cost as step_cost_module  # noqa: E402  (the floor, loop and replay measurements)
 from swarmsim.config import SimConfig
-from swarmsim.loop.simulation import Simulation, run_trial
+from swarmsim.loop.simulation import run_trial
 from swarmsim.sweeps import mean_ci
 from swarmsim.world.assembly import builtin_vehicles
 
@@ -49,17 +49,16 @@ METRICS = ("avg_time", "avg_error", "false_register_pct")
 
 
 def step_cost(cfg: SimConfig, seed: int, rounds: int) -> dict:
-    """benchmarks/step_cost.py's measurements for this vehicle: the loop (``Simulation.run``, the
-    compiled loop every vehicle uses, whole duration, no early end), the floor (bare mj_step,
-    zero controls, same world and start, as many steps) and the loop's own trajectory replayed
-    through bare mj_step (its physics without the algorithm); medians of ``rounds``, CPU time
-    of this process (wall time beside it)."""
-    loop_wall, loop_cpu, steps = step_cost_module.loop_us(cfg, seed, rounds)
-    floor_wall, floor_cpu = step_cost_module.floor_us(cfg, seed, steps, rounds)
-    replay_wall, replay_cpu = step_cost_module.replay_us(cfg, seed, rounds)
-    return {"floor_us_per_step": floor_cpu, "loop_us_per_step": loop_cpu, "replay_us_per_step": replay_cpu,
-            "step_cost_ratio": loop_cpu / floor_cpu, "replay_ratio": replay_cpu / floor_cpu,
-            "floor_wall_us": floor_wall, "loop_wall_us": loop_wall, "step_cost_ratio_wall": loop_wall / floor_wall}
+    """benchmarks/step_cost.py's interleaved measurement for this vehicle: the loop
+    (``Simulation.run``, the compiled loop every vehicle uses, whole duration, no early end), the
+    floor (bare mj_step, zero controls, same world and start, as many steps) and the loop's own
+    trajectory replayed through bare mj_step (its physics without the algorithm), back to back in
+    each round; the ratios are medians of the rounds' ratios."""
+    m = step_cost_module.interleaved(cfg, seed, rounds)
+    return {"floor_us_per_step": m["floor_cpu"], "loop_us_per_step": m["loop_cpu"],
+            "replay_us_per_step": m["replay_cpu"], "step_cost_ratio": m["ratio_cpu"],
+            "replay_ratio": m["replay_ratio_cpu"], "floor_wall_us": m["floor"], "loop_wall_us": m["loop"],
+            "step_cost_ratio_wall": m["ratio"]}
 
 
 def main(argv=None) -> dict:

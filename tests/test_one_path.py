@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 import controllers.state as state_module
 from controllers.state import ControlState
-from swarmsim.config import FaultParams, LocatingParams, SimConfig, StartParams
+from swarmsim.config import FaultParams, LocatingParams, SimConfig, StartParams, apply_preset
 from swarmsim.loop.guards import NumericalError
 from swarmsim.loop.simulation import Simulation
 
@@ -30,6 +30,7 @@ BASE = SimConfig()
 
 CASES = {
     "case1": BASE,                                                             # 50 time units, 20 targets
+    "paper_preset": dataclasses.replace(apply_preset(BASE, "paper"), duration=30.0),
     "case2": dataclasses.replace(BASE, duration=60.0, n_targets=5),
     "roam_2x16": dataclasses.replace(BASE, n_swarms=2, duration=30.0,
                                      search=dataclasses.replace(BASE.search, policy="roam")),
