@@ -4,8 +4,9 @@
     python benchmarks/trial_profile.py --trials 20
 
 Profiles ``run_trial`` (seeds 100 ..) with the standard library's cProfile (the compiled loop
-is one call, ``run_steps``, so the profiler's per-call cost does not touch it) and prints the
-share of the total in: the compiled loop, building the simulation (of which building the
+is one call of the numba function ``run_steps`` from ``Simulation._advance``, so the profiler's
+per-call cost does not touch it, and its time counts as ``_advance``'s own) and prints the share
+of the total in: the loop, building the simulation (of which building the
 world), and computing the metrics. Then the cost of compiling the default world from its
 specs (``swarmsim.world.assembly._compile_world``) against copying the compiled model, which is what
 ``build_world`` does for every world after the first. The last line printed is JSON.
@@ -28,9 +29,9 @@ from swarmsim.loop.simulation import run_trial
 from swarmsim.world.assembly import Vehicle, _compile_world
 
 #: (label, file suffix, function name) of the parts reported; cumulative time of each.
-PARTS = [("compiled loop (run_steps)", "compiled_loop.py", "run_steps"),
+PARTS = [("the loop (Simulation._advance: compiled run_steps, refills)", "simulation.py", "_advance"),
          ("building the simulation (Simulation.__init__)", "simulation.py", "__init__"),
-         ("  of which the world (build_world)", "world.py", "build_world"),
+         ("  of which the world (build_world)", "assembly.py", "build_world"),
          ("computing the metrics (compute_metrics)", "metrics.py", "compute_metrics")]
 
 
