@@ -23,6 +23,7 @@ dropped): it must fail, so the tests can catch a real error.
 from __future__ import annotations
 
 import dataclasses
+import re
 import sys
 import types
 from pathlib import Path
@@ -84,7 +85,10 @@ def compile_variant(module, replacements: list[tuple[str, str]], overrides: dict
     for old, new in replacements:
         assert source.count(old) == 1, f"planted defect: {old!r} not found once in {module.__name__}"
         source = source.replace(old, new)
-    source = source.replace("@njit(cache=True)", "@njit").replace('@njit(cache=True, inline="always")', "@njit")
+    # No variant may touch the real kernels' cache: every decorator loses cache=True (and inlining).
+    source = re.sub(r"@njit\(([^)]*)\)", lambda m: "@njit(" + ", ".join(
+        a for a in (x.strip() for x in m.group(1).split(",")) if a and not a.startswith(("cache=", "inline="))) + ")",
+        source)
     variant = types.ModuleType(f"{module.__name__}_variant{len(sys.modules)}")
     sys.modules[variant.__name__] = variant  # dataclasses look their module up there
     code = compile(source, module.__file__, "exec")
