@@ -4,10 +4,11 @@
 
 Case 1 4* and case 2 4* (the paper's Tables 1-2 rows with 4 swarms of 8 under divide), 100
 trials each, for the ``paper`` preset, the project's algorithm before these improvements
-(``before``: the default preset with every part off), each part switched on alone, and the
-default preset (every part on). Each condition is a config of one sweep, through the
-experiments' sweep runner, so a killed run resumes; the cells are mean ± 95% CI over the
-trials. Prints the markdown table README quotes; writes it to ``--out``/ablation.md.
+(``before``: the default preset with every part off), each part switched on alone, the
+default preset (every part on), and the default preset with the wall band of a Lévy turn's
+score weighted as open ground (``wall_leg_weight`` 1). Each condition is a config of one
+sweep, through the experiments' sweep runner, so a killed run resumes; the cells are mean ±
+95% CI over the trials. Prints the markdown table README quotes; writes it to ``--out``/ablation.md.
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ PARTS = {
     "walls: outermost-agent clearance and virtual wall": _WALLS,
     "coverage memory (with wall-following legs)": {
         "search": {**_WALLS["search"], "coverage": True, "covered_cut": _D.search.covered_cut,
-                   "release_fraction": _D.search.release_fraction, "wall_follow": True},
+                   "release_fraction": _D.search.release_fraction, "wall_follow": True,
+                   "wall_leg_weight": _D.search.wall_leg_weight},
         "swarm": _WALLS["swarm"]},
     "home in on sensing agents": {"search": {"home_in": True, "home_pull": _D.search.home_pull}},
     "multi-target locating": {"locating": {"multi_target": True}},
@@ -64,6 +66,7 @@ def conditions() -> dict[str, SimConfig]:
     for name, part in PARTS.items():
         out[f"+ {name} alone"] = with_overrides(base, _merge(OFF, part))
     out["default preset (all parts)"] = base
+    out["default preset, wall band weighted 1 (not 4)"] = with_overrides(base, {"search": {"wall_leg_weight": 1.0}})
     return out
 
 

@@ -280,7 +280,7 @@ def planar_spread_decision(positions, n, tolerance):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)
 def _has_planar_spread_svd(positions, n, tolerance):
     """:func:`_has_planar_spread` by LAPACK's SVD, the cloud scaled by a power of two first so
     no finite cloud can overflow inside it (numba cannot catch the error it would raise)."""

@@ -152,26 +152,27 @@ def levy_turn(s, t, p, st):
     """Eq. 13's turn of swarm s: a uniform random angle and a new flight time. With coverage
     memory, the heading is instead the best of ``coverage_candidates`` evenly spaced directions
     (a random rotation of the fan) by the uncovered cells a flight of that length would cross in
-    the swarm's region, with ``wall_follow`` those of the wall band it would then follow too
-    (else a ray toward a wall scores only up to the wall, and walls go unvisited); the random
-    turn is kept when every candidate crosses covered ground only."""
+    the swarm's region, with ``wall_follow`` those of the wall band it would then follow too,
+    each counted ``wall_leg_weight`` times (else a ray toward a wall scores only up to the wall,
+    and walls go unvisited); the random turn is kept when every candidate crosses covered
+    ground only."""
     i = _take(st, 3)
     flight = levy_flight(st.rand[i + 1], p.mu, p.min_flight)
     turned = False
     if p.coverage:
-        best = 0
+        best = 0.0
         bx = 0.0
         by = 0.0
         for k in range(p.coverage_candidates):
             angle = -math.pi + 2.0 * math.pi * (st.rand[i + 2] + k / p.coverage_candidates)
             hx = math.cos(angle)
             hy = math.sin(angle)
-            score = ray_uncovered(st.coverage, s, st.centre[s, 0], st.centre[s, 1], hx, hy, p.speed * flight,
-                                  st.region[s], p.arena, p.coverage_cell)
+            score = float(ray_uncovered(st.coverage, s, st.centre[s, 0], st.centre[s, 1], hx, hy, p.speed * flight,
+                                        st.region[s], p.arena, p.coverage_cell))
             if p.wall_follow:
-                score += wall_leg_uncovered(st.coverage, s, st.centre[s, 0], st.centre[s, 1], hx, hy,
-                                            p.speed * flight, st.region[s], st.wall_side[s], p.arena,
-                                            p.coverage_cell)
+                score += p.wall_leg_weight * wall_leg_uncovered(st.coverage, s, st.centre[s, 0], st.centre[s, 1],
+                                                                hx, hy, p.speed * flight, st.region[s],
+                                                                st.wall_side[s], p.arena, p.coverage_cell)
             if score > best:
                 best = score
                 bx = hx
@@ -338,9 +339,19 @@ def steer_searching(t, positions, velocities, p, st):
             _release_region(s, p, st)
         if st.phase[s] != 0:
             continue
+        homing = False
+        if p.home_in:
+            st.C_c[s] = 0.0
+            st.estimate[s, 0] = math.nan
+            st.estimate[s, 1] = math.nan
+            if st.count[s] > 0:
+                homing = _home_in(s, positions, p, st)
         if st.mode[s] == FOLLOW:
-            _follow(s, t, positions, velocities, p, st)
-            continue
+            if not homing:
+                _follow(s, t, positions, velocities, p, st)
+                continue
+            if p.wall_repulsion > 0.0:
+                continue  # a target by the wall: home in on it, then follow on
         if p.coverage and p.covered_cut > 0.0:
             ax = st.centre[s, 0] + p.coverage_cell * st.heading[s, 0]
             ay = st.centre[s, 1] + p.coverage_cell * st.heading[s, 1]
@@ -352,13 +363,6 @@ def steer_searching(t, positions, velocities, p, st):
                     st.next_turn[s] = t
             else:
                 st.covered_since[s] = math.nan
-        homing = False
-        if p.home_in:
-            st.C_c[s] = 0.0
-            st.estimate[s, 0] = math.nan
-            st.estimate[s, 1] = math.nan
-            if st.count[s] > 0:
-                homing = _home_in(s, positions, p, st)
         if not homing and t >= st.next_turn[s]:
             levy_turn(s, t, p, st)
         if homing and p.wall_repulsion > 0.0:

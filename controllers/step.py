@@ -165,7 +165,7 @@ def _principal_axis(positions, values, n):
     return math.cos(angle), math.sin(angle)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)  # its rare checks allocate; the hot path runs without NRT
 def settle_registration(s, t, y0, y1, p, st):
     """What swarm s's stabilised estimate (y0, y1) becomes (Section 4's registration, with our
     rules). Returns the number of new registrations.
@@ -401,7 +401,7 @@ def locate(s, t, positions, p, st):
     return made
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def control_step(t, positions, velocities, readings, valid, p, st, forces):
     """One control step of every swarm, in place (see the module docstring).
 

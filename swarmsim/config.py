@@ -96,6 +96,12 @@ class SearchParams:
         it) is uncovered ahead follows the wall, its outermost agent held at wall_clearance, round
         corners, until the band ahead is covered. Needs coverage and wall_clearance > 0.
     follow_gain: how hard a wall-following swarm corrects its distance to the wall (per unit).
+    wall_leg_weight: (ours) a Lévy turn counts each uncovered cell of the wall band its flight
+        would follow this many times against one of open ground: a pass along a wall senses the
+        band, the strip within r_s of the wall, while the swarm's own sensing circle, held
+        wall_clearance off the wall, covers the band's width only in part on an ordinary flight.
+        With 1 the band's targets were found markedly less often than the rest in case 1 (81%
+        against 92% with 4 swarms of 8 under divide); 4 evens them out (README, Beyond the paper).
     coverage: (ours; the paper's future work) each swarm keeps a map of the cells of side
         coverage_cell its agents have been in (controllers.coverage). A Lévy turn picks the best
         of coverage_candidates evenly spaced headings by the uncovered cells its flight would
@@ -116,6 +122,7 @@ class SearchParams:
     wall_clearance: float = param(0.2, ge=0.0, le=1e4)
     wall_follow: bool = param(True)
     follow_gain: float = param(2.0, ge=0.0, le=1e4)
+    wall_leg_weight: float = param(4.0, ge=0.0, le=1e3)
     coverage: bool = param(True)
     coverage_cell: float = param(1.0, ge=1e-3, le=1e4)
     coverage_candidates: int = param(12, ge=1, le=360)

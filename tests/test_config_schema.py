@@ -19,17 +19,17 @@ from swarmsim.loop.simulation import filter_params
 from swarmsim.scenarios import SCENARIOS
 from swarmsim.schema import arg_type, check_value, iter_specs, spec_of
 
-# Digests of swarmsim 0.3.0's configs (recorded sweeps resume by them): the schema's declarations
+# Digests of swarmsim 0.4.0's configs (recorded sweeps resume by them): the schema's declarations
 # add only metadata, so building, validating and rebuilding a config must not change them. (0.1.0's,
 # before the schema, were the same values with the schema; 0.2.0 added fields and the version;
-# 0.3.0 changed the control step and the wall defaults.)
+# 0.3.0 changed the control step and the wall defaults; 0.4.0 added search.wall_leg_weight.)
 DIGESTS = {
-    "default": "809ae9b5893ad841",
-    "case2": "f4ad8fe6fe1e7a9d",
-    "flyover": "c42e635bc9e4656e",
-    "filters": "4f1425ecf784d76d",
-    "faults": "e7077bc5a9d8fd4f",
-    "psnr-roam-8": "7b0d077e685e7d35",
+    "default": "0be0cf0aaa89db58",
+    "case2": "3ad73ed8979d9436",
+    "flyover": "a81ee89bf60525cf",
+    "filters": "9beb12a45ec21d56",
+    "faults": "b513c72474ffbe7f",
+    "psnr-roam-8": "d453544de667ce9f",
 }
 
 

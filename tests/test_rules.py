@@ -501,7 +501,7 @@ def steer(t, positions, p, st, velocities=None, fn=steer_searching):
 def test_the_default_preset_has_the_rules_on():
     s = CFG.search
     assert s.home_in and s.home_pull == 1.0 and s.wall_follow and s.coverage and s.wall_clearance == 0.2
-    assert s.covered_cut == 1.0 and s.release_fraction == 0.9 and s.coverage_cell == 1.0
+    assert s.covered_cut == 1.0 and s.release_fraction == 0.9 and s.coverage_cell == 1.0 and s.wall_leg_weight == 4.0
     assert P1.speed == 2.0 and P1.wall_repulsion > 0.0
 
 
@@ -734,3 +734,40 @@ def test_a_released_swarm_crosses_its_old_border():
         positions[:8] += [4.7, 0.0]  # centre (9.7, 10)
         steer(10.05, positions, p, st)
         np.testing.assert_array_equal(st.heading[0], [1.0, 0.0] if released else [-1.0, 0.0])
+
+
+def check_wall_band_weight(fn=steer_searching):
+    """A swarm at (5, 2.5) whose flight has ended (u = 0.5: a flight of 4, 8 long at speed 2), its
+    map covered but for the south wall's band west of x = 5 (5 cells) and the column x = 5 north of
+    y = 4 (6 cells); the turn's fan starts at -pi (u = 0), so one candidate flies due north and one
+    due south. A flight south reaches the wall after 2.5 and would follow the band for the 5 cells
+    left: weighted 1 it scores 5 against the north's 6 and the swarm turns north; weighted 4 it
+    scores 20 and the swarm turns south."""
+    headings = {}
+    for weight in (1.0, 4.0):
+        p = params(search=dataclasses.replace(CFG.search, wall_leg_weight=weight))
+        st, positions = search_state(p, [(5.0, 2.5)], [(1.0, 0.0)], next_turn=10.0)
+        st.rand[:3] = [0.3, 0.5, 0.0]
+        st.coverage[0] = True
+        st.coverage[0, 0:5, 0] = False
+        st.coverage[0, 5, 4:] = False
+        steer(10.0, positions, p, st, fn=fn)
+        assert st.next_turn[0] == 14.0 and st.mode[0] == LEVY
+        headings[weight] = st.heading[0].copy()
+    np.testing.assert_allclose(headings[1.0], [0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(headings[4.0], [0.0, -1.0], atol=1e-12)
+
+
+def test_a_levy_turn_weighs_the_wall_band_it_would_follow():
+    """Catches the weight ignored (planted below), applied to the open ray instead of the band, or
+    the band's cells not counted at all."""
+    check_wall_band_weight()
+
+
+def test_planted_defect_wall_band_weight_ignored():
+    callees = {name: getattr(search_module, name) for name in ("_follow", "_end_follow", "_home_in",
+                                                               "_release_region", "_extreme", "_take")}
+    variant = compile_variant(search_module, [("score += p.wall_leg_weight * wall_leg_uncovered(",
+                                               "score += wall_leg_uncovered(")], callees)
+    with pytest.raises(AssertionError):
+        check_wall_band_weight(variant.steer_searching)

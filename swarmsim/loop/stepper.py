@@ -71,7 +71,7 @@ class LoopSettings(NamedTuple):
     warmup: float             # until then every sensor reads 0 (no target, no noise): the swarm settles
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def sense_phase(qpos, qvel, index, sensor_z, sensor_drop, row, targets, sig, sigma, dropout, disabled, true_signal,
                 readings, valid, la):
     """MjData -> arrays -> Eq. 1: the step's state into ``la`` and its readings (row ``row`` of the blocks)."""
@@ -80,7 +80,7 @@ def sense_phase(qpos, qvel, index, sensor_z, sensor_drop, row, targets, sig, sig
           readings, valid)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def quiet_phase(qpos, qvel, index, true_signal, readings, valid, la):
     """MjData -> arrays, and readings of exactly 0 (the warm-up: no target is sensed, no noise drawn)."""
     read_planar_state(qpos, qvel, index, la.positions, la.velocities, la.yaw, la.yaw_rate)
