@@ -153,13 +153,15 @@ def levy_turn(s, t, p, st):
     memory, the heading is instead the best of ``coverage_candidates`` evenly spaced directions
     (a random rotation of the fan) by the uncovered cells a flight of that length would cross in
     the swarm's region, with ``wall_follow`` those of the wall band it would then follow too,
-    each counted ``wall_leg_weight`` times (else a ray toward a wall scores only up to the wall,
-    and walls go unvisited); the random turn is kept when every candidate crosses covered
-    ground only."""
+    each counted ``wall_leg_weight`` times, proportionally fewer for a swarm of fewer than
+    ``wall_leg_agents`` agents (at least once; else a ray toward a wall scores only up to the
+    wall, and walls go unvisited); the random turn is kept when every candidate crosses
+    covered ground only."""
     i = _take(st, 3)
     flight = levy_flight(st.rand[i + 1], p.mu, p.min_flight)
     turned = False
     if p.coverage:
+        weight = max(1.0, p.wall_leg_weight * min(1.0, (p.starts[s + 1] - p.starts[s]) / p.wall_leg_agents))
         best = 0.0
         bx = 0.0
         by = 0.0
@@ -170,9 +172,9 @@ def levy_turn(s, t, p, st):
             score = float(ray_uncovered(st.coverage, s, st.centre[s, 0], st.centre[s, 1], hx, hy, p.speed * flight,
                                         st.region[s], p.arena, p.coverage_cell))
             if p.wall_follow:
-                score += p.wall_leg_weight * wall_leg_uncovered(st.coverage, s, st.centre[s, 0], st.centre[s, 1],
-                                                                hx, hy, p.speed * flight, st.region[s],
-                                                                st.wall_side[s], p.arena, p.coverage_cell)
+                score += weight * wall_leg_uncovered(st.coverage, s, st.centre[s, 0], st.centre[s, 1], hx, hy,
+                                                     p.speed * flight, st.region[s], st.wall_side[s], p.arena,
+                                                     p.coverage_cell)
             if score > best:
                 best = score
                 bx = hx

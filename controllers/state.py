@@ -70,6 +70,7 @@ class ControlParams(NamedTuple):
     wall_follow: bool        # follow walls whose band is uncovered (ours)
     follow_gain: float
     wall_leg_weight: float   # a Lévy turn's weight of the wall band it would follow (ours)
+    wall_leg_agents: float   # ... for swarms of at least this many agents, proportionally less below
     coverage: bool           # coverage memory (ours, controllers.coverage)
     coverage_cell: float
     coverage_candidates: int
@@ -178,7 +179,8 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
 
     ``swarm``: the fields of ``swarmsim.config.SwarmParams`` (alpha, beta, C_r, l_r, C_a, l_a,
     C_o, C_c, heading_gain, halt_gain, halt_time); ``search``: mu, min_flight, wall_margin,
-    region_margin and optionally wall_clearance, wall_follow, follow_gain, wall_leg_weight, coverage,
+    region_margin and optionally wall_clearance, wall_follow, follow_gain, wall_leg_weight, wall_leg_agents,
+    coverage,
     coverage_cell, coverage_candidates, covered_cut, release_fraction (our rules; off when
     absent); ``locating``: consensus, min_samples, window, tolerance,
     estimate_interval, lost_timeout, max_duration, duplicate_radius, min_agents, reset_on_return;
@@ -210,6 +212,7 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
         region_margin=float(search.region_margin),
         wall_clearance=float(opt("wall_clearance", 0.0)), wall_follow=bool(opt("wall_follow", False)),
         follow_gain=float(opt("follow_gain", 2.0)), wall_leg_weight=float(opt("wall_leg_weight", 1.0)),
+        wall_leg_agents=float(opt("wall_leg_agents", 1.0)),
         coverage=bool(opt("coverage", False)), coverage_cell=cell,
         coverage_candidates=int(opt("coverage_candidates", 12)), covered_cut=float(opt("covered_cut", 0.0)),
         release_fraction=float(opt("release_fraction", 2.0)), home_in=bool(opt("home_in", False)),

@@ -102,6 +102,9 @@ class SearchParams:
         wall_clearance off the wall, covers the band's width only in part on an ordinary flight.
         With 1 the band's targets were found markedly less often than the rest in case 1 (81%
         against 92% with 4 swarms of 8 under divide); 4 evens them out (README, Beyond the paper).
+    wall_leg_agents: a swarm of n < wall_leg_agents agents weighs the band wall_leg_weight x n /
+        wall_leg_agents times (at least once): a swarm of 2 or 4 finds the band's targets as often
+        as the rest with weight 1 to 2 already, and a larger weight only costs it interior targets.
     coverage: (ours; the paper's future work) each swarm keeps a map of the cells of side
         coverage_cell its agents have been in (controllers.coverage). A Lévy turn picks the best
         of coverage_candidates evenly spaced headings by the uncovered cells its flight would
@@ -122,7 +125,8 @@ class SearchParams:
     wall_clearance: float = param(0.2, ge=0.0, le=1e4)
     wall_follow: bool = param(True)
     follow_gain: float = param(2.0, ge=0.0, le=1e4)
-    wall_leg_weight: float = param(4.0, ge=0.0, le=1e3)
+    wall_leg_weight: float = param(4.0, ge=1.0, le=1e3)
+    wall_leg_agents: int = param(8, ge=1, le=10_000)
     coverage: bool = param(True)
     coverage_cell: float = param(1.0, ge=1e-3, le=1e4)
     coverage_candidates: int = param(12, ge=1, le=360)

@@ -22,14 +22,14 @@ from swarmsim.schema import arg_type, check_value, iter_specs, spec_of
 # Digests of swarmsim 0.4.0's configs (recorded sweeps resume by them): the schema's declarations
 # add only metadata, so building, validating and rebuilding a config must not change them. (0.1.0's,
 # before the schema, were the same values with the schema; 0.2.0 added fields and the version;
-# 0.3.0 changed the control step and the wall defaults; 0.4.0 added search.wall_leg_weight.)
+# 0.3.0 changed the control step and the wall defaults; 0.4.0 added search.wall_leg_weight and wall_leg_agents.)
 DIGESTS = {
-    "default": "0be0cf0aaa89db58",
-    "case2": "3ad73ed8979d9436",
-    "flyover": "a81ee89bf60525cf",
-    "filters": "9beb12a45ec21d56",
-    "faults": "b513c72474ffbe7f",
-    "psnr-roam-8": "d453544de667ce9f",
+    "default": "b26a1db7f7f1637c",
+    "case2": "5ebb9ed4dea5900b",
+    "flyover": "9de591f8c3e8d3f2",
+    "filters": "a9ec220720eecfb2",
+    "faults": "4687767d397fc2a2",
+    "psnr-roam-8": "141761d7994f07ce",
 }
 
 

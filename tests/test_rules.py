@@ -501,7 +501,8 @@ def steer(t, positions, p, st, velocities=None, fn=steer_searching):
 def test_the_default_preset_has_the_rules_on():
     s = CFG.search
     assert s.home_in and s.home_pull == 1.0 and s.wall_follow and s.coverage and s.wall_clearance == 0.2
-    assert s.covered_cut == 1.0 and s.release_fraction == 0.9 and s.coverage_cell == 1.0 and s.wall_leg_weight == 4.0
+    assert s.covered_cut == 1.0 and s.release_fraction == 0.9 and s.coverage_cell == 1.0
+    assert s.wall_leg_weight == 4.0 and s.wall_leg_agents == 8
     assert P1.speed == 2.0 and P1.wall_repulsion > 0.0
 
 
@@ -737,15 +738,16 @@ def test_a_released_swarm_crosses_its_old_border():
 
 
 def check_wall_band_weight(fn=steer_searching):
-    """A swarm at (5, 2.5) whose flight has ended (u = 0.5: a flight of 4, 8 long at speed 2), its
-    map covered but for the south wall's band west of x = 5 (5 cells) and the column x = 5 north of
-    y = 4 (6 cells); the turn's fan starts at -pi (u = 0), so one candidate flies due north and one
-    due south. A flight south reaches the wall after 2.5 and would follow the band for the 5 cells
-    left: weighted 1 it scores 5 against the north's 6 and the swarm turns north; weighted 4 it
-    scores 20 and the swarm turns south."""
-    headings = {}
-    for weight in (1.0, 4.0):
-        p = params(search=dataclasses.replace(CFG.search, wall_leg_weight=weight))
+    """A swarm of 8 at (5, 2.5) whose flight has ended (u = 0.5: a flight of 4, 8 long at speed 2),
+    its map covered but for the south wall's band west of x = 5 (5 cells) and the column x = 5
+    north of y = 4 (6 cells); the turn's fan starts at -pi (u = 0), so one candidate flies due
+    north and one due south. A flight south reaches the wall after 2.5 and would follow the band
+    for the 5 cells left: weighted 1 it scores 5 against the north's 6 and the swarm turns north;
+    weighted 4 it scores 20 and the swarm turns south; weighted 4 for swarms of 32 or more, this
+    swarm of 8 weighs it 4 x 8 / 32 = 1 and turns north; for swarms of 16, 2 (10 > 6): south."""
+    for weight, agents, heading in ((1.0, 8, (0.0, 1.0)), (4.0, 8, (0.0, -1.0)), (4.0, 32, (0.0, 1.0)),
+                                    (4.0, 16, (0.0, -1.0))):
+        p = params(search=dataclasses.replace(CFG.search, wall_leg_weight=weight, wall_leg_agents=agents))
         st, positions = search_state(p, [(5.0, 2.5)], [(1.0, 0.0)], next_turn=10.0)
         st.rand[:3] = [0.3, 0.5, 0.0]
         st.coverage[0] = True
@@ -753,21 +755,23 @@ def check_wall_band_weight(fn=steer_searching):
         st.coverage[0, 5, 4:] = False
         steer(10.0, positions, p, st, fn=fn)
         assert st.next_turn[0] == 14.0 and st.mode[0] == LEVY
-        headings[weight] = st.heading[0].copy()
-    np.testing.assert_allclose(headings[1.0], [0.0, 1.0], atol=1e-12)
-    np.testing.assert_allclose(headings[4.0], [0.0, -1.0], atol=1e-12)
+        np.testing.assert_allclose(st.heading[0], heading, atol=1e-12, err_msg=f"weight {weight}, agents {agents}")
 
 
 def test_a_levy_turn_weighs_the_wall_band_it_would_follow():
-    """Catches the weight ignored (planted below), applied to the open ray instead of the band, or
-    the band's cells not counted at all."""
+    """Catches the weight ignored or not scaled down for a smaller swarm (both planted below),
+    applied to the open ray instead of the band, or the band's cells not counted at all."""
     check_wall_band_weight()
 
 
-def test_planted_defect_wall_band_weight_ignored():
-    callees = {name: getattr(search_module, name) for name in ("_follow", "_end_follow", "_home_in",
-                                                               "_release_region", "_extreme", "_take")}
-    variant = compile_variant(search_module, [("score += p.wall_leg_weight * wall_leg_uncovered(",
-                                               "score += wall_leg_uncovered(")], callees)
+SEARCH_CALLEES = ("_follow", "_end_follow", "_home_in", "_release_region", "_extreme", "_take")
+
+
+@pytest.mark.parametrize("old, new", [
+    ("                score += weight * wall_leg_uncovered(", "                score += wall_leg_uncovered("),
+    ("        weight = max(1.0, p.wall_leg_weight * min(1.0, (p.starts[s + 1] - p.starts[s]) / p.wall_leg_agents))\n",
+     "        weight = p.wall_leg_weight\n")], ids=["weight-ignored", "not-scaled-by-swarm-size"])
+def test_planted_defect_wall_band_weight(old, new):
+    variant = compile_variant(search_module, [(old, new)], {name: getattr(search_module, name) for name in SEARCH_CALLEES})
     with pytest.raises(AssertionError):
         check_wall_band_weight(variant.steer_searching)
