@@ -79,7 +79,8 @@ from controllers.locating import (LM_FTOL, LM_GTOL, LM_MAX_EVALUATIONS, LM_XTOL,
                                   estimate_target, fit_target, lm_solve, register_box, weighted_centre)
 from controllers.state import LOCATING, ROOM_OK, grow_state, room_for_step, state_copy  # noqa: E402
 from controllers.step import control_step  # noqa: E402
-from swarmsim.config import SimConfig  # noqa: E402
+from swarmsim.config import SimConfig, apply_preset  # noqa: E402
+from swarmsim.presets import PRESETS  # noqa: E402
 from swarmsim.loop.simulation import Simulation, signal_profile  # noqa: E402
 
 #: Accumulator slots of the timed copies (ns), in the order printed.
@@ -360,6 +361,7 @@ def main(argv=None) -> dict:
     p.add_argument("--timestep", type=float, default=None, help="override SimConfig.timestep (default 0.025)")
     p.add_argument("--control-interval", type=int, default=None, help="override SimConfig.control_interval (default 2)")
     p.add_argument("--vehicle", default=None, help="override SimConfig.vehicle (default point_mass)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="the algorithm's preset (default swarmsim)")
     args = p.parse_args(argv)
     if args.trials < 1:
         p.error("--trials must be >= 1")
@@ -372,6 +374,8 @@ def main(argv=None) -> dict:
         cfg = dataclasses.replace(cfg, control_interval=args.control_interval)
     if args.vehicle is not None:
         cfg = dataclasses.replace(cfg, vehicle=args.vehicle)
+    if args.preset is not None:
+        cfg = apply_preset(cfg, args.preset)
     cfg.validate()
     seeds = list(range(1, args.trials + 1))
     parts = loop_parts(cfg, seeds)
