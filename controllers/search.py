@@ -330,7 +330,10 @@ def steer_searching(t, positions, velocities, p, st):
     agents sense right up to it. With coverage memory, a flight over ground the swarm has
     already covered for ``covered_cut`` ends early, a swarm whose assigned region is covered
     to ``release_fraction`` may search the whole arena, and with ``wall_follow`` a swarm that
-    reaches a wall whose band ahead is uncovered follows it (:func:`_follow`).
+    reaches a wall whose band ahead is uncovered follows it (:func:`_follow`). A homing swarm
+    (``home_in``: :func:`_home_in`) steers for its sensing agents, a wall-following one too:
+    no Lévy turn and no wall-following step meanwhile, and only its region's borders turn it
+    back (with the virtual wall on, which keeps its agents off a wall).
     """
     n_swarms = st.phase.shape[0]
     if p.coverage:
@@ -348,12 +351,9 @@ def steer_searching(t, positions, velocities, p, st):
             st.estimate[s, 1] = math.nan
             if st.count[s] > 0:
                 homing = _home_in(s, positions, p, st)
-        if st.mode[s] == FOLLOW:
-            if not homing:
-                _follow(s, t, positions, velocities, p, st)
-                continue
-            if p.wall_repulsion > 0.0:
-                continue  # a target by the wall: home in on it, then follow on
+        if st.mode[s] == FOLLOW and not homing:
+            _follow(s, t, positions, velocities, p, st)
+            continue
         if p.coverage and p.covered_cut > 0.0:
             ax = st.centre[s, 0] + p.coverage_cell * st.heading[s, 0]
             ay = st.centre[s, 1] + p.coverage_cell * st.heading[s, 1]
@@ -367,8 +367,6 @@ def steer_searching(t, positions, velocities, p, st):
                 st.covered_since[s] = math.nan
         if not homing and t >= st.next_turn[s]:
             levy_turn(s, t, p, st)
-        if homing and p.wall_repulsion > 0.0:
-            continue  # a homing swarm may go up to a wall: the virtual wall keeps its agents off it
         region = st.region[s]
         cap = 0.3 * min(region[2] - region[0], region[3] - region[1])
         for k in range(4):
@@ -378,6 +376,8 @@ def steer_searching(t, positions, velocities, p, st):
             if not (h < 0.0 if low else h > 0.0):
                 continue
             wall = st.wall_side[s, k]
+            if homing and wall and p.wall_repulsion > 0.0:
+                continue  # a homing swarm may go up to a wall (the virtual wall keeps its agents off it), not over a border
             if wall and p.wall_clearance > 0.0:
                 e = _extreme(positions, p.starts[s], p.starts[s + 1], st.working, axis, low)
                 near = e < region[k] + p.wall_clearance if low else e > region[k] - p.wall_clearance

@@ -775,3 +775,30 @@ def test_planted_defect_wall_band_weight(old, new):
     variant = compile_variant(search_module, [(old, new)], {name: getattr(search_module, name) for name in SEARCH_CALLEES})
     with pytest.raises(AssertionError):
         check_wall_band_weight(variant.steer_searching)
+
+
+def check_homing_stops_at_a_border(fn=steer_searching):
+    """Two regions side by side (x = 10 the border, not a wall). Swarm 0 at (9.7, 5), its agent at
+    (10.2, 5) at b = 1: it homes in eastward, (1, 0), but its centre is within region_margin (0.5)
+    of the border, so the border turns it back, (-1, 0): a homing swarm may go up to a wall (the
+    virtual wall keeps its agents off it), never over a border into a neighbour's region."""
+    p = params(2, REGIONS_2)
+    st, positions = search_state(p, [(9.7, 5.0), (15.0, 5.0)], [(1.0, 0.0), (1.0, 0.0)])
+    st.status_b[4] = 1
+    steer(10.0, positions, p, st, fn=fn)
+    assert st.C_c[0] == p.home_pull  # it is homing
+    np.testing.assert_allclose(st.heading[0], [-1.0, 0.0], atol=1e-12)
+
+
+def test_a_homing_swarm_is_turned_back_at_its_regions_border():
+    """Catches a homing swarm exempt from the border rule as from the walls' (planted below: a
+    false CUSUM alarm then led a swarm out of its region, tests/test_arena.py), and a homing
+    swarm with no turn-back at all."""
+    check_homing_stops_at_a_border()
+
+
+def test_planted_defect_homing_crosses_a_border():
+    variant = search_variant("            if homing and wall and p.wall_repulsion > 0.0:\n",
+                             "            if homing and p.wall_repulsion > 0.0:\n")
+    with pytest.raises(AssertionError):
+        check_homing_stops_at_a_border(variant)
