@@ -299,9 +299,11 @@ def main(argv=None) -> dict:
     p.add_argument("--timestep", type=float, default=None, help="override SimConfig.timestep")
     p.add_argument("--control-interval", type=int, default=None, help="override SimConfig.control_interval")
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,
-                   help="the algorithm's preset (default swarmsim, the default preset; paper: the paper's algorithm, our rules off)")
+                   help="the algorithm's preset (default swarmsim, the default preset; "
+                        "paper: the paper's algorithm, our rules off)")
     p.add_argument("--parts-off", action="store_true",
-                   help="the default preset with every part of Beyond the paper off (benchmarks/ablation.py's 'before')")
+                   help="the default preset with every part of Beyond the paper off "
+                        "(benchmarks/ablation.py's 'before')")
     p.add_argument("--numba-compile", action="store_true", help="also time numba's cold compile vs cached load")
     p.add_argument("--no-guard", action="store_true", help="without the per-step numerical guard")
     p.add_argument("--batch", type=int, default=8, help="trials in the batch rows (0: no batch rows)")
@@ -339,10 +341,12 @@ def main(argv=None) -> dict:
         result["batch"] = measure_batch(cfg, args.seed, args.rounds, args.batch, args.threads)
     if args.numba_compile:
         result.update(numba_compile_times())
-    result.update({"preset": args.preset or "swarmsim", "parts_off": args.parts_off, "vehicle": cfg.vehicle, "faults": dataclasses.asdict(cfg.faults), "timestep": cfg.timestep,
+    result.update({"preset": args.preset or "swarmsim", "parts_off": args.parts_off, "vehicle": cfg.vehicle,
+                   "faults": dataclasses.asdict(cfg.faults), "timestep": cfg.timestep,
                    "control_interval": cfg.control_interval, "cpus": os.cpu_count(), "machine": platform.machine(),
                    "processor": platform.processor() or platform.machine()})
-    print(f"preset {args.preset or 'swarmsim'}{', parts off' if args.parts_off else ''}; world: {cfg.n_agents} {cfg.vehicle} agents, {cfg.n_swarms} swarms, {cfg.n_targets} targets, "
+    print(f"preset {args.preset or 'swarmsim'}{', parts off' if args.parts_off else ''}; "
+          f"world: {cfg.n_agents} {cfg.vehicle} agents, {cfg.n_swarms} swarms, {cfg.n_targets} targets, "
           f"timestep {cfg.timestep}, control_interval {cfg.control_interval}, faults {cfg.faults}; seed {args.seed}; "
           f"{result['physics_steps']} physics steps; medians of {args.rounds}; {os.cpu_count()} CPUs")
     rows = _table(result, cfg, args.trials)

@@ -377,7 +377,7 @@ def steer_searching(t, positions, velocities, p, st):
                 continue
             wall = st.wall_side[s, k]
             if homing and wall and p.wall_repulsion > 0.0:
-                continue  # a homing swarm may go up to a wall (the virtual wall keeps its agents off it), not over a border
+                continue  # up to a wall (the virtual wall keeps its agents off it), never over a border
             if wall and p.wall_clearance > 0.0:
                 e = _extreme(positions, p.starts[s], p.starts[s + 1], st.working, axis, low)
                 near = e < region[k] + p.wall_clearance if low else e > region[k] - p.wall_clearance

@@ -179,10 +179,9 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
 
     ``swarm``: the fields of ``swarmsim.config.SwarmParams`` (alpha, beta, C_r, l_r, C_a, l_a,
     C_o, C_c, heading_gain, halt_gain, halt_time); ``search``: mu, min_flight, wall_margin,
-    region_margin and optionally wall_clearance, wall_follow, follow_gain, wall_leg_weight, wall_leg_agents,
-    coverage,
-    coverage_cell, coverage_candidates, covered_cut, release_fraction (our rules; off when
-    absent); ``locating``: consensus, min_samples, window, tolerance,
+    region_margin and optionally wall_clearance, wall_follow, follow_gain, wall_leg_weight,
+    wall_leg_agents, coverage, coverage_cell, coverage_candidates, covered_cut, release_fraction
+    (our rules; off when absent); ``locating``: consensus, min_samples, window, tolerance,
     estimate_interval, lost_timeout, max_duration, duplicate_radius, min_agents, reset_on_return;
     ``locating`` may also have refine, refine_radius, multi_target, min_separation (our rules;
     off when absent); ``filters``: Q, R, B, U_bar, L_bar.

@@ -401,7 +401,7 @@ def locate(s, t, positions, p, st):
     return made
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # callees inherit it: no reference counting of the state's arrays per call
 def control_step(t, positions, velocities, readings, valid, p, st, forces):
     """One control step of every swarm, in place (see the module docstring).
 

@@ -525,11 +525,14 @@ def check_homing(fn=steer_searching):
     assert st.rand_pos[0] == 3 and st.next_turn[0] > 10.05
 
 
+#: What steer_searching calls besides levy_turn (a variant compiles only what it replaces).
+SEARCH_CALLEES = ("_follow", "_end_follow", "_home_in", "_release_region", "_extreme", "_take")
+
+
 def search_variant(old, new):
     """``steer_searching`` recompiled with one text replacement; the functions it calls are the
     original compiled ones (compiling only the one function keeps the variant cheap)."""
-    callees = {name: getattr(search_module, name) for name in ("levy_turn", "_follow", "_end_follow", "_home_in",
-                                                               "_release_region", "_extreme", "_take")}
+    callees = {name: getattr(search_module, name) for name in ("levy_turn", *SEARCH_CALLEES)}
     return compile_variant(search_module, [(old, new)], callees).steer_searching
 
 
@@ -762,9 +765,6 @@ def test_a_levy_turn_weighs_the_wall_band_it_would_follow():
     """Catches the weight ignored or not scaled down for a smaller swarm (both planted below),
     applied to the open ray instead of the band, or the band's cells not counted at all."""
     check_wall_band_weight()
-
-
-SEARCH_CALLEES = ("_follow", "_end_follow", "_home_in", "_release_region", "_extreme", "_take")
 
 
 @pytest.mark.parametrize("old, new", [
