@@ -156,10 +156,12 @@ def _hovercraft_law(force, vel, yaw, rate, mass, inertia, damping, yaw_damping, 
         k = _joint_scale(surge, sway, lo[i, 0], hi[i, 0], lo[i, 1], hi[i, 1])
         out[i, 0] = _clamp(k * surge, lo[i, 0], hi[i, 0])
         out[i, 1] = _clamp(k * sway, lo[i, 1], hi[i, 1])
-        target = yaw[i]
-        if math.hypot(vel[i, 0], vel[i, 1]) > hold_speed:
-            target = math.atan2(vel[i, 1], vel[i, 0])
-        err = (target - yaw[i] + math.pi) % (2.0 * math.pi) - math.pi
+        # the heading error to the velocity's direction, wrapped to (-pi, pi]: the angle from
+        # heading (c, s) to the velocity, one atan2 of their cross and dot products
+        vx, vy = vel[i, 0], vel[i, 1]
+        err = 0.0
+        if vx * vx + vy * vy > hold_speed * hold_speed:
+            err = math.atan2(c * vy - s * vx, c * vx + s * vy)
         tau = inertia * (kp * err - kd * w) + yaw_damping * w
         out[i, 2] = _clamp(tau, lo[i, 2], hi[i, 2])
     return out

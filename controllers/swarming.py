@@ -130,6 +130,9 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
     inv_la = 1.0 / l_a
     kr = C_r / l_r
     ka = C_a / l_a
+    # With l_a = 2 l_r (the paper's values) exp(-r / l_r) = exp(-r / l_a)^2: one exp per pair, not two
+    # (exp is most of the pair loop's cost); it agrees with two exps to a few ulps, not to the bit.
+    squared = l_a == 2.0 * l_r
     for s in range(starts.shape[0] - 1):
         a = starts[s]
         b = starts[s + 1]
@@ -165,7 +168,9 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
                 dy = pos[i, 1] - pos[j, 1]
                 r = math.sqrt(dx * dx + dy * dy)
                 if r > 0.0:
-                    m = (kr * math.exp(-r * inv_lr) - ka * math.exp(-r * inv_la)) / r
+                    ea = math.exp(-r * inv_la)
+                    er = ea * ea if squared else math.exp(-r * inv_lr)
+                    m = (kr * er - ka * ea) / r
                     out[i, 0] += m * dx
                     out[i, 1] += m * dy
                     out[j, 0] -= m * dx

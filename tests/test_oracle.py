@@ -103,6 +103,8 @@ def defective():
     """Compiled kernels with a real defect each, and a control step built on them."""
     wrong_sign = compile_variant(swarming_module, [
         ("fx = prop * vx + C_o[s] * (sum_vx - n * vx)", "fx = prop * vx - C_o[s] * (sum_vx - n * vx)")])
+    repulsion_unsquared = compile_variant(swarming_module, [  # the one-exp path's square forgotten
+        ("er = ea * ea if squared", "er = ea if squared")])
     no_reset = compile_variant(filters_module, [
         ("                if u > U_bar:\n                    status_b[i] = 1\n                    u = 0.0\n"
          "                    lo = 0.0\n",
@@ -113,6 +115,7 @@ def defective():
     step_wrong_sign = compile_variant(step_module, [], {"swarm_forces": wrong_sign.swarm_forces})
     step_no_reset = compile_variant(step_module, [], {"filter_agents": no_reset.filter_agents})
     return types.SimpleNamespace(swarm_forces=wrong_sign.swarm_forces, filter_agents=no_reset.filter_agents,
+                                 swarm_forces_unsquared=repulsion_unsquared.swarm_forces,
                                  filter_skip_ignored=skip_ignored.filter_agents,
                                  step_wrong_sign=step_wrong_sign.control_step,
                                  step_no_reset=step_no_reset.control_step)
@@ -247,6 +250,11 @@ def test_force_kernel_equals_numpy(working_fraction, reference_exp):
 def test_force_oracle_catches_a_flipped_alignment_sign(defective):
     with pytest.raises(AssertionError, match=DIFFERS):
         check_forces(defective.swarm_forces)
+
+
+def test_force_oracle_catches_the_repulsion_of_the_one_exp_path_unsquared(defective):
+    with pytest.raises(AssertionError, match=DIFFERS):
+        check_forces(defective.swarm_forces_unsquared)
 
 
 def test_geometry_kernel_equals_numpy():

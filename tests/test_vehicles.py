@@ -281,6 +281,29 @@ def test_hovercraft_adapter_keeps_thrust_direction_and_limits():
     assert np.all(np.sum(body * out[:, :2], axis=1) > 0)   # and the same way
 
 
+def test_hovercraft_heading_loop_turns_the_short_way_to_the_velocity_and_holds_when_slow():
+    """The yaw torque is I (kp e - kd w) + c_w w with e the heading error to the velocity's
+    direction wrapped to [-pi, pi), 0 below the hold speed: computed here from the angles
+    (a wrong wrap turns the long way round; a wrong sign steers away)."""
+    world = build_world(10.0, 1, "hovercraft")
+    params = world.adapter_params()
+    n = 400
+    rep = {k: np.repeat(params[k], n, 0) for k in ("ctrl_lo", "ctrl_hi", "force_lo", "force_hi")}
+    adapter = HovercraftAdapter(n, {**params, **rep})
+    rng = np.random.default_rng(5)
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    course = yaw + rng.uniform(-3.1, 3.1, n)             # the velocity's direction, any error
+    speed = np.where(np.arange(n) % 4 == 0, 0.5 * adapter.hold_speed, rng.uniform(0.5, 3.0, n))
+    vel = speed[:, None] * np.stack([np.cos(course), np.sin(course)], axis=1)
+    rate = rng.normal(0, 0.5, n)
+    out = np.zeros((n, 3))
+    adapter(np.zeros((n, 2)), vel, yaw, rate, out)
+    err = np.where(speed > adapter.hold_speed, (course - yaw + np.pi) % (2 * np.pi) - np.pi, 0.0)
+    tau = adapter.inertia * (adapter.kp * err - adapter.kd * rate) + adapter.yaw_damping * rate
+    tau = np.clip(tau, rep["ctrl_lo"][:, 2], rep["ctrl_hi"][:, 2])
+    np.testing.assert_allclose(out[:, 2], tau, rtol=1e-12, atol=1e-12 * np.abs(tau).max())
+
+
 @pytest.mark.parametrize("name, has_heading", [("microcar", True), ("point_mass", False)])
 def test_recording_shows_headings_of_vehicles_that_have_one(tmp_path, name, has_heading):
     rerun = Path(sys.executable).parent / "rerun"
