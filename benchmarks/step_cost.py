@@ -20,8 +20,8 @@ Measures, for one world and one seed:
 
 each the median of ``--rounds`` rounds from a freshly built simulation, the four measured back
 to back in each round and the ratio the median of the rounds' ratios (a shared machine's speed
-drifts), in wall-clock time and in this process's CPU time (CPU time is the steadier number). Then trials per minute on one core for the paper's case 1 (duration 50,
-20 targets) and case 2 (duration 200, 5 targets), from ``--trials`` timed ``run_trial`` calls
+drifts), in wall-clock time and in this process's CPU time (CPU time is the steadier number).
+Then trials per minute on one core for the paper's case 1 (duration 50, 20 targets) and case 2 (duration 200, 5 targets), from ``--trials`` timed ``run_trial`` calls
 (build included, early end included); then a batch of ``--batch`` B trials on ``--threads``
 T threads (``swarmsim.loop.batch``); ``--batch 0`` skips it. The last line printed is JSON
 with at least ``floor_us``, ``loop_us`` and ``ratio``.

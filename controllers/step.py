@@ -123,16 +123,24 @@ def _shift_kalman(s, positions, k, sign, p, st):
 
 
 @njit(cache=True)
+def _near_another(y0, y1, j, p, st):
+    """Whether (y0, y1) lies within ``duplicate_radius`` of a registration other than j (-1: of any)."""
+    for k in range(st.n_registered[0]):
+        if k != j and math.hypot(st.registered[k, 0] - y0, st.registered[k, 1] - y1) < p.duplicate_radius:
+            return True
+    return False
+
+
+@njit(cache=True)
 def register_estimate(s, t, y0, y1, p, st):
     """Registers (y0, y1) for swarm s unless it lies within ``duplicate_radius`` of a target
     already registered. Returns 1 if registered, else 0. With ``refine``, another swarm
     locating near it (within ``refine_radius`` + r_s of its estimate) and re-examining no
     registration yet re-examines this one (:func:`settle_registration`), so two swarms that
     locate one target at once register it once."""
+    if _near_another(y0, y1, -1, p, st):
+        return 0
     n = st.n_registered[0]
-    for k in range(n):
-        if math.hypot(st.registered[k, 0] - y0, st.registered[k, 1] - y1) < p.duplicate_radius:
-            return 0
     st.registered[n, 0] = y0
     st.registered[n, 1] = y1
     st.reg_time[n] = t
@@ -274,15 +282,6 @@ def _j_moved_or_another(s, y0, y1, j, p, st):
             return UNDECIDED, y0, y1  # j would become a copy of another registration
         return MOVED, y0, y1
     return UNDECIDED, y0, y1
-
-
-@njit(cache=True)
-def _near_another(y0, y1, j, p, st):
-    """Whether (y0, y1) lies within ``duplicate_radius`` of a registration other than j."""
-    for k in range(st.n_registered[0]):
-        if k != j and math.hypot(st.registered[k, 0] - y0, st.registered[k, 1] - y1) < p.duplicate_radius:
-            return True
-    return False
 
 
 @njit(cache=True)

@@ -209,10 +209,10 @@ class LocatingParams:
         target just left can trip the consensus again at once.
     refine, refine_radius: (ours) a swarm that starts locating within refine_radius + r_s of a
         registered target j (a consensus forms up to r_s from the target it reads) re-examines j:
-        its agents leave j out of Eq. 20 until the phase ends, so they read j's own signal, and an estimate within refine_radius of j refines j (moves
-        it) instead of adding a registration (controllers.step.settle_registration). An imprecise
-        first estimate, whose Eq. 20 residual would otherwise be detected and registered again,
-        is corrected instead.
+        its agents leave j out of Eq. 20 until the phase ends, so they read j's own signal, and
+        an estimate within refine_radius of j refines j (moves it) instead of adding a
+        registration (controllers.step.settle_registration). An imprecise first estimate, whose
+        Eq. 20 residual would otherwise be detected and registered again, is corrected instead.
     multi_target, min_separation: (ours; the paper's future work, "to find multiple overlapping
         targets at the same time") a register is fitted with one and with two targets and the
         two are registered when a likelihood-ratio test prefers them and they lie min_separation
@@ -320,8 +320,8 @@ class SimConfig:
     timestep: MuJoCo's physics step. 0.025 resolves the fastest dynamics of the force law
         (repulsion stiffness C_r / l_r^2 = 8 with unit mass: period about 2.2) ninety-fold and
         the steering (gain 2) twenty-fold; on 20 seeds of case 1 it gives the same metrics as
-        0.01 within their confidence intervals, for 23% less CPU per simulated time unit
-        (benchmarks/timestep_eval.py). Contacts are softened to MuJoCo's safe minimum time
+        0.01 within their standard errors, for half the CPU per simulated time unit
+        (benchmarks/timestep_eval.py --seeds 20). Contacts are softened to MuJoCo's safe minimum time
         constant 2 * timestep, which matters only when agents of different swarms bump.
     control_interval: physics steps per sensing/control step. The paper senses "once per time
         step"; we read, filter and command every 0.05 time units (20 Hz), holding the

@@ -128,8 +128,7 @@ def test_compiled_filters_are_the_numpy_filters_on_any_stream(readings, valid, Q
         kalman_step(ref[0], ref[1], s, Q, R, ok)
         cusum_step(ref[2], ref[3], ref[4], s, B, U_bar, L_bar, ok)
         filter_agents(positions, s, ok, np.ones(n, dtype=bool), np.zeros((0, 2)), 0, np.full(n, -1), sig, Q, R, B,
-                      U_bar, L_bar,
-                      *fast, corrected)
+                      U_bar, L_bar, *fast, corrected)
         for a, b in zip(fast, ref):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
         assert np.all(fast[1] > 0) and np.all(np.isfinite(fast[1]))

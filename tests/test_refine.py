@@ -17,14 +17,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from swarmsim.analysis.metrics import compute_metrics
 from swarmsim.config import LocatingParams, SimConfig, StartParams
 from swarmsim.loop.simulation import Simulation
 
 PAIR = ((5.0, 5.0), (6.2, 5.0))
 ONE = ((5.0, 5.0),)
 BASE = SimConfig(arena_size=10.0, n_agents=8, n_swarms=1, n_targets=0, duration=40.0)
-AWAY = (3.0, 5.0)  # the swarm starts 2 m west, so it arrives with settled filters, as in a search
+AWAY = (3.0, 5.0)  # the swarm starts 2 west, so it arrives with settled filters, as in a search
 
 
 def _config(targets, centre, **locating) -> SimConfig:
@@ -41,7 +40,7 @@ def _run(cfg: SimConfig, seed: int, misregistered: tuple[float, float] | None = 
         st.n_registered[0] = 1
         st.reg_version[0] += 1
     result = sim.run()
-    return result, compute_metrics(result.registrations, result.targets, cfg.sensor.rs, result.sim_time)
+    return result, result.metrics
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -772,6 +772,7 @@ def test_a_levy_turn_weighs_the_wall_band_it_would_follow():
     ("        weight = max(1.0, p.wall_leg_weight * min(1.0, (p.starts[s + 1] - p.starts[s]) / p.wall_leg_agents))\n",
      "        weight = p.wall_leg_weight\n")], ids=["weight-ignored", "not-scaled-by-swarm-size"])
 def test_planted_defect_wall_band_weight(old, new):
+    # not search_variant: the defect lies in levy_turn itself, so the variant's own levy_turn must run
     variant = compile_variant(search_module, [(old, new)], {name: getattr(search_module, name) for name in SEARCH_CALLEES})
     with pytest.raises(AssertionError):
         check_wall_band_weight(variant.steer_searching)

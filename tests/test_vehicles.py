@@ -261,12 +261,16 @@ def test_differential_adapter_saturates_both_wheels_together():
     assert np.mean(scale < 1) > 0.5                         # most of these were saturated
 
 
-def test_hovercraft_adapter_keeps_thrust_direction_and_limits():
-    world = build_world(10.0, 1, "hovercraft")
-    params = world.adapter_params()
-    n = 500
+def _hovercraft_adapter(n: int) -> tuple[HovercraftAdapter, dict, dict]:
+    """The hovercraft model's adapter for n agents, its params and the limits repeated per agent."""
+    params = build_world(10.0, 1, "hovercraft").adapter_params()
     rep = {k: np.repeat(params[k], n, 0) for k in ("ctrl_lo", "ctrl_hi", "force_lo", "force_hi")}
-    adapter = HovercraftAdapter(n, {**params, **rep})
+    return HovercraftAdapter(n, {**params, **rep}), params, rep
+
+
+def test_hovercraft_adapter_keeps_thrust_direction_and_limits():
+    n = 500
+    adapter, params, rep = _hovercraft_adapter(n)
     rng = np.random.default_rng(4)
     force, vel = rng.normal(0, 10, (n, 2)), rng.normal(0, 2, (n, 2))
     yaw, rate = rng.uniform(-np.pi, np.pi, n), rng.normal(0, 5, n)
@@ -285,11 +289,8 @@ def test_hovercraft_heading_loop_turns_the_short_way_to_the_velocity_and_holds_w
     """The yaw torque is I (kp e - kd w) + c_w w with e the heading error to the velocity's
     direction wrapped to [-pi, pi), 0 below the hold speed: computed here from the angles
     (a wrong wrap turns the long way round; a wrong sign steers away)."""
-    world = build_world(10.0, 1, "hovercraft")
-    params = world.adapter_params()
     n = 400
-    rep = {k: np.repeat(params[k], n, 0) for k in ("ctrl_lo", "ctrl_hi", "force_lo", "force_hi")}
-    adapter = HovercraftAdapter(n, {**params, **rep})
+    adapter, _, rep = _hovercraft_adapter(n)
     rng = np.random.default_rng(5)
     yaw = rng.uniform(-np.pi, np.pi, n)
     course = yaw + rng.uniform(-3.1, 3.1, n)             # the velocity's direction, any error
