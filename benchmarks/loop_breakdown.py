@@ -82,6 +82,7 @@ from controllers.step import control_step  # noqa: E402
 from swarmsim.config import SimConfig, apply_preset  # noqa: E402
 from swarmsim.presets import PRESETS  # noqa: E402
 from swarmsim.loop.simulation import Simulation, signal_profile  # noqa: E402
+from step_cost import add_fault_flags, faults_from  # noqa: E402  (benchmarks/step_cost.py, beside this script)
 
 #: Accumulator slots of the timed copies (ns), in the order printed.
 PARTS = {"mj_step": 0, "sense (state read, Eq. 1 field, noise, dropout)": 1,
@@ -362,6 +363,7 @@ def main(argv=None) -> dict:
     p.add_argument("--control-interval", type=int, default=None, help="override SimConfig.control_interval (default 2)")
     p.add_argument("--vehicle", default=None, help="override SimConfig.vehicle (default point_mass)")
     p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="the algorithm's preset (default swarmsim)")
+    add_fault_flags(p)
     args = p.parse_args(argv)
     if args.trials < 1:
         p.error("--trials must be >= 1")
@@ -376,6 +378,7 @@ def main(argv=None) -> dict:
         cfg = dataclasses.replace(cfg, vehicle=args.vehicle)
     if args.preset is not None:
         cfg = apply_preset(cfg, args.preset)
+    cfg = dataclasses.replace(cfg, faults=faults_from(args))
     cfg.validate()
     seeds = list(range(1, args.trials + 1))
     parts = loop_parts(cfg, seeds)
@@ -385,8 +388,8 @@ def main(argv=None) -> dict:
                          f"{parts['fits_per_trial'] * len(seeds):.0f} fits: update this script")
     fits = fit_costs(cfg, registers) if registers else {"registers": 0}
     print(f"world: {cfg.n_agents} {cfg.vehicle} agents, {cfg.n_swarms} swarms, {cfg.n_targets} targets, duration "
-          f"{cfg.duration}, timestep {cfg.timestep}, control_interval {cfg.control_interval}; seeds {seeds}, no early "
-          f"end; {parts['physics_steps']} physics steps; {os.cpu_count()} CPUs")
+          f"{cfg.duration}, timestep {cfg.timestep}, control_interval {cfg.control_interval}, {cfg.faults}; seeds "
+          f"{seeds}, no early end; {parts['physics_steps']} physics steps; {os.cpu_count()} CPUs")
     print(f"µs per physics step (timed total {parts['timed_total_us_per_physics_step']:.2f}, untimed loop "
           f"{parts['untimed_total_us_per_physics_step']:.2f}):")
     for name, value in sorted(parts["parts_us_per_physics_step"].items(), key=lambda kv: -kv[1]):
@@ -402,7 +405,8 @@ def main(argv=None) -> dict:
               f"({fits['kernel_scipy_over_1e-3_apart']} over 1e-3), {fits['ok_disagreements']} disagreements on ok")
     else:
         print("one fit: no register was fitted in these trials (try more trials or a longer duration)")
-    out = {**parts, **fits, "trials": args.trials, "duration": cfg.duration, "cpus": os.cpu_count(),
+    out = {**parts, **fits, "trials": args.trials, "duration": cfg.duration, "vehicle": cfg.vehicle,
+           "faults": dataclasses.asdict(cfg.faults), "cpus": os.cpu_count(),
            "machine": platform.machine(), "processor": platform.processor() or platform.machine()}
     print(json.dumps(out))
     return out

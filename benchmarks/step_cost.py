@@ -7,7 +7,8 @@
     python benchmarks/step_cost.py --timestep 0.01 --control-interval 5   # another time discretisation
     python benchmarks/step_cost.py --no-guard               # without the numerical guard (its cost: the difference)
 
-Measures, for one world and one seed:
+Measures, for one world and the ``--seeds`` seeds from ``--seed`` (0-4 by default), timed
+together (a trial's cost depends on how often its swarms locate, which its seed decides):
 
 (a) the floor: ``mj_step`` with zero controls on the same world (vehicle included), from the
     same initial state, for the same number of physics steps as (b), in one ``nstep`` call;
@@ -51,6 +52,26 @@ from swarmsim.ui.run import _fail_spec, _noise_spec
 
 #: --no-guard: time the loop without the numerical guard (swarmsim.loop.guards), to measure its cost.
 GUARD = True
+
+
+def add_fault_flags(parser: argparse.ArgumentParser) -> None:
+    """The run CLI's fault flags (``--fail-agents K@T``, ``--sensor-dropout P``, ``--noise SPEC``)."""
+    parser.add_argument("--fail-agents", type=_fail_spec, metavar="K@T", help="as python -m swarmsim.run")
+    parser.add_argument("--sensor-dropout", type=float, metavar="P", help="as python -m swarmsim.run")
+    parser.add_argument("--noise", type=_noise_spec, metavar="SPEC", help="as python -m swarmsim.run")
+
+
+def faults_from(args: argparse.Namespace) -> FaultParams:
+    """The FaultParams of :func:`add_fault_flags`' flags (the defaults where a flag is absent)."""
+    faults = FaultParams()
+    if args.fail_agents is not None:
+        faults = dataclasses.replace(faults, fail_agents=args.fail_agents[0], fail_time=args.fail_agents[1])
+    if args.sensor_dropout is not None:
+        faults = dataclasses.replace(faults, sensor_dropout=args.sensor_dropout)
+    if args.noise is not None:
+        family, nu = args.noise
+        faults = dataclasses.replace(faults, noise=family, noise_nu=faults.noise_nu if nu is None else nu)
+    return faults
 
 
 def _fresh(cfg: SimConfig, seed: int) -> Simulation:
@@ -210,39 +231,54 @@ def numba_compile_times() -> dict:
             "numba_first_call_cached_s": round(warm["first_run_s"] - warm["second_run_s"], 2)}
 
 
-def interleaved(cfg: SimConfig, seed: int, rounds: int) -> dict:
-    """Loop, floor, replay and stepped loop measured back to back in each of ``rounds`` rounds.
+def interleaved(cfg: SimConfig, seeds: list[int], rounds: int) -> dict:
+    """Loop, floor, replay and stepped loop of every seed's world, measured back to back in each of
+    ``rounds`` rounds.
 
     A shared machine's speed drifts over seconds, and a ratio of medians measured minutes apart
     would carry the drift; so each ratio is taken within its round and the median of the rounds'
-    ratios is reported (µs per physics step; the loop runs the whole duration, no early end)."""
-    _fresh(cfg, seed).run(early_end=False)  # kernels loaded, caches hot
-    per = {k: [] for k in ("loop", "loop_cpu", "floor", "floor_cpu", "replay", "replay_cpu", "step")}
+    ratios is reported (µs per physics step; the loop runs the whole duration, no early end).
+    A round's figures are over all the seeds together (total time over total physics steps):
+    one trial's cost depends on how often its swarms locate, which the seed decides (one seed's
+    ratio was 1.26 and another's 1.43 for the same hovercraft world), so one seed is not the
+    world's cost. ``ratio_by_seed`` is each seed's own median ratio, to show that spread."""
+    _fresh(cfg, seeds[0]).run(early_end=False)  # kernels loaded, caches hot
+    keys = ("loop", "loop_cpu", "floor", "floor_cpu", "replay", "replay_cpu", "step")
+    per = {k: [] for k in keys}
     ratios, ratios_cpu, replay_ratios = [], [], []
+    by_seed = {seed: [] for seed in seeds}
     n_steps = 0
     for _ in range(rounds):
-        loop_r, loop_cpu_r, n_steps = loop_us(cfg, seed, 1)
-        floor_r, floor_cpu_r = floor_us(cfg, seed, n_steps, 1)
-        replay_r, replay_cpu_r = replay_us(cfg, seed, 1)
-        step_r, _, _ = loop_us(cfg, seed, 1, stepped=True)
-        for k, v in (("loop", loop_r), ("loop_cpu", loop_cpu_r), ("floor", floor_r), ("floor_cpu", floor_cpu_r),
-                     ("replay", replay_r), ("replay_cpu", replay_cpu_r), ("step", step_r)):
-            per[k].append(v)
-        ratios.append(loop_r / floor_r)
-        ratios_cpu.append(loop_cpu_r / floor_cpu_r)
-        replay_ratios.append(replay_cpu_r / floor_cpu_r)
+        total = dict.fromkeys(keys, 0.0)
+        n_steps = 0
+        for seed in seeds:
+            loop_r, loop_cpu_r, steps = loop_us(cfg, seed, 1)
+            floor_r, floor_cpu_r = floor_us(cfg, seed, steps, 1)
+            replay_r, replay_cpu_r = replay_us(cfg, seed, 1)
+            step_r, _, _ = loop_us(cfg, seed, 1, stepped=True)
+            for k, v in (("loop", loop_r), ("loop_cpu", loop_cpu_r), ("floor", floor_r), ("floor_cpu", floor_cpu_r),
+                         ("replay", replay_r), ("replay_cpu", replay_cpu_r), ("step", step_r)):
+                total[k] += v * steps  # µs of this seed's whole run
+            by_seed[seed].append(loop_r / floor_r)
+            n_steps += steps
+        for k in keys:
+            per[k].append(total[k] / n_steps)
+        ratios.append(total["loop"] / total["floor"])
+        ratios_cpu.append(total["loop_cpu"] / total["floor_cpu"])
+        replay_ratios.append(total["replay_cpu"] / total["floor_cpu"])
     med = {k: statistics.median(v) for k, v in per.items()}
     return {**med, "ratio": statistics.median(ratios), "ratio_cpu": statistics.median(ratios_cpu),
-            "replay_ratio_cpu": statistics.median(replay_ratios), "physics_steps": n_steps}
+            "replay_ratio_cpu": statistics.median(replay_ratios), "physics_steps": n_steps,
+            "ratio_by_seed": {seed: round(statistics.median(v), 3) for seed, v in by_seed.items()}}
 
 
-def measure(cfg: SimConfig, seed: int, rounds: int, trials: int) -> dict:
-    m = interleaved(cfg, seed, rounds)
+def measure(cfg: SimConfig, seeds: list[int], rounds: int, trials: int) -> dict:
+    m = interleaved(cfg, seeds, rounds)
     loop, loop_cpu, floor, floor_cpu = m["loop"], m["loop_cpu"], m["floor"], m["floor_cpu"]
     replay, replay_cpu, step_loop, n_steps = m["replay"], m["replay_cpu"], m["step"], m["physics_steps"]
-    seeds = list(range(100, 100 + trials))
-    tpm1, s1 = trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), seeds)
-    tpm2, s2 = trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), seeds)
+    trial_seeds = list(range(100, 100 + trials))
+    tpm1, s1 = trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), trial_seeds)
+    tpm2, s2 = trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), trial_seeds)
     return {
         "floor_us": round(floor, 2), "loop_us": round(loop, 2), "ratio": round(m["ratio"], 3),
         "floor_cpu_us": round(floor_cpu, 2), "loop_cpu_us": round(loop_cpu, 2),
@@ -254,6 +290,7 @@ def measure(cfg: SimConfig, seed: int, rounds: int, trials: int) -> dict:
         "work_us_per_control_step": round((loop - floor) * cfg.control_interval, 1), "physics_steps": n_steps,
         "case1_trials_per_min": round(tpm1, 1), "case1_s_per_trial": round(s1, 3),
         "case2_trials_per_min": round(tpm2, 1), "case2_s_per_trial": round(s2, 3),
+        "seeds": list(m["ratio_by_seed"]), "ratio_by_seed": m["ratio_by_seed"],
     }
 
 
@@ -262,6 +299,7 @@ def _table(r: dict, cfg: SimConfig, trials: int) -> list[tuple[str, str]]:
         ("floor: bare mj_step, zero controls", f"{r['floor_us']:8.2f} µs/step  (CPU {r['floor_cpu_us']:.2f})"),
         ("full loop: Simulation.run (compiled)", f"{r['loop_us']:8.2f} µs/step  (CPU {r['loop_cpu_us']:.2f})"),
         ("ratio loop / floor (median of the rounds' ratios)", f"{r['ratio']:8.2f} x      (CPU {r['ratio_cpu']:.2f} x)"),
+        ("each seed's own ratio", "  " + ", ".join(f"{k}: {v:.2f}" for k, v in r["ratio_by_seed"].items())),
         ("Simulation.step repeated", f"{r['step_loop_us']:8.2f} µs/step  (ratio {r['step_loop_ratio']:.2f} x)"),
         ("mj_step on the loop's own trajectory (its controls replayed)",
          f"{r['physics_of_loop_us']:8.2f} µs/step  (CPU {r['physics_of_loop_cpu_us']:.2f}; "
@@ -289,13 +327,13 @@ def _table(r: dict, cfg: SimConfig, trials: int) -> list[tuple[str, str]]:
 
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="the first world seed (default 0)")
+    p.add_argument("--seeds", type=int, default=5,
+                   help="world seeds --seed .. --seed + N - 1, timed together in each round (default 5)")
     p.add_argument("--rounds", type=int, default=5, help="rounds per median")
     p.add_argument("--trials", type=int, default=4, help="timed trials per case for trials/minute")
     p.add_argument("--vehicle", default=None, help="built-in vehicle name or path (default point_mass)")
-    p.add_argument("--fail-agents", type=_fail_spec, metavar="K@T", help="as python -m swarmsim.run")
-    p.add_argument("--sensor-dropout", type=float, metavar="P", help="as python -m swarmsim.run")
-    p.add_argument("--noise", type=_noise_spec, metavar="SPEC", help="as python -m swarmsim.run")
+    add_fault_flags(p)
     p.add_argument("--timestep", type=float, default=None, help="override SimConfig.timestep")
     p.add_argument("--control-interval", type=int, default=None, help="override SimConfig.control_interval")
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,
@@ -311,10 +349,12 @@ def main(argv=None) -> dict:
     args = p.parse_args(argv)
     if args.batch < 0 or args.threads < 1:
         p.error("--batch must be an integer >= 0 and --threads an integer >= 1")
+    if args.seeds < 1 or args.rounds < 1 or args.trials < 1:
+        p.error("--seeds, --rounds and --trials must be integers >= 1")
     global GUARD
     GUARD = not args.no_guard
 
-    cfg, faults = SimConfig(), FaultParams()
+    cfg = SimConfig()
     if args.preset is not None:
         cfg = apply_preset(cfg, args.preset)
     if args.parts_off:
@@ -322,21 +362,14 @@ def main(argv=None) -> dict:
         cfg = with_overrides(cfg, OFF)
     if args.vehicle is not None:
         cfg = dataclasses.replace(cfg, vehicle=args.vehicle)
-    if args.fail_agents is not None:
-        faults = dataclasses.replace(faults, fail_agents=args.fail_agents[0], fail_time=args.fail_agents[1])
-    if args.sensor_dropout is not None:
-        faults = dataclasses.replace(faults, sensor_dropout=args.sensor_dropout)
-    if args.noise is not None:
-        family, nu = args.noise
-        faults = dataclasses.replace(faults, noise=family, noise_nu=faults.noise_nu if nu is None else nu)
-    cfg = dataclasses.replace(cfg, faults=faults)
+    cfg = dataclasses.replace(cfg, faults=faults_from(args))
     if args.timestep is not None:
         cfg = dataclasses.replace(cfg, timestep=args.timestep)
     if args.control_interval is not None:
         cfg = dataclasses.replace(cfg, control_interval=args.control_interval)
     cfg.validate()
 
-    result = measure(cfg, args.seed, args.rounds, args.trials)
+    result = measure(cfg, list(range(args.seed, args.seed + args.seeds)), args.rounds, args.trials)
     if args.batch > 0:
         result["batch"] = measure_batch(cfg, args.seed, args.rounds, args.batch, args.threads)
     if args.numba_compile:
@@ -347,8 +380,8 @@ def main(argv=None) -> dict:
                    "processor": platform.processor() or platform.machine()})
     print(f"preset {args.preset or 'swarmsim'}{', parts off' if args.parts_off else ''}; "
           f"world: {cfg.n_agents} {cfg.vehicle} agents, {cfg.n_swarms} swarms, {cfg.n_targets} targets, "
-          f"timestep {cfg.timestep}, control_interval {cfg.control_interval}, faults {cfg.faults}; seed {args.seed}; "
-          f"{result['physics_steps']} physics steps; medians of {args.rounds}; {os.cpu_count()} CPUs")
+          f"timestep {cfg.timestep}, control_interval {cfg.control_interval}, faults {cfg.faults}; seeds "
+          f"{args.seed}-{args.seed + args.seeds - 1}; {result['physics_steps']} physics steps in each round; medians of {args.rounds}; {os.cpu_count()} CPUs")
     rows = _table(result, cfg, args.trials)
     width = max(len(r[0]) for r in rows)
     for label, value in rows:

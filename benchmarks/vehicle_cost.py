@@ -10,13 +10,14 @@ under divide-and-conquer, 20 targets, 50 time units) with only ``vehicle`` chang
     true registrations, percentage of false registrations), mean and 95% Student-t CI over
     seeds 0..N-1, run with ``swarmsim.loop.simulation.run_trial`` on a
     ``concurrent.futures.ProcessPoolExecutor`` (2 workers by default);
-(b) the step cost: wall time per physics step of the full loop (sensing, filters, controller,
-    adapter, ``mj_step``; the compiled loop where it covers the vehicle, else
-    ``Simulation.step``) over the whole duration without early end,
-    divided by the bare ``mj_step`` cost of the same world with zero controls, from the same
-    initial state, for the same number of steps (one ``nstep`` call); medians of ``--rounds``
-    rounds, floor and loop measured back to back in each round (the ratio is the median of
-    the rounds' ratios), in this process, one vehicle after the other, after the sweep.
+(b) the step cost: CPU time per physics step of the full loop (``Simulation.run``, the
+    compiled loop every vehicle uses: sensing, filters, controller, adapter, ``mj_step``) over
+    the whole duration without early end, divided by the bare ``mj_step`` cost of the same
+    world with zero controls, from the same initial state, for the same number of steps (one
+    ``nstep`` call); the worlds of seeds 0..``--timing-seeds``-1 timed together (a trial's cost
+    depends on its seed), floor and loop back to back in each of ``--rounds`` rounds, the ratio
+    the median of the rounds' ratios (``benchmarks/step_cost.py``'s ``interleaved``), in this
+    process, one vehicle after the other, after the sweep.
 
 The last line printed is JSON.
 """
@@ -47,17 +48,17 @@ from swarmsim.world.assembly import builtin_vehicles
 METRICS = ("avg_time", "avg_error", "false_register_pct")
 
 
-def step_cost(cfg: SimConfig, seed: int, rounds: int) -> dict:
+def step_cost(cfg: SimConfig, seeds: list[int], rounds: int) -> dict:
     """benchmarks/step_cost.py's interleaved measurement for this vehicle: the loop
     (``Simulation.run``, the compiled loop every vehicle uses, whole duration, no early end), the
     floor (bare mj_step, zero controls, same world and start, as many steps) and the loop's own
     trajectory replayed through bare mj_step (its physics without the algorithm), back to back in
     each round; the ratios are medians of the rounds' ratios."""
-    m = step_cost_module.interleaved(cfg, seed, rounds)
+    m = step_cost_module.interleaved(cfg, seeds, rounds)
     return {"floor_us_per_step": m["floor_cpu"], "loop_us_per_step": m["loop_cpu"],
             "replay_us_per_step": m["replay_cpu"], "step_cost_ratio": m["ratio_cpu"],
             "replay_ratio": m["replay_ratio_cpu"], "floor_wall_us": m["floor"], "loop_wall_us": m["loop"],
-            "step_cost_ratio_wall": m["ratio"]}
+            "step_cost_ratio_wall": m["ratio"], "step_cost_ratio_by_seed": m["ratio_by_seed"]}
 
 
 def main(argv=None) -> dict:
@@ -65,8 +66,12 @@ def main(argv=None) -> dict:
     p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per vehicle (default 20; 0: timing only)")
     p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
     p.add_argument("--rounds", type=int, default=3, help="timing rounds per measurement (default 3)")
+    p.add_argument("--timing-seeds", type=int, default=5,
+                   help="world seeds 0..N-1 timed together in each round of the step cost (default 5)")
     p.add_argument("--vehicles", nargs="*", default=None, help="vehicles (default: every built-in)")
     args = p.parse_args(argv)
+    if args.seeds < 0 or args.workers < 1 or args.rounds < 1 or args.timing_seeds < 1:
+        p.error("--seeds must be >= 0, and --workers, --rounds and --timing-seeds >= 1")
     vehicles = args.vehicles or list(builtin_vehicles())
     base = SimConfig()
     configs = {v: dataclasses.replace(base, vehicle=v) for v in vehicles}
@@ -89,7 +94,7 @@ def main(argv=None) -> dict:
             entry[metric] = {"mean": mean, "ci95": half, "n": n}
         entry["true_found_mean"] = statistics.fmean(r["true_found"] for r in rows) if rows else float("nan")
         entry["false_registers_total"] = sum(r["false_registers"] for r in rows)
-        entry.update(step_cost(configs[v], 0, args.rounds))
+        entry.update(step_cost(configs[v], list(range(args.timing_seeds)), args.rounds))
         report[v] = entry
 
     which = f"seeds 0-{args.seeds - 1}" if args.seeds else "timing only"
@@ -105,6 +110,7 @@ def main(argv=None) -> dict:
               f"{e['floor_us_per_step']:9.1f} {e['loop_us_per_step']:8.1f} {e['step_cost_ratio']:6.2f} "
               f"{e['replay_us_per_step']:9.1f} {e['replay_ratio']:12.2f}")
     out = {"config": "case1 SimConfig() defaults", "seeds": args.seeds, "workers": args.workers, "rounds": args.rounds,
+           "timing_seeds": args.timing_seeds,
            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                        "mujoco": mujoco.__version__},
            "sweep_seconds": sweep_seconds, "vehicles": report}
