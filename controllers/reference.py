@@ -70,6 +70,17 @@ def _start_locating(s: int, t: float, positions: np.ndarray, p: ControlParams, s
             _shift_kalman(s, positions, st.suspended[s], 1.0, p, st)
 
 
+def _may_locate(s: int, p: ControlParams, st: ControlState) -> bool:
+    """Our rule (``controllers.step.may_locate``): a swarm does not start locating until it has
+    left the site of its last unresolved re-examination by more than r_s + its radius."""
+    if np.isnan(st.unresolved_site[s, 0]):
+        return True
+    if np.linalg.norm(st.centre[s] - st.unresolved_site[s]) > p.sig.rs + st.radius[s]:
+        st.unresolved_site[s] = np.nan
+        return True
+    return False
+
+
 def _register(s: int, t: float, y: np.ndarray, p: ControlParams, st: ControlState) -> int:
     n = int(st.n_registered[0])
     if n and np.min(np.linalg.norm(st.registered[:n] - y, axis=1)) < p.duplicate_radius:
@@ -183,8 +194,9 @@ def reference_step(t: float, positions: np.ndarray, velocities: np.ndarray, read
     cusum_step(st.cusum_U, st.cusum_L, st.status_b, st.corrected, p.B, p.U_bar, p.L_bar, usable)
     st.centre[:], st.radius[:], st.count[:] = swarm_geometry_numpy(positions, members, st.working, st.status_b,
                                                                    p.n_swarms)
-    for s in np.flatnonzero((st.phase == SEARCHING) & (st.count >= st.consensus_count)):
-        _start_locating(int(s), t, positions, p, st)
+    for s in range(p.n_swarms):
+        if st.phase[s] == SEARCHING and _may_locate(s, p, st) and st.count[s] >= st.consensus_count[s]:
+            _start_locating(s, t, positions, p, st)
     made = 0
     for s in np.flatnonzero(st.phase == LOCATING):
         made += _locate(int(s), t, positions, p, st, fit)

@@ -93,6 +93,8 @@ class ControlParams(NamedTuple):
     split_correlation: float
     min_agents: int
     reset_on_return: bool    # a swarm's CUSUM restarts when it returns to search
+    beside_radius: float     # a target found beside a re-examined registration: its duplicate radius (ours)
+    leave_unresolved: bool   # leave an unresolved pair's site before locating again (ours)
     min_spread_fraction: float
     starts: np.ndarray       # (S + 1,) first agent of each swarm (agents of a swarm are contiguous)
     regions: np.ndarray      # (S, 4) each swarm's assigned region [xmin, ymin, xmax, ymax]
@@ -166,6 +168,7 @@ class ControlState(NamedTuple):
     n_registered: np.ndarray    # int64 (1,)
     reg_version: np.ndarray     # int64 (1,): counts every change of the registrations (new or refined)
     suspended: np.ndarray       # int64 (S,): the registration a locating swarm re-examines (-1: none; ours)
+    unresolved_site: np.ndarray  # (S, 2) where its last re-examination left a pair unresolved (NaN: none, or left)
     skip: np.ndarray            # int64 (N,): the registration an agent leaves out of Eq. 20 (its swarm's suspended)
     # random numbers and scratch
     rand: np.ndarray            # uniform doubles in [0, 1)
@@ -183,8 +186,9 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
     wall_leg_agents, coverage, coverage_cell, coverage_candidates, covered_cut, release_fraction
     (our rules; off when absent); ``locating``: consensus, min_samples, window, tolerance,
     estimate_interval, lost_timeout, max_duration, duplicate_radius, min_agents, reset_on_return;
-    ``locating`` may also have refine, refine_radius, multi_target, min_separation (our rules;
-    off when absent); ``filters``: Q, R, B, U_bar, L_bar.
+    ``locating`` may also have refine, refine_radius, multi_target, min_separation,
+    beside_radius, leave_unresolved (our rules; off when absent, beside_radius then
+    duplicate_radius); ``filters``: Q, R, B, U_bar, L_bar.
     """
     starts = swarm_starts(np.asarray(swarm_of_agent, dtype=np.int64))
     regions = np.ascontiguousarray(regions, dtype=float).reshape(-1, 4)
@@ -224,7 +228,9 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
         multi_target=bool(getattr(locating, "multi_target", False)),
         min_separation=float(getattr(locating, "min_separation", 0.3)),
         split_correlation=float(getattr(locating, "split_correlation", 10.0)), min_agents=int(locating.min_agents),
-        reset_on_return=bool(getattr(locating, "reset_on_return", True)), min_spread_fraction=float(MIN_SPREAD_FRACTION),
+        reset_on_return=bool(getattr(locating, "reset_on_return", True)),
+        beside_radius=float(getattr(locating, "beside_radius", locating.duplicate_radius)),
+        leave_unresolved=bool(getattr(locating, "leave_unresolved", False)), min_spread_fraction=float(MIN_SPREAD_FRACTION),
         starts=starts, regions=regions, arena=arena, region_cells=cells,
         region_cell_count=cells.reshape(cells.shape[0], -1).sum(axis=1).astype(np.int64))
 
@@ -298,6 +304,7 @@ def new_state(params: ControlParams, register_capacity: int = 1024, registered_c
         mon_start=np.zeros(s),
         reg_pos=np.zeros((s, capacity, 2)), reg_val=np.zeros((s, capacity)), reg_size=np.zeros(s, dtype=np.int64),
         reg_version=np.zeros(1, dtype=np.int64), suspended=np.full(s, -1, dtype=np.int64),
+        unresolved_site=np.full((s, 2), np.nan),
         skip=np.full(n, -1, dtype=np.int64),
         registered=np.zeros((registered_capacity, 2)), reg_time=np.zeros(registered_capacity),
         reg_swarm=np.zeros(registered_capacity, dtype=np.int64), n_registered=np.zeros(1, dtype=np.int64),

@@ -9,7 +9,8 @@ same machine code. Per call, in order:
     signal, its Kalman filter and its CUSUM (``filters.filter_agents``);
  2. each swarm's centre, radius and count of agents at b = 1 (``swarming.swarm_geometry``);
  3. consensus (Section 3.3): a searching swarm with at least its ``consensus_count``
-    agents at b = 1 halts and starts locating (Eq. 15-16 coefficients);
+    agents at b = 1 halts and starts locating (Eq. 15-16 coefficients), unless it has not
+    yet left the site of an unresolved re-examination (``may_locate``, ours);
  4. locating swarms (Section 4): the common register grows, Eq. 19 is solved every
     ``estimate_interval``, the stabilisation monitor decides; a stabilised estimate is
     registered (unless within ``duplicate_radius`` of one already registered); the swarm
@@ -123,22 +124,23 @@ def _shift_kalman(s, positions, k, sign, p, st):
 
 
 @njit(cache=True)
-def _near_another(y0, y1, j, p, st):
-    """Whether (y0, y1) lies within ``duplicate_radius`` of a registration other than j (-1: of any)."""
+def _near_another(y0, y1, j, radius, st):
+    """Whether (y0, y1) lies within ``radius`` of a registration other than j (-1: of any)."""
     for k in range(st.n_registered[0]):
-        if k != j and math.hypot(st.registered[k, 0] - y0, st.registered[k, 1] - y1) < p.duplicate_radius:
+        if k != j and math.hypot(st.registered[k, 0] - y0, st.registered[k, 1] - y1) < radius:
             return True
     return False
 
 
 @njit(cache=True)
-def register_estimate(s, t, y0, y1, p, st):
-    """Registers (y0, y1) for swarm s unless it lies within ``duplicate_radius`` of a target
-    already registered. Returns 1 if registered, else 0. With ``refine``, another swarm
+def register_estimate(s, t, y0, y1, radius, p, st):
+    """Registers (y0, y1) for swarm s unless it lies within ``radius`` of a target already
+    registered (``duplicate_radius``, or ``beside_radius`` for a target that a re-examination
+    found beside one). Returns 1 if registered, else 0. With ``refine``, another swarm
     locating near it (within ``refine_radius`` + r_s of its estimate) and re-examining no
     registration yet re-examines this one (:func:`settle_registration`), so two swarms that
     locate one target at once register it once."""
-    if _near_another(y0, y1, -1, p, st):
+    if _near_another(y0, y1, -1, radius, st):
         return 0
     n = st.n_registered[0]
     st.registered[n, 0] = y0
@@ -183,9 +185,13 @@ def settle_registration(s, t, y0, y1, p, st):
       its agents left j out of Eq. 20 meanwhile (:func:`start_locating`), so its register holds
       j's signal. :func:`_j_moved_or_another` decides whether the target found is j (then j
       moves to it: an imprecise registration corrected) or another beside j (then it is
-      registered, and j moves only if fitting both together explains the register
-      significantly better: :func:`_refit_beside`), or that the register cannot tell (nothing
-      changes).
+      registered unless within ``beside_radius`` of a registration, and j moves only if
+      fitting both together explains the register significantly better:
+      :func:`_refit_beside`), or that the register cannot tell (nothing changes). Another
+      target found beside j but too close to register, with j kept where it is, leaves the
+      pair unresolved: with ``leave_unresolved`` the swarm marks the site
+      (``unresolved_site``) and does not locate again until it has left it
+      (:func:`may_locate`).
     - ``multi_target``: otherwise, one target is compared with two on the register itself, so
       overlapping targets are registered separately.
     - else the estimate is registered (unless within ``duplicate_radius`` of one).
@@ -201,11 +207,16 @@ def settle_registration(s, t, y0, y1, p, st):
             st.reg_version[0] += 1
             return 0
         out = _refit_beside(s, j, z0, z1, p, st)
-        if out[0] != st.registered[j, 0] or out[1] != st.registered[j, 1]:
+        moved = out[0] != st.registered[j, 0] or out[1] != st.registered[j, 1]
+        if moved:
             st.registered[j, 0] = out[0]
             st.registered[j, 1] = out[1]
             st.reg_version[0] += 1
-        return register_estimate(s, t, out[2], out[3], p, st)
+        made = register_estimate(s, t, out[2], out[3], p.beside_radius, p, st)
+        if made == 0 and not moved and p.leave_unresolved:
+            st.unresolved_site[s, 0] = st.centre[s, 0]
+            st.unresolved_site[s, 1] = st.centre[s, 1]
+        return made
     size = st.reg_size[s]
     pos = st.reg_pos[s]
     if p.multi_target and size >= 8:
@@ -219,8 +230,9 @@ def settle_registration(s, t, y0, y1, p, st):
         two, out = one_or_two(pos, st.reg_val[s], size, p.sig, y0, y1, start, p.min_separation,
                               p.split_correlation, st.lm_work)
         if two == 2:
-            return register_estimate(s, t, out[0], out[1], p, st) + register_estimate(s, t, out[2], out[3], p, st)
-    return register_estimate(s, t, y0, y1, p, st)
+            return (register_estimate(s, t, out[0], out[1], p.duplicate_radius, p, st)
+                    + register_estimate(s, t, out[2], out[3], p.duplicate_radius, p, st))
+    return register_estimate(s, t, y0, y1, p.duplicate_radius, p, st)
 
 
 ANOTHER = 0  # the target found is another beside j
@@ -278,7 +290,7 @@ def _j_moved_or_another(s, y0, y1, j, p, st):
     if ok and two_explain_better(cost_moved, cost_beside, size, p.split_correlation):
         return ANOTHER, z0, z1
     if away < p.duplicate_radius or evidence < -REFINE_EVIDENCE:
-        if _near_another(y0, y1, j, p, st):
+        if _near_another(y0, y1, j, p.duplicate_radius, st):
             return UNDECIDED, y0, y1  # j would become a copy of another registration
         return MOVED, y0, y1
     return UNDECIDED, y0, y1
@@ -306,7 +318,8 @@ def _refit_beside(s, j, z0, z1, p, st):
                                          LM_MAX_EVALUATIONS)
     if status <= 0 or math.hypot(y[0] - y[2], y[1] - y[3]) < p.min_separation:
         return out
-    if math.hypot(y[0] - out[0], y[1] - out[1]) >= p.refine_radius or _near_another(y[0], y[1], j, p, st):
+    if math.hypot(y[0] - out[0], y[1] - out[1]) >= p.refine_radius or _near_another(y[0], y[1], j,
+                                                                                     p.duplicate_radius, st):
         return out
     cost_kept = 0.0
     for k in range(size):
@@ -356,6 +369,22 @@ def return_to_search(s, t, positions, p, st):
     st.rand_pos[0] = k + 2
     st.mode[s] = LEVY
     st.covered_since[s] = math.nan
+
+
+@njit(cache=True)
+def may_locate(s, p, st):
+    """Whether searching swarm s may start locating: unless it has not yet left the site of its
+    last unresolved re-examination (``unresolved_site``, see :func:`settle_registration`).
+    It has left once its centre lies more than r_s + its radius from there, so that none of
+    its agents still reads the pair; the site is then forgotten."""
+    if math.isnan(st.unresolved_site[s, 0]):
+        return True
+    away = math.hypot(st.centre[s, 0] - st.unresolved_site[s, 0], st.centre[s, 1] - st.unresolved_site[s, 1])
+    if away > p.sig.rs + st.radius[s]:
+        st.unresolved_site[s, 0] = math.nan
+        st.unresolved_site[s, 1] = math.nan
+        return True
+    return False
 
 
 @njit(cache=True)
@@ -420,7 +449,7 @@ def control_step(t, positions, velocities, readings, valid, p, st, forces):
     swarm_geometry(positions, p.starts, st.working, st.status_b, st.centre, st.radius, st.count)
     n_swarms = st.phase.shape[0]
     for s in range(n_swarms):
-        if st.phase[s] == SEARCHING and st.count[s] >= st.consensus_count[s]:
+        if st.phase[s] == SEARCHING and may_locate(s, p, st) and st.count[s] >= st.consensus_count[s]:
             start_locating(s, t, positions, p, st)
     made = 0
     for s in range(n_swarms):

@@ -43,7 +43,7 @@ PAPER_CALIBRATED: dict[str, Any] = {
 #: The paper's own rules in place of this project's extra ones (the preset's fixed part).
 PAPER_RULES: dict[str, Any] = {
     "locating": {"min_agents": 1, "duplicate_radius": 0.0, "max_duration": 1e6, "reset_on_return": False,
-                 "min_samples": 3, "refine": False, "multi_target": False},
+                 "min_samples": 3, "refine": False, "multi_target": False, "leave_unresolved": False},
     # The paper's agents "move freely within the domain": a swarm turns back from a wall only when
     # its outermost agent comes near it, so every point of the domain is searched (the centre rule,
     # wall_margin + radius, is this project's own, stricter one).

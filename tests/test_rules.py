@@ -4,7 +4,8 @@
   (``two_explain_better``), the two-target fit of Eq. 19 (``lm_solve_pair``) and the choice between
   them (``one_or_two``), on synthetic registers;
 - ``controllers.step``: what a re-examined registration becomes (``_j_moved_or_another``: ANOTHER,
-  MOVED or UNDECIDED);
+  MOVED or UNDECIDED), a target found beside it registered or left unresolved
+  (``settle_registration``), and the swarm leaving an unresolved site (``may_locate``);
 - ``controllers.search``: the default preset's searching rules (homing in, wall-following legs,
   the covered-ground cut, the release to the whole arena) through ``steer_searching``.
 
@@ -36,8 +37,8 @@ from controllers.locating import (LM_FTOL, LM_GTOL, LM_MAX_EVALUATIONS, LM_XTOL,
                                   two_explain_better)
 from controllers.search import FOLLOW, LEVY, levy_flight, steer_searching
 from controllers.signal_model import PROFILES, TAPERED_GAUSSIAN, signal
-from controllers.state import make_params, new_state
-from controllers.step import ANOTHER, MOVED, UNDECIDED, _j_moved_or_another, _principal_axis
+from controllers.state import LOCATING, SEARCHING, make_params, new_state
+from controllers.step import ANOTHER, MOVED, UNDECIDED, _j_moved_or_another, _principal_axis, control_step
 from controllers.swarming import swarm_geometry
 from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import filter_params
@@ -469,10 +470,110 @@ def test_no_registration_moves_onto_another():
 
 def test_planted_defect_move_onto_another_registration():
     variant = compile_variant(step_module, [
-        (("        if _near_another(y0, y1, j, p, st):\n"
+        (("        if _near_another(y0, y1, j, p.duplicate_radius, st):\n"
           "            return UNDECIDED, y0, y1  # j would become a copy of another registration\n"), "")])
     with pytest.raises(AssertionError):
         check_no_move_onto_another(variant._j_moved_or_another)
+
+
+# == a target beside a re-examined registration, and an unresolved pair =========================
+
+def settled(targets, registered, estimate, p=P1, fn=None, seeds=range(5)):
+    """``settle_registration`` of swarm 0 (centre (4, 4), radius 0.7) after re-examining registration
+    0 of ``registered`` on a register of 200 samples over ``targets``: per seed (registrations
+    (n, 2), made, the unresolved site)."""
+    fn = step_module.settle_registration if fn is None else fn
+    out = []
+    for seed in seeds:
+        positions, values = register(targets, 200, np.random.default_rng(seed))
+        st = refine_state(p, positions, values, registered)
+        st.centre[0], st.radius[0] = (4.0, 4.0), 0.7
+        made = fn(0, 1.0, estimate[0], estimate[1], p, st)
+        out.append((st.registered[:st.n_registered[0]].copy(), made, st.unresolved_site[0].copy()))
+    return out
+
+
+def check_beside_registered(fn=None):
+    """j registered on target A (5, 5), target B 0.4 away: the re-examination finds B beside j
+    (ANOTHER) and registers it, 0.4 from j being beyond beside_radius (0.3) though within
+    duplicate_radius (0.5); nothing is left unresolved."""
+    assert P1.beside_radius == 0.3 and P1.duplicate_radius == 0.5
+    for registered, made, site in settled([(5.0, 5.0), (5.4, 5.0)], [(5.0, 5.0)], (5.4, 5.0), fn=fn):
+        assert made == 1 and len(registered) == 2, registered
+        assert math.hypot(*(registered[1] - (5.4, 5.0))) < 0.1, registered
+        assert np.isnan(site).all()
+
+
+def test_a_target_0_4_beside_a_registration_is_registered():
+    """Catches the other target held to duplicate_radius (planted below: then B, 0.4 from j, is never
+    registered, and the swarm re-examines the pair for the rest of the run)."""
+    check_beside_registered()
+
+
+def test_planted_defect_beside_held_to_the_duplicate_radius():
+    variant = compile_variant(step_module, [
+        ("        made = register_estimate(s, t, out[2], out[3], p.beside_radius, p, st)\n",
+         "        made = register_estimate(s, t, out[2], out[3], p.duplicate_radius, p, st)\n")])
+    with pytest.raises(AssertionError):
+        check_beside_registered(variant.settle_registration)
+
+
+def test_an_unresolved_pair_marks_the_site_only_with_leave_unresolved():
+    """Targets 0.2 apart (below the 0.3 the one-or-two test resolves), j on A: B is found beside j but
+    too close to register, j stays: nothing registered, the swarm's centre (4, 4) marked as its
+    unresolved site; with leave_unresolved off, no site; B 0.4 away is registered and marks none.
+    Catches the site set on another outcome (a registration made) or left unset."""
+    for registered, made, site in settled([(5.0, 5.0), (5.2, 5.0)], [(5.0, 5.0)], (5.2, 5.0)):
+        assert made == 0 and len(registered) == 1 and tuple(registered[0]) == (5.0, 5.0)
+        assert tuple(site) == (4.0, 4.0)
+    stay = P1._replace(leave_unresolved=False)
+    for registered, made, site in settled([(5.0, 5.0), (5.2, 5.0)], [(5.0, 5.0)], (5.2, 5.0), p=stay):
+        assert made == 0 and np.isnan(site).all()
+    for registered, made, site in settled([(5.0, 5.0), (5.4, 5.0)], [(5.0, 5.0)], (5.4, 5.0)):
+        assert made == 1 and np.isnan(site).all()
+
+
+def check_leaving_the_site(fn=None):
+    """A searching swarm of radius 0.7 whose unresolved site is (5, 5): it may not locate while its
+    centre lies within r_s + 0.7 = 1.7 of the site (1.0 and 1.6 away), and the site is kept; at
+    1.8 away it may, and the site is forgotten, so back at 1.0 it may too."""
+    fn = step_module.may_locate if fn is None else fn
+    st = new_state(P1)
+    st.radius[0] = 0.7
+    st.unresolved_site[0] = (5.0, 5.0)
+    for away, allowed in [(1.0, False), (1.6, False), (1.8, True), (1.0, True)]:
+        st.centre[0] = (5.0 + away, 5.0)
+        assert fn(0, P1, st) == allowed, (away, st.unresolved_site[0])
+        assert np.isnan(st.unresolved_site[0]).all() == (allowed or away == 1.8), (away, st.unresolved_site[0])
+
+
+def test_a_swarm_locates_again_only_once_it_has_left_an_unresolved_site():
+    """Catches the distance taken as r_s alone (planted below: at 1.6 the swarm's outer agents still
+    read the pair), and the site never forgotten."""
+    check_leaving_the_site()
+
+
+def test_planted_defect_site_left_at_r_s():
+    variant = compile_variant(step_module, [("    if away > p.sig.rs + st.radius[s]:\n", "    if away > p.sig.rs:\n")])
+    with pytest.raises(AssertionError):
+        check_leaving_the_site(variant.may_locate)
+
+
+def test_the_control_step_holds_the_consensus_at_an_unresolved_site():
+    """Swarm 0's eight agents all at b = 1 (CUSUM far above its threshold, readings of 1): it starts
+    locating, unless its unresolved site is its own centre. Catches may_locate not wired into the
+    consensus switch."""
+    for site, expected in [(None, LOCATING), ((5.0, 5.0), SEARCHING)]:
+        st = new_state(P1)._replace(rand=np.random.default_rng(0).random(64))
+        positions = np.asarray((5.0, 5.0)) + OFFSETS
+        st.cusum_U[:] = 100.0 * P1.U_bar
+        st.status_b[:] = 1
+        st.heading[0] = (1.0, 0.0)
+        st.next_turn[0] = 100.0
+        if site is not None:
+            st.unresolved_site[0] = site
+        control_step(1.0, positions, np.zeros((8, 2)), np.ones(8), np.ones(8, dtype=bool), P1, st, np.zeros((8, 2)))
+        assert st.phase[0] == expected, (site, st.count[0], st.consensus_count[0])
 
 
 # == the searching rules of the default preset =====================================================
