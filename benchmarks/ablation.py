@@ -6,7 +6,9 @@ Case 1 4* and case 2 4* (the paper's Tables 1-2 rows with 4 swarms of 8 under di
 trials each, for the ``paper`` preset, the project's algorithm before these improvements
 (``before``: the default preset with every part off), each part switched on alone, the
 default preset (every part on), and the default preset with the wall band of a Lévy turn's
-score weighted as open ground (``wall_leg_weight`` 1). Each condition is a config of one
+score weighted as open ground (``wall_leg_weight`` 1), with a target found beside a
+re-examined registration held to the duplicate radius (``beside_radius`` 0.5, as before
+0.6.0), and with an unresolved site not left (``leave_unresolved`` off). Each condition is a config of one
 sweep, through the experiments' sweep runner, so a killed run resumes; the cells are mean ±
 95% CI over the trials. Prints the markdown table README quotes; writes it to ``--out``/ablation.md.
 """
@@ -67,6 +69,9 @@ def conditions() -> dict[str, SimConfig]:
         out[f"+ {name} alone"] = with_overrides(base, _merge(OFF, part))
     out["default preset (all parts)"] = base
     out["default preset, wall band weighted 1 (not 4)"] = with_overrides(base, {"search": {"wall_leg_weight": 1.0}})
+    out["default preset, a target beside a registration held to 0.5 (not 0.3)"] = with_overrides(
+        base, {"locating": {"beside_radius": base.locating.duplicate_radius}})
+    out["default preset, an unresolved site not left"] = with_overrides(base, {"locating": {"leave_unresolved": False}})
     return out
 
 

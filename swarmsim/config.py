@@ -221,12 +221,14 @@ class LocatingParams:
     beside_radius, leave_unresolved: (ours, with refine) another target that a re-examination
         of j finds beside it (by the likelihood-ratio test: not j's residual) is registered
         unless it lies within beside_radius of a registration; 0.3 = min_separation, the
-        resolution of the one-or-two test (with duplicate_radius instead, targets 0.3-0.5 apart
-        stayed one registration, re-examined for the rest of the run). Closer than that, with j
-        kept where it is, the pair is unresolved: with leave_unresolved the swarm does not
-        start locating again until its centre lies more than r_s + its radius from where that
-        phase ended (of 74 such re-examinations repeated at once in 30 case-1 trials, 6 changed
-        anything).
+        resolution of the one-or-two test. With duplicate_radius instead (0.5.0's rule) targets
+        0.3-0.5 apart stayed one registration, re-examined again and again: 17.33 targets found
+        per case-1 run against 17.90 (benchmarks/locating_phases.py, 30 runs). Closer than
+        beside_radius, with j kept where it is, the pair is unresolved: with leave_unresolved
+        the swarm does not start locating again until its centre lies more than r_s + its radius
+        from where that phase ended. Locating phases that start again where the swarm's last one
+        changed nothing: 139 -> 66 in those 30 runs (176 -> 91 swarm time units), with as many
+        targets found (17.90 -> 17.93).
     solver: how Eq. 19 is solved: "kernel", Levenberg-Marquardt in the compiled control step
         (``controllers.locating.fit_target``) with ``scipy.optimize.least_squares``' stopping
         tolerances; tests hold it to least_squares' answers (tests/test_oracle.py). It is the
