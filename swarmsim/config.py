@@ -100,8 +100,8 @@ class SearchParams:
         would follow this many times against one of open ground: a pass along a wall senses the
         band, the strip within r_s of the wall, while the swarm's own sensing circle, held
         wall_clearance off the wall, covers the band's width only in part on an ordinary flight.
-        With 1 the band's targets are found less often than the rest in case 1 (85% against 92%
-        with 4 swarms of 8 under divide); with 4, 92% against 89% (README, Beyond the paper).
+        With 1 the band's targets are found less often than the rest in case 1 (86% against 93%
+        with 4 swarms of 8 under divide); with 4, 93% against 90% (README, Beyond the paper).
     wall_leg_agents: a swarm of n < wall_leg_agents agents weighs the band wall_leg_weight x n /
         wall_leg_agents times (at least once): a swarm of 2 or 4 finds the band's targets as often
         as the rest with weight 1 to 2 already, and a larger weight only costs it interior targets.
