@@ -414,6 +414,10 @@ STEP_CASES = {
                                   faults=FaultParams(fail_agents=2, fail_time=3.0, sensor_dropout=0.2)),
     "tapered": dataclasses.replace(SimConfig(), duration=14.0, n_targets=4, start=ON_TARGETS,
                                    sensor=dataclasses.replace(SimConfig().sensor, profile="tapered-gaussian")),
+    # two targets 0.15 apart under swarm 0 (closer than beside_radius): it registers one, re-examines
+    # it, finds the other too close to register and leaves the unresolved site (may_locate)
+    "unresolved_pair": dataclasses.replace(SimConfig(), duration=14.0, n_targets=5, start=dataclasses.replace(
+        ON_TARGETS, targets=((5.2, 5.1), (5.35, 5.1)) + ON_TARGETS.targets[1:])),
 }
 
 
@@ -427,7 +431,7 @@ def compare_steps(cfg, step_fn=control_step, fit=None, seed=3, every=1):
     copies of the same state with the step's inputs, and compare every field of the results."""
     sim = Simulation(cfg, seed)
     ctl = sim.own_controller
-    compared = {"locating": 0, "registrations": 0, "fits": 0}
+    compared = {"locating": 0, "registrations": 0, "fits": 0, "unresolved": 0}
     for k in range(sim.n_control_steps):
         if sim.failure_pending and sim.time >= cfg.faults.fail_time - 1e-9:
             sim.fail_agents()
@@ -445,6 +449,7 @@ def compare_steps(cfg, step_fn=control_step, fit=None, seed=3, every=1):
         step_fn(*args, got_state, got_forces)
         reference_step(*args, ref_state, ref_forces, **({} if fit is None else {"fit": fit}))
         compared["locating"] += int(np.any(before.phase == 1))
+        compared["unresolved"] += int(np.isfinite(before.unresolved_site[:, 0]).any())
         for name in ControlState._fields:
             if name == "lm_work":  # scratch
                 continue
@@ -463,10 +468,13 @@ def compare_steps(cfg, step_fn=control_step, fit=None, seed=3, every=1):
 @pytest.mark.parametrize("case", sorted(STEP_CASES))
 def test_control_step_equals_reference_step(case):
     """Every step of a run that searches, halts, locates, registers (and with faults, loses agents
-    and readings) agrees with the numpy flowchart; Eq. 19 by the same kernel on both sides, so the
-    rest of the flowchart is compared at 1e-12."""
+    and readings; with an unresolved pair, holds a swarm off locating until it has left the site)
+    agrees with the numpy flowchart; Eq. 19 by the same kernel on both sides, so the rest of the
+    flowchart is compared at 1e-12. (The reference without its unresolved-site rule parts from the
+    compiled step at step 69 of the unresolved pair's run.)"""
     compared = compare_steps(STEP_CASES[case], fit=kernel_fit_for_reference)
     assert compared["locating"] > 20 and compared["registrations"] >= 2
+    assert compared["unresolved"] > 20 or case != "unresolved_pair", compared
 
 
 def test_control_step_equals_reference_step_with_scipys_fit():
