@@ -544,7 +544,7 @@ def check_leaving_the_site(fn=None):
     for away, allowed in [(1.0, False), (1.6, False), (1.8, True), (1.0, True)]:
         st.centre[0] = (5.0 + away, 5.0)
         assert fn(0, P1, st) == allowed, (away, st.unresolved_site[0])
-        assert np.isnan(st.unresolved_site[0]).all() == (allowed or away == 1.8), (away, st.unresolved_site[0])
+        assert np.isnan(st.unresolved_site[0]).all() == allowed, (away, st.unresolved_site[0])
 
 
 def test_a_swarm_locates_again_only_once_it_has_left_an_unresolved_site():
