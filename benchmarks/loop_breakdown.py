@@ -270,6 +270,8 @@ def record_registers(cfg: SimConfig, seeds: list[int]) -> list[tuple[np.ndarray,
         spare_rng = np.random.default_rng(0)  # random numbers of the copy: they never reach a register
         for _ in range(sim.n_control_steps):
             st, t = ctl.state, sim.time
+            if sim.failure_pending and t >= cfg.faults.fail_time - 1e-9:
+                sim.fail_agents()  # as the loop does before this step, so the copy below starts from it
             due = [s for s in range(st.phase.shape[0]) if st.phase[s] == LOCATING and t >= st.next_estimate[s]]
             copy = state_copy(st) if due else None
             sim.step()
