@@ -26,7 +26,8 @@ import numpy as np
 from numba import njit
 from scipy.optimize import least_squares
 
-from controllers.signal_model import CUT_GAUSSIAN, g_and_slope_sq, g_sq, signal
+from controllers.signal_model import CUT_GAUSSIAN, g_and_slope_sq_vec, g_sq_vec, signal
+from controllers.vector_math import VECTOR_FASTMATH
 
 MIN_SAMPLES_FOR_FIT = 3
 # Relative to r_s: a cloud thinner than this in its narrowest direction is
@@ -220,34 +221,39 @@ def estimate_target(
 
 # -- Eq. 19, compiled ------------------------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, fastmath=VECTOR_FASTMATH)
 def register_box(positions, values, n, rs):
     """(all finite, lower x, lower y, upper x, upper y): the finiteness check of the first ``n``
     samples and their bounding box grown by ``rs``."""
+    flat = positions.reshape(-1)
+    finite = True
+    lx = ly = np.inf
+    ux = uy = -np.inf
     for k in range(n):
-        if not (math.isfinite(values[k]) and math.isfinite(positions[k, 0]) and math.isfinite(positions[k, 1])):
-            return False, 0.0, 0.0, 0.0, 0.0
-    lx = ux = positions[0, 0]
-    ly = uy = positions[0, 1]
-    for k in range(1, n):
-        lx = min(lx, positions[k, 0])
-        ux = max(ux, positions[k, 0])
-        ly = min(ly, positions[k, 1])
-        uy = max(uy, positions[k, 1])
+        x = flat[2 * k]
+        y = flat[2 * k + 1]
+        finite &= math.isfinite(values[k]) and math.isfinite(x) and math.isfinite(y)
+        lx = min(lx, x)
+        ux = max(ux, x)
+        ly = min(ly, y)
+        uy = max(uy, y)
+    if not finite:
+        return False, 0.0, 0.0, 0.0, 0.0
     return True, lx - rs, ly - rs, ux + rs, uy + rs
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=VECTOR_FASTMATH)
 def _mean_xy(positions, n):
+    flat = positions.reshape(-1)
     mx = 0.0
     my = 0.0
     for k in range(n):
-        mx += positions[k, 0]
-        my += positions[k, 1]
+        mx += flat[2 * k]
+        my += flat[2 * k + 1]
     return mx / n, my / n
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=VECTOR_FASTMATH)
 def planar_spread_decision(positions, n, tolerance):
     """:func:`_has_planar_spread` from the 2 x 2 scatter matrix where that is unambiguous.
 
@@ -257,12 +263,13 @@ def planar_spread_decision(positions, n, tolerance):
     the caller asks the SVD itself.
     """
     mx, my = _mean_xy(positions, n)
+    flat = positions.reshape(-1)
     sxx = 0.0
     syy = 0.0
     sxy = 0.0
     for k in range(n):
-        dx = positions[k, 0] - mx
-        dy = positions[k, 1] - my
+        dx = flat[2 * k] - mx
+        dy = flat[2 * k + 1] - my
         sxx += dx * dx
         syy += dy * dy
         sxy += dx * dy
@@ -311,9 +318,13 @@ LM_GTOL = 1e-8
 LM_MAX_EVALUATIONS = 200
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=VECTOR_FASTMATH)
 def _lm_normal_equations(y0, y1, positions, values, n, sig, out):
-    """Half the sum of squared residuals of Eq. 19 at y, and J^T J and J^T r into ``out`` (5,)."""
+    """Half the sum of squared residuals of Eq. 19 at y, and J^T J and J^T r into ``out`` (5,).
+
+    A loop LLVM vectorises (``controllers.vector_math``): ``positions`` C-contiguous (n, 2),
+    read flat so that its two columns have a stride known to the compiler."""
+    flat = positions.reshape(-1)
     cost = 0.0
     a11 = 0.0
     a12 = 0.0
@@ -321,23 +332,18 @@ def _lm_normal_equations(y0, y1, positions, values, n, sig, out):
     g0 = 0.0
     g1 = 0.0
     for k in range(n):
-        ox = y0 - positions[k, 0]
-        oy = y1 - positions[k, 1]
-        d2 = ox * ox + oy * oy
-        v = values[k]
-        if d2 < sig.rs_sq:
-            g, slope = g_and_slope_sq(d2, sig)
-            r = g - v
-            c = 2.0 * slope
-            jx = ox * c
-            jy = oy * c
-            a11 += jx * jx
-            a12 += jx * jy
-            a22 += jy * jy
-            g0 += jx * r
-            g1 += jy * r
-        else:
-            r = -v
+        ox = y0 - flat[2 * k]
+        oy = y1 - flat[2 * k + 1]
+        g, slope = g_and_slope_sq_vec(ox * ox + oy * oy, sig)  # both 0 from r_s on
+        r = g - values[k]
+        c = 2.0 * slope
+        jx = ox * c
+        jy = oy * c
+        a11 += jx * jx
+        a12 += jx * jy
+        a22 += jy * jy
+        g0 += jx * r
+        g1 += jy * r
         cost += r * r
     out[0] = a11
     out[1] = a12
@@ -469,29 +475,34 @@ def lm_solve(x0, x1, positions, values, n, sig, ftol, xtol, gtol, max_evaluation
             return x0, x1, cost, 0, evaluations
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=VECTOR_FASTMATH)
 def _nearest_distance(y0, y1, positions, n):
     """min_k |y - x_k| over the first ``n`` samples (NaN if any distance is NaN)."""
-    best = math.hypot(y0 - positions[0, 0], y1 - positions[0, 1])
-    for k in range(1, n):
-        d = math.hypot(y0 - positions[k, 0], y1 - positions[k, 1])
-        if d < best or d != d:
-            best = d
-    return best
+    flat = positions.reshape(-1)
+    best = np.inf
+    nan = False
+    for k in range(n):
+        dx = y0 - flat[2 * k]
+        dy = y1 - flat[2 * k + 1]
+        d2 = dx * dx + dy * dy
+        nan |= d2 != d2
+        best = min(best, d2)
+    return math.nan if nan else math.sqrt(best)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=VECTOR_FASTMATH)
 def weighted_centre(positions, values, n):
     """The f-weighted mean of the first ``n`` positions (negative f clipped to 0); the plain
     mean if no f > 0."""
+    flat = positions.reshape(-1)
     total = 0.0
     sx = 0.0
     sy = 0.0
     for k in range(n):
         w = values[k] if values[k] > 0.0 else 0.0
         total += w
-        sx += w * positions[k, 0]
-        sy += w * positions[k, 1]
+        sx += w * flat[2 * k]
+        sy += w * flat[2 * k + 1]
     if not total > 0.0:
         return _mean_xy(positions, n)
     return sx / total, sy / total
@@ -648,32 +659,59 @@ def verdict_kernel(t, size, recent, count, s, last_seen, started, min_samples, t
 
 # -- Eq. 19 for two targets, and the choice between one and two (ours) ------------------------
 
-@njit(cache=True)
+@njit(cache=True, fastmath=VECTOR_FASTMATH)
 def _pair_normal_equations(y, positions, values, n, sig, a, g):
     """Half the sum of squared residuals of the two-target model at y (4,) =
     (y1x, y1y, y2x, y2y): r_k = g(|y1 - x_k|) + g(|y2 - x_k|) - f_k; J^T J into ``a`` (4, 4)
-    and J^T r into ``g`` (4,)."""
-    for i in range(4):
-        g[i] = 0.0
-        for j in range(4):
-            a[i, j] = 0.0
+    and J^T r into ``g`` (4,). A loop LLVM vectorises, as :func:`_lm_normal_equations`."""
+    flat = positions.reshape(-1)
+    y0, y1, y2, y3 = y[0], y[1], y[2], y[3]
+    a00 = a01 = a02 = a03 = a11 = a12 = a13 = a22 = a23 = a33 = 0.0
+    g0 = g1 = g2 = g3 = 0.0
     cost = 0.0
-    jac = np.empty(4)
     for k in range(n):
-        r = -values[k]
-        for t in range(2):
-            ox = y[2 * t] - positions[k, 0]
-            oy = y[2 * t + 1] - positions[k, 1]
-            gt, slope = g_and_slope_sq(ox * ox + oy * oy, sig)
-            r += gt
-            jac[2 * t] = 2.0 * slope * ox
-            jac[2 * t + 1] = 2.0 * slope * oy
-        for i in range(4):
-            if jac[i] != 0.0:
-                g[i] += jac[i] * r
-                for j in range(4):
-                    a[i, j] += jac[i] * jac[j]
+        px = flat[2 * k]
+        py = flat[2 * k + 1]
+        ox = y0 - px
+        oy = y1 - py
+        qx = y2 - px
+        qy = y3 - py
+        ga, sa = g_and_slope_sq_vec(ox * ox + oy * oy, sig)
+        gb, sb = g_and_slope_sq_vec(qx * qx + qy * qy, sig)
+        r = ga + gb - values[k]
+        j0 = 2.0 * sa * ox
+        j1 = 2.0 * sa * oy
+        j2 = 2.0 * sb * qx
+        j3 = 2.0 * sb * qy
+        a00 += j0 * j0
+        a01 += j0 * j1
+        a02 += j0 * j2
+        a03 += j0 * j3
+        a11 += j1 * j1
+        a12 += j1 * j2
+        a13 += j1 * j3
+        a22 += j2 * j2
+        a23 += j2 * j3
+        a33 += j3 * j3
+        g0 += j0 * r
+        g1 += j1 * r
+        g2 += j2 * r
+        g3 += j3 * r
         cost += r * r
+    a[0, 0] = a00
+    a[0, 1] = a[1, 0] = a01
+    a[0, 2] = a[2, 0] = a02
+    a[0, 3] = a[3, 0] = a03
+    a[1, 1] = a11
+    a[1, 2] = a[2, 1] = a12
+    a[1, 3] = a[3, 1] = a13
+    a[2, 2] = a22
+    a[2, 3] = a[3, 2] = a23
+    a[3, 3] = a33
+    g[0] = g0
+    g[1] = g1
+    g[2] = g2
+    g[3] = g3
     return 0.5 * cost
 
 
@@ -784,14 +822,15 @@ def lm_solve_pair(y0, positions, values, n, sig, ftol, xtol, gtol, max_evaluatio
     return y, cost, 0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=VECTOR_FASTMATH)
 def single_cost(y0, y1, positions, values, n, sig):
     """Half the sum of squared residuals of the one-target model (Eq. 19) at (y0, y1)."""
+    flat = positions.reshape(-1)
     cost = 0.0
     for k in range(n):
-        ox = y0 - positions[k, 0]
-        oy = y1 - positions[k, 1]
-        cost += (g_sq(ox * ox + oy * oy, sig) - values[k]) ** 2
+        ox = y0 - flat[2 * k]
+        oy = y1 - flat[2 * k + 1]
+        cost += (g_sq_vec(ox * ox + oy * oy, sig) - values[k]) ** 2
     return 0.5 * cost
 
 

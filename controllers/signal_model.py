@@ -21,7 +21,9 @@ The world (``swarmsim.world.sensing``) evaluates the true field with this same g
 which is what "the form of g(r) is known by the agents" means. Each profile has a
 readable numpy function (:func:`signal`) and the compiled ones the control step uses
 (:func:`g_sq`, :func:`g_and_slope_sq`), which take the squared distance: Eq. 19's fit
-needs no square root.
+needs no square root. Eq. 19's sums over a register use :func:`g_sq_vec` and
+:func:`g_and_slope_sq_vec`, the same g with an exp that vectorises with the loop
+(``controllers.vector_math``).
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
+from controllers import vector_math
 
 CUT_GAUSSIAN = 0
 TAPERED_GAUSSIAN = 1
@@ -102,14 +106,27 @@ def make_signal(peak: float, width: float, sensing_radius: float, profile: int =
 
 
 @njit(cache=True, inline="always")
+def _g_of(e, d2, sig):
+    """g at squared distance d2 < r_s^2 from E = exp(-d2 / 2w^2)."""
+    if sig.profile == TAPERED_GAUSSIAN:
+        return sig.scale * (e - sig.e_s * (1.0 + (sig.rs_sq - d2) * sig.h))
+    return sig.peak * e
+
+
+@njit(cache=True, inline="always")
+def _slope_of(e, g, sig):
+    """dg/d(d2) inside r_s from E and g."""
+    if sig.profile == TAPERED_GAUSSIAN:
+        return sig.scale * sig.h * (sig.e_s - e)
+    return -sig.h * g
+
+
+@njit(cache=True, inline="always")
 def g_sq(d2, sig):
     """g at squared distance ``d2`` (compiled; :func:`signal` of sqrt(d2)); NaN in, NaN out."""
     if not d2 < sig.rs_sq:
         return 0.0 if d2 == d2 else d2
-    e = math.exp(-d2 * sig.h)
-    if sig.profile == TAPERED_GAUSSIAN:
-        return sig.scale * (e - sig.e_s * (1.0 + (sig.rs_sq - d2) * sig.h))
-    return sig.peak * e
+    return _g_of(math.exp(-d2 * sig.h), d2, sig)
 
 
 @njit(cache=True, inline="always")
@@ -118,7 +135,24 @@ def g_and_slope_sq(d2, sig):
     if not d2 < sig.rs_sq:
         return 0.0, 0.0
     e = math.exp(-d2 * sig.h)
-    if sig.profile == TAPERED_GAUSSIAN:
-        return sig.scale * (e - sig.e_s * (1.0 + (sig.rs_sq - d2) * sig.h)), sig.scale * sig.h * (sig.e_s - e)
-    g = sig.peak * e
-    return g, -sig.h * g
+    g = _g_of(e, d2, sig)
+    return g, _slope_of(e, g, sig)
+
+
+@njit(cache=True, inline="always")
+def g_sq_vec(d2, sig):
+    """:func:`g_sq` for a loop compiled to be vectorised (``controllers.vector_math``: its exp
+    inlines; elsewhere, one call at a time, libm's is faster)."""
+    if not d2 < sig.rs_sq:
+        return 0.0 if d2 == d2 else d2
+    return _g_of(vector_math.exp(-d2 * sig.h), d2, sig)
+
+
+@njit(cache=True, inline="always")
+def g_and_slope_sq_vec(d2, sig):
+    """:func:`g_and_slope_sq` for a loop compiled to be vectorised (as :func:`g_sq_vec`)."""
+    if not d2 < sig.rs_sq:
+        return 0.0, 0.0
+    e = vector_math.exp(-d2 * sig.h)
+    g = _g_of(e, d2, sig)
+    return g, _slope_of(e, g, sig)

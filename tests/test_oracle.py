@@ -71,7 +71,8 @@ def close(actual, expected, scale=None, rel=REL, what=""):
 def reference_exp(request, monkeypatch):
     """The reference as it is, and with every np.exp it calls one ulp up: the tests must pass both ways."""
     if request.param == "nudged":
-        # The compiled kernels call math.exp (libm), never np.exp: only the numpy side moves.
+        # The compiled kernels call math.exp (libm) or controllers.vector_math.exp, never np.exp:
+        # only the numpy side moves.
         real = np.exp
         monkeypatch.setattr(np, "exp", lambda x, *a, **k: np.nextafter(real(x, *a, **k), np.inf))
     return request.param

@@ -203,8 +203,8 @@ def test_pair_fit_reports_non_finite_and_a_spent_budget():
 
 
 def test_planted_defect_pair_fit_jacobian_sign():
-    variant = compile_variant(locating_module, [("            jac[2 * t] = 2.0 * slope * ox\n",
-                                                 "            jac[2 * t] = -2.0 * slope * ox\n")])
+    variant = compile_variant(locating_module, [("        j0 = 2.0 * sa * ox\n",
+                                                 "        j0 = -2.0 * sa * ox\n")])
     with pytest.raises(AssertionError):
         check_pair_fit_against_minpack(variant.lm_solve_pair)
 
