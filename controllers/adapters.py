@@ -25,6 +25,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from controllers import vector_math
+from controllers.vector_math import VECTOR_FASTMATH
+
 #: The laws :func:`adapt` knows.
 HOLONOMIC, DIFFERENTIAL, HOVERCRAFT, DISCRETE = 0, 1, 2, 3
 
@@ -110,7 +113,7 @@ def _holonomic_law(force, vel, mass, damping, lo, hi, out):
             out[i, j] = min(max(u, lo[i, j]), hi[i, j])
     return out
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _joint_scale(u0, u1, lo0, hi0, lo1, hi1):
     """Largest s in (0, 1] with lo <= s u <= hi for both components (limits straddle 0)."""
     s = 1.0
@@ -125,15 +128,19 @@ def _joint_scale(u0, u1, lo0, hi0, lo1, hi1):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clamp(x, lo, hi):
     return min(max(x, lo), hi)  # after scaling, only rounding is left to clamp (1 ulp)
 
 
-@njit(cache=True)
+# The laws below are loops over agents that LLVM vectorises (``controllers.vector_math``'s sin, cos
+# and atan2, selections for the limits); error_model "numpy": no check for a division by zero that
+# cannot happen (d > 0; a limit is divided by a component only when that component exceeds it).
+@njit(cache=True, fastmath=VECTOR_FASTMATH, error_model="numpy")
 def _differential_law(force, vel, yaw, rate, mass, inertia, damping, yaw_damping, d, track, lo, hi, out):
     for i in range(force.shape[0]):
-        c, s, w = math.cos(yaw[i]), math.sin(yaw[i]), rate[i]
+        s, c = vector_math.sincos(yaw[i])
+        w = rate[i]
         ah = force[i, 0] * c + force[i, 1] * s          # a.h
         an = force[i, 1] * c - force[i, 0] * s          # a.n
         v = vel[i, 0] * c + vel[i, 1] * s              # forward speed (the site's velocity differs along n only)
@@ -146,10 +153,11 @@ def _differential_law(force, vel, yaw, rate, mass, inertia, damping, yaw_damping
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=VECTOR_FASTMATH, error_model="numpy")
 def _hovercraft_law(force, vel, yaw, rate, mass, inertia, damping, yaw_damping, kp, kd, hold_speed, lo, hi, out):
     for i in range(force.shape[0]):
-        c, s, w = math.cos(yaw[i]), math.sin(yaw[i]), rate[i]
+        s, c = vector_math.sincos(yaw[i])
+        w = rate[i]
         ux = mass * force[i, 0] + damping * vel[i, 0]
         uy = mass * force[i, 1] + damping * vel[i, 1]
         surge, sway = ux * c + uy * s, uy * c - ux * s
@@ -159,9 +167,8 @@ def _hovercraft_law(force, vel, yaw, rate, mass, inertia, damping, yaw_damping, 
         # the heading error to the velocity's direction, wrapped to (-pi, pi]: the angle from
         # heading (c, s) to the velocity, one atan2 of their cross and dot products
         vx, vy = vel[i, 0], vel[i, 1]
-        err = 0.0
-        if vx * vx + vy * vy > hold_speed * hold_speed:
-            err = math.atan2(c * vy - s * vx, c * vx + s * vy)
+        err = vector_math.atan2(c * vy - s * vx, c * vx + s * vy)
+        err = err if vx * vx + vy * vy > hold_speed * hold_speed else 0.0
         tau = inertia * (kp * err - kd * w) + yaw_damping * w
         out[i, 2] = _clamp(tau, lo[i, 2], hi[i, 2])
     return out

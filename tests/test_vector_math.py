@@ -1,8 +1,9 @@
-"""controllers.vector_math.exp: libm's exp to 1 ulp, in a vectorised loop and called alone.
+"""controllers.vector_math: exp, sincos and atan2 against libm's, in a vectorised loop and called alone.
 
-What a wrong implementation would show: a wrong polynomial coefficient or a lost low part of
-ln 2 moves results by far more than 1 ulp (the planted defects below); a wrong exponent bias
-by a factor 2; a wrong range guard turns NaN into a number or e^-750 into garbage.
+exp to 1 ulp, sin, cos and atan2 to 2. What a wrong implementation would show: a wrong
+polynomial coefficient or a lost low part of ln 2 or pi / 2 moves results by far more (the
+planted defects below); a wrong exponent bias by a factor 2; a quadrant mixed up by a sign or
+a swap; a wrong range guard turns NaN into a number or e^-750 into garbage.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import pytest
 from numba import njit
 
 from controllers import vector_math
-from controllers.vector_math import VECTOR_FASTMATH, exp
+from controllers.vector_math import VECTOR_FASTMATH, atan2, exp, sincos
 from test_oracle import compile_variant
 
 
@@ -72,7 +73,7 @@ def test_exp_exact_points_and_range_ends(kernel):
 
 
 @pytest.mark.parametrize("old, new", [
-    ("1.0 / 120,", "1.0 / 121,"),                                   # a Taylor coefficient wrong
+    ("1.0 / 24, 1.0 / 120, 1.0 / 720", "1.0 / 24, 1.0 / 121, 1.0 / 720"),    # a Taylor coefficient wrong
     ("    r = (x - k * _LN2_HI) - k * _LN2_LO\n", "    r = x - k * _LN2_HI\n"),   # ln 2's low part lost
     ("(int(k) + 1023) << 52", "(int(k) + 1022) << 52"),            # the exponent's bias off by one
 ], ids=["coefficient", "ln2-low-part", "bias"])
@@ -81,3 +82,81 @@ def test_planted_defects_in_exp_are_caught(old, new):
     in_loop, _ = _kernels(variant.exp)
     x = np.random.default_rng(7).uniform(-30.0, 0.0, 100_000)
     assert ulps_from_libm(in_loop, x).max() > 1.0
+
+
+# -- sincos and atan2 (the vehicle adapters' headings) -------------------------------------------
+
+def _trig_kernels(sincos_fn, atan2_fn):
+    @njit(fastmath=VECTOR_FASTMATH)
+    def sin_cos(x, s, c):
+        for i in range(x.shape[0]):
+            s[i], c[i] = sincos_fn(x[i])
+
+    @njit(fastmath=VECTOR_FASTMATH)
+    def angle(y, x, out):
+        for i in range(x.shape[0]):
+            out[i] = atan2_fn(y[i], x[i])
+
+    return sin_cos, angle
+
+
+SIN_COS, ANGLE = _trig_kernels(sincos, atan2)
+
+
+@njit
+def _libm_trig(x, y, s, c, a):
+    for i in range(x.shape[0]):
+        s[i] = math.sin(x[i])
+        c[i] = math.cos(x[i])
+        a[i] = math.atan2(y[i], x[i])
+
+
+def trig_ulps(sin_cos, angle, x, y):
+    """max ulps from libm's of sin x, cos x and atan2(y, x)."""
+    s, c, a, ls, lc, la = (np.empty_like(x) for _ in range(6))
+    sin_cos(x, s, c)
+    angle(y, x, a)
+    _libm_trig(x, y, ls, lc, la)
+    return tuple(float((np.abs(ours - libm) / np.spacing(np.abs(libm))).max())
+                 for ours, libm in ((s, ls), (c, lc), (a, la)))
+
+
+@pytest.mark.parametrize("scale", [1.0, 4.0, 1e3, 1e6])
+def test_sincos_and_atan2_within_two_ulp_of_libm(scale):
+    rng = np.random.default_rng(11)
+    x = rng.uniform(-scale, scale, 100_000)
+    y = rng.normal(size=x.size) * 10.0 ** rng.uniform(-6, 6, x.size)
+    assert max(trig_ulps(SIN_COS, ANGLE, x, y)) <= 2.0
+
+
+def test_sincos_and_atan2_at_exact_points():
+    x = np.array([0.0, math.pi / 2, math.pi, -math.pi / 2, 2e6, math.inf, math.nan])
+    s, c = np.empty_like(x), np.empty_like(x)
+    SIN_COS(x, s, c)
+    assert s[0] == 0.0 and c[0] == 1.0
+    assert abs(s[1] - 1.0) <= 1e-16 and abs(c[1]) <= 1e-16 and abs(s[2]) <= 2e-16 and abs(c[2] + 1.0) <= 1e-16
+    assert abs(s[3] + 1.0) <= 1e-16
+    assert np.isnan(s[4:]).all() and np.isnan(c[4:]).all()   # beyond 1.6e6, inf, NaN: NaN
+    ys = np.array([0.0, -0.0, 1.0, -1.0, 0.0, -0.0, 3.0, -3.0, 1e-300, 1e300])
+    xs = np.array([1.0, 1.0, 0.0, 0.0, -1.0, -1.0, -3.0, -3.0, 1.0, 1e-300])
+    out = np.empty_like(xs)
+    ANGLE(ys, xs, out)
+    expected = np.array([math.atan2(a, b) for a, b in zip(ys, xs)])
+    assert np.all(np.abs(out - expected) <= 2 * np.spacing(np.abs(expected)))
+    assert np.array_equal(np.signbit(out), np.signbit(expected))
+
+
+@pytest.mark.parametrize("old, new, which", [
+    ("(-1.0 / 6, 1.0 / 120, -1.0 / 5040,", "(-1.0 / 6, 1.0 / 120, -1.0 / 5041,", 0),           # a sine coefficient
+    ("    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3\n",
+     "    r = (x - k * _PIO2_1) - k * _PIO2_3\n", 1),                                            # pi / 2's middle part lost
+    ("    c = -sin_r if q == 1.0", "    c = sin_r if q == 1.0", 1),                              # a quadrant's sign
+    ("-1.228866684490136173410e2", "-1.228866684490136173410e1", 2),                          # an atan coefficient
+    ("    a = _PI - a if math.copysign(1.0, x) < 0.0 else a\n", "", 2),                          # x < 0 not mirrored
+], ids=["sin-coefficient", "pio2-part", "cos-quadrant", "atan-coefficient", "atan2-half-plane"])
+def test_planted_defects_in_trig_are_caught(old, new, which):
+    variant = compile_variant(vector_math, [(old, new)])
+    rng = np.random.default_rng(11)
+    x = rng.uniform(-1e3, 1e3, 100_000)
+    y = rng.normal(size=x.size)
+    assert trig_ulps(*_trig_kernels(variant.sincos, variant.atan2), x, y)[which] > 2.0
