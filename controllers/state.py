@@ -28,7 +28,7 @@ from controllers.coverage import region_cell_mask
 from controllers.locating import MIN_SPREAD_FRACTION
 from controllers.search import outer_sides
 from controllers.signal_model import CUT_GAUSSIAN, Signal, make_signal
-from controllers.swarming import swarm_starts
+from controllers.swarming import pair_count, swarm_starts
 
 #: Uniform doubles one control step can take at most, per swarm: a return to search (2), a
 #: Lévy turn (3) and the end of a wall-following leg (2).
@@ -174,6 +174,7 @@ class ControlState(NamedTuple):
     rand: np.ndarray            # uniform doubles in [0, 1)
     rand_pos: np.ndarray        # int64 (1,): the next one to use
     lm_work: np.ndarray         # (10,) Levenberg-Marquardt work buffer
+    pair_work: np.ndarray       # (pairs of swarm-mates,) the force law's work buffer
 
 
 def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signal_peak: float, signal_width: float,
@@ -308,7 +309,8 @@ def new_state(params: ControlParams, register_capacity: int = 1024, registered_c
         skip=np.full(n, -1, dtype=np.int64),
         registered=np.zeros((registered_capacity, 2)), reg_time=np.zeros(registered_capacity),
         reg_swarm=np.zeros(registered_capacity, dtype=np.int64), n_registered=np.zeros(1, dtype=np.int64),
-        rand=np.zeros(0), rand_pos=np.zeros(1, dtype=np.int64), lm_work=np.zeros(10))
+        rand=np.zeros(0), rand_pos=np.zeros(1, dtype=np.int64), lm_work=np.zeros(10),
+        pair_work=np.zeros(max(pair_count(params.starts), 1)))
 
 
 def state_copy(state: ControlState) -> ControlState:

@@ -461,7 +461,8 @@ def control_step(t, positions, velocities, readings, valid, p, st, forces):
             e = st.estimate[s, k]
             st.estimate_for_force[s, k] = e if math.isfinite(e) else 0.0
     swarm_forces(positions, velocities, p.starts, st.working, st.alpha, st.C_o, st.C_c, st.estimate_for_force,
-                 st.heading, st.steer_gain, st.brake_gain, p.beta, p.C_r, p.l_r, p.C_a, p.l_a, p.speed, forces)
+                 st.heading, st.steer_gain, st.brake_gain, p.beta, p.C_r, p.l_r, p.C_a, p.l_a, p.speed, forces,
+                 st.pair_work)
     if p.wall_repulsion > 0.0:
         add_wall_forces(positions, st.working, p.arena, p.wall_repulsion, p.wall_reach, forces)
     return made

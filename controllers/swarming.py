@@ -18,6 +18,8 @@ import math
 import numpy as np
 from numba import njit
 
+from controllers.vector_math import VECTOR_FASTMATH, exp
+
 
 def self_propulsion_force(vel: np.ndarray, alpha: np.ndarray | float, beta: float) -> np.ndarray:
     """(alpha - beta |v|^2) v, the self-propulsion and drag of Eq. 11 (alpha = 0 gives Eq. 15's drag)."""
@@ -117,15 +119,36 @@ def swarm_forces_numpy(pos, vel, swarm_of_agent, alpha, C_o, C_c, estimate, head
             + halt_force(vel, brake_gain[s]))
 
 
+def pair_count(starts: np.ndarray) -> int:
+    """Pairs of swarm-mates: the length of :func:`swarm_forces`' work buffer."""
+    sizes = np.diff(np.asarray(starts, dtype=np.int64))
+    return int(np.sum(sizes * (sizes - 1) // 2))
+
+
+@njit(cache=True, fastmath=VECTOR_FASTMATH, error_model="numpy")
+def _pair_magnitudes(work, n, inv_lr, inv_la, kr, ka, squared):
+    """work[:n]: each pair's squared distance r^2 in, -dU/dr / r of Eq. 12 out (r = 0 gives inf or
+    NaN, which the caller skips). One flat loop with no branch, which LLVM vectorises
+    (``controllers.vector_math``): the pair loop's costly part, four or eight pairs at a time."""
+    for q in range(n):
+        r = math.sqrt(work[q])
+        ea = exp(-r * inv_la)
+        er = ea * ea if squared else exp(-r * inv_lr)
+        work[q] = (kr * er - ka * ea) / r
+
+
 @njit(cache=True)
 def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, steer_gain, brake_gain,
-                 beta, C_r, l_r, C_a, l_a, speed, out):
+                 beta, C_r, l_r, C_a, l_a, speed, out, work):
     """The force law of :func:`swarm_forces_numpy` for every agent, into ``out`` (N, 2).
 
     Agents of swarm s are the contiguous rows starts[s] : starts[s + 1], so the pair loop
-    visits only swarm-mates, each pair once (Newton's third law). Agents with ``working``
+    visits only swarm-mates, each pair once (Newton's third law): their squared distances into
+    ``work`` (at least :func:`pair_count` long), their magnitudes in one
+    vectorised pass (:func:`_pair_magnitudes`), then the forces. Agents with ``working``
     False get zero force and exert none.
     """
+    buf = work
     inv_lr = 1.0 / l_r
     inv_la = 1.0 / l_a
     kr = C_r / l_r
@@ -133,6 +156,7 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
     # With l_a = 2 l_r (the paper's values) exp(-r / l_r) = exp(-r / l_a)^2: one exp per pair, not two
     # (exp is most of the pair loop's cost); it agrees with two exps to a few ulps, not to the bit.
     squared = l_a == 2.0 * l_r
+    n_pairs = 0
     for s in range(starts.shape[0] - 1):
         a = starts[s]
         b = starts[s + 1]
@@ -158,7 +182,17 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
             fy = prop * vy + C_o[s] * (sum_vy - n * vy) - C_c[s] * (pos[i, 1] - estimate[s, 1])
             out[i, 0] = fx + steer_gain[s] * (hx - vx) - brake_gain[s] * vx
             out[i, 1] = fy + steer_gain[s] * (hy - vy) - brake_gain[s] * vy
-        for i in range(a, b):
+            for j in range(i + 1, b):
+                if working[j]:
+                    dx = pos[i, 0] - pos[j, 0]
+                    dy = pos[i, 1] - pos[j, 1]
+                    buf[n_pairs] = dx * dx + dy * dy
+                    n_pairs += 1
+    _pair_magnitudes(buf, n_pairs, inv_lr, inv_la, kr, ka, squared)
+    q = 0
+    for s in range(starts.shape[0] - 1):
+        b = starts[s + 1]
+        for i in range(starts[s], b):
             if not working[i]:
                 continue
             for j in range(i + 1, b):
@@ -166,11 +200,9 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
                     continue
                 dx = pos[i, 0] - pos[j, 0]
                 dy = pos[i, 1] - pos[j, 1]
-                r = math.sqrt(dx * dx + dy * dy)
-                if r > 0.0:
-                    ea = math.exp(-r * inv_la)
-                    er = ea * ea if squared else math.exp(-r * inv_lr)
-                    m = (kr * er - ka * ea) / r
+                m = buf[q]
+                q += 1
+                if dx * dx + dy * dy > 0.0:  # coincident agents exert no force (no direction)
                     out[i, 0] += m * dx
                     out[i, 1] += m * dy
                     out[j, 0] -= m * dx

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from controllers.swarming import swarm_forces, swarm_forces_numpy, swarm_starts
+from controllers.swarming import pair_count, swarm_forces, swarm_forces_numpy, swarm_starts
 from swarmsim.config import SwarmParams
 from swarmsim.world.assembly import build_world
 
@@ -100,7 +100,8 @@ def _mujoco_run(dt: float) -> tuple[np.ndarray, float, float]:
         world.read_positions(pos)
         world.read_velocities(vel)
         swarm_forces(pos, vel, starts, np.ones(len(pos), dtype=bool), alpha, C_o, C_c, estimate, heading, steer, brake,
-                     P.beta, P.C_r, P.l_r, P.C_a, P.l_a, P.cruise_speed, force)
+                     P.beta, P.C_r, P.l_r, P.C_a, P.l_a, P.cruise_speed, force,
+                     np.empty(pair_count(starts)))
         max_force = max(max_force, float(np.abs(force).max()))
         world.write_controls(force)
         world.step(1)  # control interval 1: a new control every physics step
@@ -152,7 +153,8 @@ def test_numba_kernel_equals_numpy_reference():
         out = np.full((n, 2), np.nan)
         got = swarm_forces(pos, vel, swarm_starts(swarm_of_agent), np.ones(n, dtype=bool), alpha, C_o, C_c, estimate,
                            heading, steer, brake,
-                           beta, C_r, l_r, C_a, l_a, speed, out)
+                           beta, C_r, l_r, C_a, l_a, speed, out,
+                           np.empty(pair_count(swarm_starts(swarm_of_agent))))
         assert got is out
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12, err_msg=f"trial {trial}")
 

@@ -3,7 +3,7 @@
 import mujoco
 import numpy as np
 
-from controllers.swarming import locating_energy, swarm_forces
+from controllers.swarming import locating_energy, pair_count, swarm_forces
 from swarmsim.config import SwarmParams
 from swarmsim.world.assembly import build_world
 
@@ -28,7 +28,7 @@ def test_energy_non_increasing_for_halted_swarm_around_fixed_estimate():
         energies.append(locating_energy(pos, vel, mass, estimate, p.C_c, p.C_r, p.l_r, p.C_a, p.l_a))
         # Eq. 15-16: alpha = C_o = 0, the target potential on, no steering or brake.
         swarm_forces(pos, vel, starts, np.ones(len(pos), dtype=bool), zero, zero, p.C_c * one, estimate[None, :], np.zeros((1, 2)),
-                     zero, zero, p.beta, p.C_r, p.l_r, p.C_a, p.l_a, 0.0, force)
+                     zero, zero, p.beta, p.C_r, p.l_r, p.C_a, p.l_a, 0.0, force, np.empty(pair_count(starts)))
         world.write_controls(force)
         mujoco.mj_step(world.model, world.data)
     energies = np.array(energies)

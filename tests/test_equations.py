@@ -25,7 +25,7 @@ import pytest
 from controllers.controller import SwarmController
 from controllers.signal_model import CUT_GAUSSIAN, PROFILES, TAPERED_GAUSSIAN, noise_sigma_from_psnr, signal
 from controllers.state import LOCATING
-from controllers.swarming import locating_energy, pair_potential, swarm_forces
+from controllers.swarming import locating_energy, pair_count, pair_potential, swarm_forces
 from swarmsim.config import LocatingParams, SensorParams, SimConfig, StartParams, SwarmParams
 from swarmsim.loop.simulation import Simulation, filter_params, signal_profile
 from swarmsim.config import with_overrides
@@ -146,7 +146,7 @@ def _energy_rate_errors(h: float, alpha: float = 0.0, energy=None, duration: flo
 
     def accel(x, v):
         swarm_forces(x, v, starts, working, alpha * one, zero, p.C_c * one, y[None, :], np.zeros((1, 2)), zero, zero,
-                     p.beta, p.C_r, p.l_r, p.C_a, p.l_a, 0.0, out)
+                     p.beta, p.C_r, p.l_r, p.C_a, p.l_a, 0.0, out, np.empty(pair_count(starts)))
         return out.copy()
 
     if energy is None:
@@ -323,7 +323,8 @@ def _locating_run(tamper=None, duration: float = 30.0, dt: float = 0.002) -> dic
     starts, working, force, one = np.array([0, n]), np.ones(n, dtype=bool), np.zeros((n, 2)), np.ones(1)
     for _ in range(20000):  # relax: Eq. 16 around the swarm's own centre, with a damping brake
         swarm_forces(x, v, starts, working, np.zeros(1), np.zeros(1), sw.C_c * one, x.mean(axis=0)[None, :],
-                     np.zeros((1, 2)), np.zeros(1), 2.0 * one, sw.beta, sw.C_r, sw.l_r, sw.C_a, sw.l_a, 0.0, force)
+                     np.zeros((1, 2)), np.zeros(1), 2.0 * one, sw.beta, sw.C_r, sw.l_r, sw.C_a, sw.l_a, 0.0, force,
+                     np.empty(pair_count(starts)))
         v += 0.01 * force
         x += 0.01 * v
     x += np.array([10.0, 10.0]) - x.mean(axis=0)

@@ -31,7 +31,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controllers.swarming import nearest_neighbour_distance, polarisation, swarm_diameter, swarm_forces, swarm_starts
+from controllers.swarming import (nearest_neighbour_distance, pair_count, polarisation, swarm_diameter, swarm_forces,
+                                 swarm_starts)
 from swarmsim.config import SimConfig, SwarmParams
 from swarmsim.world.assembly import build_world
 
@@ -62,7 +63,7 @@ def _flock(n: int, seed: int, params: SwarmParams) -> dict:
         world.read_velocities(vel)
         swarm_forces(pos, vel, starts, np.ones(len(pos), dtype=bool), np.array([p.alpha]), np.array([p.C_o]), np.zeros(1), np.zeros((1, 2)),
                      heading, np.array([p.heading_gain]), np.zeros(1), p.beta, p.C_r, p.l_r, p.C_a, p.l_a,
-                     p.cruise_speed, force)
+                     p.cruise_speed, force, np.empty(pair_count(starts)))
         max_force = max(max_force, float(np.abs(force).max()))
         world.write_controls(force)
         world.step(CFG.control_interval)

@@ -44,7 +44,8 @@ from controllers.search import steer_searching
 from controllers.signal_model import CUT_GAUSSIAN, TAPERED_GAUSSIAN, g_sq, make_signal, signal
 from controllers.state import ControlState, state_copy
 from controllers.step import control_step
-from controllers.swarming import swarm_forces, swarm_forces_numpy, swarm_geometry, swarm_geometry_numpy, swarm_starts
+from controllers.swarming import (pair_count, swarm_forces, swarm_forces_numpy, swarm_geometry, swarm_geometry_numpy,
+                                 swarm_starts)
 from swarmsim.config import FaultParams, SearchParams, SimConfig, StartParams
 from swarmsim.loop.simulation import Simulation
 from swarmsim.presets import PRESETS
@@ -238,7 +239,7 @@ def check_forces(kernel, working_fraction=1.0, seed=2):
         ref = swarm_forces_numpy(pos, vel, soa, per[0], per[1], per[2], estimate, heading, per[3], per[4], *args,
                                  working=working)
         got = kernel(pos, vel, swarm_starts(soa), working, per[0], per[1], per[2], estimate, heading, per[3],
-                     per[4], *args, np.empty((32, 2)))
+                     per[4], *args, np.empty((32, 2)), np.empty(pair_count(swarm_starts(soa))))
         scale = 1.0 + 10.0 * np.abs(ref).max()  # the size of the largest term
         close(got, ref, scale=scale, what="forces")
 
@@ -452,7 +453,7 @@ def compare_steps(cfg, step_fn=control_step, fit=None, seed=3, every=1):
         compared["locating"] += int(np.any(before.phase == 1))
         compared["unresolved"] += int(np.isfinite(before.unresolved_site[:, 0]).any())
         for name in ControlState._fields:
-            if name == "lm_work":  # scratch
+            if name in ("lm_work", "pair_work"):  # scratch
                 continue
             a, b = getattr(got_state, name), getattr(ref_state, name)
             if a.dtype.kind in "biu":

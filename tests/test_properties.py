@@ -29,7 +29,7 @@ from controllers.locating import estimate_target
 from controllers.reference import reference_step
 from controllers.signal_model import make_signal
 from controllers.state import state_copy
-from controllers.swarming import swarm_forces, swarm_forces_numpy, swarm_starts
+from controllers.swarming import pair_count, swarm_forces, swarm_forces_numpy, swarm_starts
 from swarmsim.config import SimConfig
 from test_locating import kernel_estimate
 
@@ -77,7 +77,8 @@ def test_forces_are_finite_for_any_positions_and_kernel_equals_numpy(fleet, data
     ref = swarm_forces_numpy(pos, vel, soa, alpha, C_o, C_c, estimate, heading, steer, brake,
                              beta, C_r, l_r, C_a, l_a, 2.0)
     got = swarm_forces(pos, vel, swarm_starts(soa), np.ones(len(soa), dtype=bool), alpha, C_o, C_c, estimate,
-                       heading, steer, brake, beta, C_r, l_r, C_a, l_a, 2.0, np.empty_like(pos))
+                       heading, steer, brake, beta, C_r, l_r, C_a, l_a, 2.0, np.empty_like(pos),
+                       np.empty(pair_count(swarm_starts(soa))))
     assert np.all(np.isfinite(ref)) and np.all(np.isfinite(got))
     scale = 1.0 + np.abs(ref).max()
     np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9 * scale)
