@@ -153,7 +153,9 @@ class Simulation:
         self.own_controller = SwarmController(
             self.swarm_of_agent, self.regions, cfg.swarm, cfg.search, cfg.locating, self.filters,
             sensor.peak, sensor.width, sensor.rs, self.rngs["controller"], signal_profile=profile)
-        self.adapter = ADAPTERS[self.world.vehicle.adapter](n, self.world.adapter_params())
+        vehicle = self.world.adapter_params()
+        self.adapter = ADAPTERS[self.world.vehicle.adapter](n, vehicle)
+        self._yaw_inertia = vehicle.get("yaw_inertia")  # a failure's yaw drag (computing it again costs ms)
         # The controller: this process's own, or one from outside, or either behind a testbed link.
         self.controller = attach_testbed(self, self.own_controller if controller is None else controller)
         pos0, vel0 = initial_swarm_state(cfg, self.regions, self.rngs["initial_state"])
@@ -305,7 +307,7 @@ class Simulation:
             dofs = self.world.qvel_xy.reshape(-1, 2)[failed].ravel()
             model.dof_damping[dofs] = np.maximum(model.dof_damping[dofs], faults.fail_damping * mass)
             if self.world.yaw_qpos is not None:  # a dead car stops turning too
-                inertia = self.world.adapter_params()["yaw_inertia"]
+                inertia = self._yaw_inertia
                 yaw = self.world.yaw_dof[failed]
                 model.dof_damping[yaw] = np.maximum(model.dof_damping[yaw], faults.fail_damping * inertia)
 
