@@ -103,17 +103,23 @@ def compute_metrics(registrations, targets: np.ndarray, sensing_radius: float, e
     rows, intervals, errors, found = [], [], [], set()
     last_time: dict[int, float] = {}
     time_all_found = NAN
-    for reg in sorted(registrations, key=lambda r: r.time):
+    ordered = sorted(registrations, key=lambda r: r.time)
+    if n_targets and ordered:  # every registration's distance to every target at once
+        where = np.array([[r.x, r.y] for r in ordered], dtype=float)
+        distance = np.linalg.norm(targets[None, :, :] - where[:, None, :], axis=2)
+        nearest_of = np.argmin(distance, axis=1)
+        nearest_distance = distance[np.arange(len(ordered)), nearest_of].tolist()
+        nearest_of = nearest_of.tolist()
+    for k, reg in enumerate(ordered):
         intervals.append(reg.time - last_time.get(reg.swarm, 0.0))
         last_time[reg.swarm] = reg.time
         if n_targets:
-            d = np.linalg.norm(targets - np.array([reg.x, reg.y]), axis=1)
-            nearest = int(np.argmin(d))
-            false = bool(d[nearest] >= sensing_radius)
+            nearest = nearest_of[k]
+            false = bool(nearest_distance[k] >= sensing_radius)
         else:
             false, nearest = True, -1
         if not false:
-            errors.append(float(d[nearest]))
+            errors.append(float(nearest_distance[k]))
             found.add(nearest)
             if len(found) == n_targets and not np.isfinite(time_all_found):
                 time_all_found = float(reg.time)

@@ -55,8 +55,12 @@ def sense(positions, targets, sig, sigma, z, drop, dropout, disabled, true_out, 
 class SensorModel:
     """Raw readings of every agent (see the module docstring)."""
 
-    #: Sensing steps of noise drawn at once.
-    NOISE_BLOCK = 256
+    #: Sensing steps of noise drawn at once: NOISE_BLOCK, fewer for large fleets (a block of at most
+    #: NOISE_NUMBERS draws, never under MIN_NOISE_BLOCK steps). Every refill returns from the compiled
+    #: loop to Python and back (26 µs), so a case-1 trial of 32 agents (1,000 sensing steps) takes one.
+    NOISE_BLOCK = 1024
+    MIN_NOISE_BLOCK = 256
+    NOISE_NUMBERS = 1 << 18
 
     def __init__(self, field: TargetField, noise: ScaledNoise, rng: np.random.Generator, dropout: float = 0.0,
                  n_agents: int | None = None):
@@ -85,12 +89,20 @@ class SensorModel:
             self.true_signal, self.readings, self.valid = np.zeros(n), np.zeros(n), np.ones(n, dtype=bool)
             self.z, self.drop, self.row[0] = np.zeros((0, n)), np.zeros((0, n)), 0
 
+    def block_rows(self, n: int) -> int:
+        """Sensing steps per block for ``n`` agents."""
+        return max(self.MIN_NOISE_BLOCK, min(self.NOISE_BLOCK, self.NOISE_NUMBERS // max(n, 1)))
+
     def refill(self) -> None:
-        """The next blocks of noise (and dropout draws), from row 0."""
+        """The next blocks of noise (and dropout draws), from row 0. The numbers are those of one
+        draw after another whatever the block's size (a Generator fills a block element by element)."""
         n = self.disabled.shape[0]
-        self.z = self.noise.standard(self.rng, (self.NOISE_BLOCK, n))
-        self.drop = self.dropout_rng.random((self.NOISE_BLOCK, n)) if self.dropout_rng is not None \
-            else np.zeros((self.NOISE_BLOCK, n))
+        rows = self.block_rows(n)
+        self.z = self.noise.standard(self.rng, (rows, n))
+        if self.dropout_rng is not None:
+            self.drop = self.dropout_rng.random((rows, n))
+        elif self.drop.shape != (rows, n):  # no dropout: never read, allocated once
+            self.drop = np.zeros((rows, n))
         self.row[0] = 0
 
     def read(self, positions: np.ndarray) -> np.ndarray:
