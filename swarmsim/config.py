@@ -227,7 +227,7 @@ class LocatingParams:
         beside_radius, with j kept where it is, the pair is unresolved: with leave_unresolved
         the swarm does not start locating again until its centre lies more than r_s + its radius
         from where that phase ended. Locating phases that start again where the swarm's last one
-        changed nothing: 139 -> 66 in those 30 runs (176 -> 91 swarm time units), with as many
+        changed nothing: 139 -> 66 in those 30 runs (177 -> 91 swarm time units), with as many
         targets found (17.90 -> 17.93).
     solver: how Eq. 19 is solved: "kernel", Levenberg-Marquardt in the compiled control step
         (``controllers.locating.fit_target``) with ``scipy.optimize.least_squares``' stopping
