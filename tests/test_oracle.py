@@ -29,6 +29,7 @@ import types
 from pathlib import Path
 
 import numba
+from numba.core.dispatcher import Dispatcher
 import numpy as np
 import pytest
 from scipy.optimize import least_squares
@@ -80,9 +81,13 @@ def reference_exp(request, monkeypatch):
 
 
 # -- planted defects: the same kernels compiled from sources with one line changed ------------
-def compile_variant(module, replacements: list[tuple[str, str]], overrides: dict | None = None):
+def compile_variant(module, replacements: list[tuple[str, str]], overrides: dict | None = None,
+                    fresh: tuple[str, ...] | None = None):
     """``module`` re-executed from its source with each (old, new) text replaced once (each must
-    occur) and ``overrides`` put into its namespace, kernels compiled afresh (no cache)."""
+    occur) and ``overrides`` put into its namespace, kernels compiled afresh (no cache). With
+    ``fresh``, only the kernels it names are the variant's: every other kernel of the module is the
+    real one, already compiled (a planted defect must then lie in a ``fresh`` kernel, and the test
+    call one of them); compiling all of controllers/step.py again takes 10-15 s."""
     source = Path(module.__file__).read_text()
     for old, new in replacements:
         assert source.count(old) == 1, f"planted defect: {old!r} not found once in {module.__name__}"
@@ -95,6 +100,9 @@ def compile_variant(module, replacements: list[tuple[str, str]], overrides: dict
     sys.modules[variant.__name__] = variant  # dataclasses look their module up there
     code = compile(source, module.__file__, "exec")
     exec(code, variant.__dict__)
+    if fresh is not None:
+        variant.__dict__.update({name: obj for name, obj in vars(module).items()
+                                 if isinstance(obj, Dispatcher) and name not in fresh})
     if overrides:
         variant.__dict__.update(overrides)
     return variant
@@ -114,8 +122,11 @@ def defective():
     skip_ignored = compile_variant(filters_module, [
         ("            if k == skip[i]:\n                continue\n", "")])
     import controllers.step as step_module
-    step_wrong_sign = compile_variant(step_module, [], {"swarm_forces": wrong_sign.swarm_forces})
-    step_no_reset = compile_variant(step_module, [], {"filter_agents": no_reset.filter_agents})
+    # Only control_step is compiled afresh, around the defective kernel; the rest is the real step.
+    step_wrong_sign = compile_variant(step_module, [], {"swarm_forces": wrong_sign.swarm_forces},
+                                      fresh=("control_step",))
+    step_no_reset = compile_variant(step_module, [], {"filter_agents": no_reset.filter_agents},
+                                    fresh=("control_step",))
     return types.SimpleNamespace(swarm_forces=wrong_sign.swarm_forces, filter_agents=no_reset.filter_agents,
                                  swarm_forces_unsquared=repulsion_unsquared.swarm_forces,
                                  filter_skip_ignored=skip_ignored.filter_agents,

@@ -429,7 +429,7 @@ def test_a_second_target_beside_a_registration_is_another():
 
 def test_planted_defect_beside_without_js_model():
     variant = compile_variant(step_module, [("        beside[k] = vals[k] - g_sq(ox * ox + oy * oy, p.sig)\n",
-                                             "        beside[k] = vals[k]\n")])
+                                             "        beside[k] = vals[k]\n")], fresh=("_j_moved_or_another",))
     with pytest.raises(AssertionError):
         check_another_beside(variant._j_moved_or_another)
 
@@ -471,7 +471,8 @@ def test_no_registration_moves_onto_another():
 def test_planted_defect_move_onto_another_registration():
     variant = compile_variant(step_module, [
         (("        if _near_another(y0, y1, j, p.duplicate_radius, st):\n"
-          "            return UNDECIDED, y0, y1  # j would become a copy of another registration\n"), "")])
+          "            return UNDECIDED, y0, y1  # j would become a copy of another registration\n"), "")],
+        fresh=("_j_moved_or_another",))
     with pytest.raises(AssertionError):
         check_no_move_onto_another(variant._j_moved_or_another)
 
@@ -513,7 +514,8 @@ def test_a_target_0_4_beside_a_registration_is_registered():
 def test_planted_defect_beside_held_to_the_duplicate_radius():
     variant = compile_variant(step_module, [
         ("        made = register_estimate(s, t, out[2], out[3], p.beside_radius, p, st)\n",
-         "        made = register_estimate(s, t, out[2], out[3], p.duplicate_radius, p, st)\n")])
+         "        made = register_estimate(s, t, out[2], out[3], p.duplicate_radius, p, st)\n")],
+        fresh=("settle_registration",))
     with pytest.raises(AssertionError):
         check_beside_registered(variant.settle_registration)
 
@@ -554,7 +556,8 @@ def test_a_swarm_locates_again_only_once_it_has_left_an_unresolved_site():
 
 
 def test_planted_defect_site_left_at_r_s():
-    variant = compile_variant(step_module, [("    if away > p.sig.rs + st.radius[s]:\n", "    if away > p.sig.rs:\n")])
+    variant = compile_variant(step_module, [("    if away > p.sig.rs + st.radius[s]:\n", "    if away > p.sig.rs:\n")],
+                              fresh=("may_locate",))
     with pytest.raises(AssertionError):
         check_leaving_the_site(variant.may_locate)
 
