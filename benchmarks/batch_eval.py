@@ -98,7 +98,7 @@ from swarmsim.config import SimConfig  # noqa: E402
 from swarmsim.loop.simulation import Simulation, filter_params, signal_profile, swarm_regions  # noqa: E402
 from swarmsim.loop.stepper import DONE, LoopArrays, LoopSettings, actuate_phase  # noqa: E402
 from swarmsim.world.assembly import Arena, Vehicle, World, build_world, read_planar_state  # noqa: E402
-from swarmsim.world.sensing import sense  # noqa: E402
+from swarmsim.world.sensing import sense, target_lookup  # noqa: E402
 
 GAP = 5.0  # arenas are L + GAP apart along x
 
@@ -253,10 +253,10 @@ def _control_steps(k, K, t0, dt, positions, velocities, readings, valid, p, st, 
 
 
 @njit(cache=True)
-def _sense_steps(K, positions, targets, sig, sigma, z, drop, disabled, true_signal, readings, valid):
+def _sense_steps(K, positions, lookup, sig, sigma, z, drop, disabled, true_signal, readings, valid):
     """Eq. 1 with noise for K sensing steps; step k's readings into row k of ``readings`` (K, N)."""
     for k in range(K):
-        sense(positions, targets, sig, sigma, z[k], drop[k], 0.0, disabled, true_signal, readings[k], valid)
+        sense(positions, lookup, sig, sigma, z[k], drop[k], 0.0, disabled, true_signal, readings[k], valid)
 
 
 @njit(cache=True)
@@ -315,7 +315,7 @@ def controller_costs(cfg: SimConfig, state: dict, B: int, K: int, rounds: int, s
         items = []
         for positions, targets, z in sensing_set(batched):
             n = positions.shape[0]
-            items.append((positions, np.ascontiguousarray(targets), z, np.zeros_like(z), np.zeros(n, dtype=bool),
+            items.append((positions, target_lookup(targets, s.rs), z, np.zeros_like(z), np.zeros(n, dtype=bool),
                           np.zeros(n), np.zeros((K, n)), np.ones(n, dtype=bool)))
         for it in items:  # loaded
             _sense_steps(1, it[0], it[1], sig, s.sigma, it[2], it[3], it[4], it[5], it[6], it[7])

@@ -386,3 +386,58 @@ def test_replay_that_differs_exits_1(recorded):
     assert proc.returncode == 1
     assert proc.stderr.splitlines() == [
         "python -m swarmsim.run: error: replay of tampered.json differs from the recorded summary in: final_positions"]
+
+
+def test_the_target_lookup_gives_the_sum_over_every_target_bit_for_bit():
+    """field_at reads only the targets of an agent's cell (swarmsim.world.sensing.TargetLookup):
+    the same terms in the same order as the sum over every target, so the same bits, at random
+    points, on cell edges, off the grid and for non-finite positions. Catches a disc left out of a
+    cell it reaches into (the first planted defect: no margin and a cell too small) or a wrong
+    cell index (the second: x and y swapped)."""
+    from numba import njit
+
+    from controllers.signal_model import g_sq, make_signal
+    from swarmsim.world.sensing import TargetLookup, field_at, target_lookup
+
+    @njit
+    def every_target(px, py, targets, sig):
+        total = 0.0
+        for j in range(targets.shape[0]):
+            dx = px - targets[j, 0]
+            dy = py - targets[j, 1]
+            d2 = dx * dx + dy * dy
+            if d2 < sig.rs_sq or d2 != d2:
+                total += g_sq(d2, sig)
+        return total
+
+    @njit
+    def both(points, lookup, sig, out):
+        for i in range(points.shape[0]):
+            out[i, 0] = field_at(points[i, 0], points[i, 1], lookup, sig)
+            out[i, 1] = every_target(points[i, 0], points[i, 1], lookup.targets, sig)
+
+    rng = np.random.default_rng(8)
+    sig = make_signal(1.0, 0.5, 1.0)
+    targets = np.vstack([rng.uniform(1.0, 19.0, (40, 2)), [[5.0, 5.0], [5.3, 5.0], [6.0, 6.0]]])
+    lookup = target_lookup(targets, sig.rs)
+    edges = lookup.lo_x + np.arange(lookup.nx + 1) / lookup.inv_cell
+    points = np.vstack([rng.uniform(-1.0, 21.0, (20000, 2)),
+                        np.column_stack([np.repeat(edges, 7), rng.uniform(0.0, 20.0, 7 * len(edges))]),
+                        targets + rng.normal(0.0, 1e-12, targets.shape), targets + [0.999999999999, 0.0],
+                        [[np.nan, 5.0], [5.0, np.inf], [-1e300, 5.0], [1e300, 1e300]]])
+    out = np.zeros((len(points), 2))
+    both(points, lookup, sig, out)
+    assert np.array_equal(out[:, 0], out[:, 1], equal_nan=True)
+    assert np.count_nonzero(out[:, 1]) > 1000 and np.isnan(out[-4, 1])
+
+    short = target_lookup(targets, 0.9 * sig.rs)
+    missed = lookup._replace(start=short.start, items=short.items, inv_cell=short.inv_cell, nx=short.nx,
+                             ny=short.ny, lo_x=short.lo_x, lo_y=short.lo_y)
+    swapped = TargetLookup(targets, lookup.lo_y, lookup.lo_x, lookup.inv_cell, lookup.ny, lookup.nx,
+                           lookup.start, lookup.items)
+    for wrong in (missed, swapped):
+        both(points, wrong, sig, out)
+        assert not np.array_equal(out[:, 0], out[:, 1], equal_nan=True)
+    empty = target_lookup(np.zeros((0, 2)), 1.0)
+    both(points[:5], empty, sig, out[:5])
+    assert np.all(out[:5] == 0.0)

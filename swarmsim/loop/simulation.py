@@ -219,8 +219,9 @@ class Simulation:
                 ctl = self.own_controller
                 reason, k = stepper.run_steps(
                     n_steps - done, world.model._address, world.data._address, world.data.qpos, world.data.qvel,
-                    world.data.ctrl, warnings, seen, world.index, sensor.z, sensor.drop, sensor.row, sensor.sig,
-                    sensor.sigma, sensor.dropout, sensor.disabled, sensor.true_signal, sensor.readings, sensor.valid,
+                    world.data.ctrl, warnings, seen, world.index, sensor.z, sensor.drop, sensor.row, sensor.lookup,
+                    sensor.sig, sensor.sigma, sensor.dropout, sensor.disabled, sensor.true_signal, sensor.readings,
+                    sensor.valid,
                     ctl.params, ctl.state, self.adapter.law, la, self._settings(early_end))
             else:
                 reason, k = self._external_step(early_end)
@@ -255,7 +256,7 @@ class Simulation:
                                 sensor.valid, la)
         else:
             stepper.sense_phase(world.data.qpos, world.data.qvel, world.index, sensor.z, sensor.drop,
-                                int(sensor.row[0]), la.targets, sensor.sig, sensor.sigma, sensor.dropout,
+                                int(sensor.row[0]), sensor.lookup, sensor.sig, sensor.sigma, sensor.dropout,
                                 sensor.disabled, sensor.true_signal, sensor.readings, sensor.valid, la)
             sensor.row[0] += 1
         before = [(r.x, r.y) for r in ctl.registrations]

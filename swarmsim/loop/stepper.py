@@ -72,11 +72,11 @@ class LoopSettings(NamedTuple):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def sense_phase(qpos, qvel, index, sensor_z, sensor_drop, row, targets, sig, sigma, dropout, disabled, true_signal,
+def sense_phase(qpos, qvel, index, sensor_z, sensor_drop, row, lookup, sig, sigma, dropout, disabled, true_signal,
                 readings, valid, la):
     """MjData -> arrays -> Eq. 1: the step's state into ``la`` and its readings (row ``row`` of the blocks)."""
     read_planar_state(qpos, qvel, index, la.positions, la.velocities, la.yaw, la.yaw_rate)
-    sense(la.positions, targets, sig, sigma, sensor_z[row], sensor_drop[row], dropout, disabled, true_signal,
+    sense(la.positions, lookup, sig, sigma, sensor_z[row], sensor_drop[row], dropout, disabled, true_signal,
           readings, valid)
 
 
@@ -138,8 +138,8 @@ def actuate_phase(model_address, data_address, qpos, qvel, ctrl, warnings, warni
 
 @njit(cache=True, nogil=True)
 def run_steps(n_steps, model_address, data_address, qpos, qvel, ctrl, warnings, warnings_seen, index, sensor_z,
-              sensor_drop, sensor_row, targets_sig, sigma, dropout, disabled, true_signal, readings, valid, params,
-              state, law, la, settings):
+              sensor_drop, sensor_row, target_lookup, targets_sig, sigma, dropout, disabled, true_signal, readings, valid,
+              params, state, law, la, settings):
     """Up to ``n_steps`` control steps; returns (reason, control steps done).
 
     Stops before a step when the noise block (next row ``sensor_row[0]``) or the
@@ -162,7 +162,7 @@ def run_steps(n_steps, model_address, data_address, qpos, qvel, ctrl, warnings, 
         if quiet:
             quiet_phase(qpos, qvel, index, true_signal, readings, valid, la)
         else:
-            sense_phase(qpos, qvel, index, sensor_z, sensor_drop, sensor_row[0], la.targets, targets_sig, sigma,
+            sense_phase(qpos, qvel, index, sensor_z, sensor_drop, sensor_row[0], target_lookup, targets_sig, sigma,
                         dropout, disabled, true_signal, readings, valid, la)
             sensor_row[0] += 1
         version = state.reg_version[0]

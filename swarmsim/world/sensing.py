@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -26,26 +28,82 @@ from swarmsim.world.noise import ScaledNoise
 from swarmsim.world.targets import TargetField
 
 
+class TargetLookup(NamedTuple):
+    """The targets, and for each square cell of side r_s over them the targets whose sensing disc
+    reaches into it (``items[start[c]:start[c + 1]]``, cell c = ix * ny + iy, in target order).
+    Targets are fixed, so :func:`field_at` reads an agent's cell instead of every target: the
+    same terms in the same order (a target beyond r_s adds exactly 0), so the same bits."""
+
+    targets: np.ndarray     # (M, 2)
+    lo_x: float             # the grid's lower corner
+    lo_y: float
+    inv_cell: float         # 1 / cell side
+    nx: int
+    ny: int
+    start: np.ndarray       # int64 (nx * ny + 1,)
+    items: np.ndarray       # int64: target indices
+
+
+def target_lookup(targets: np.ndarray, rs: float) -> TargetLookup:
+    """:class:`TargetLookup` of ``targets`` (M, 2) with sensing radius ``rs``."""
+    targets = np.ascontiguousarray(targets, dtype=float).reshape(-1, 2)
+    if not len(targets) or not (rs > 0.0 and np.isfinite(targets).all()):
+        return TargetLookup(targets, 0.0, 0.0, 1.0, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    cell = float(rs)
+    lo = targets.min(axis=0) - rs
+    n = np.maximum(np.ceil((targets.max(axis=0) + rs - lo) / cell).astype(np.int64), 1)
+    ix, iy = np.meshgrid(np.arange(n[0]), np.arange(n[1]), indexing="ij")
+    x0, y0 = lo[0] + ix.ravel() * cell, lo[1] + iy.ravel() * cell          # each cell's lower corner
+    # distance from every target to every cell (its closed square, grown a little against rounding)
+    dx = np.maximum(np.maximum(x0[:, None] - targets[None, :, 0], targets[None, :, 0] - (x0[:, None] + cell)), 0.0)
+    dy = np.maximum(np.maximum(y0[:, None] - targets[None, :, 1], targets[None, :, 1] - (y0[:, None] + cell)), 0.0)
+    reach = np.hypot(dx, dy) <= rs * (1.0 + 1e-9) + 1e-9 * cell
+    counts = reach.sum(axis=1)
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    items = np.nonzero(reach)[1].astype(np.int64)  # row-major: per cell, in target order
+    return TargetLookup(targets, float(lo[0]), float(lo[1]), 1.0 / cell, int(n[0]), int(n[1]), start, items)
+
+
 @njit(cache=True)
-def field_at(px, py, targets, sig):
-    """sum_j g(|p - y_j|) over the targets (Eq. 1 without noise); targets beyond r_s add 0."""
+def _field_term(px, py, targets, j, sig):
+    dx = px - targets[j, 0]
+    dy = py - targets[j, 1]
+    d2 = dx * dx + dy * dy
+    if d2 < sig.rs_sq or d2 != d2:
+        return g_sq(d2, sig)
+    return 0.0
+
+
+@njit(cache=True)
+def field_at(px, py, lookup, sig):
+    """sum_j g(|p - y_j|) over the targets (Eq. 1 without noise); targets beyond r_s add 0.
+
+    Only the targets of p's cell of ``lookup`` are visited; a p off the grid is beyond r_s of
+    every target (0), a non-finite one visits them all (NaN, as the sum would give)."""
+    targets = lookup.targets
     total = 0.0
-    for j in range(targets.shape[0]):
-        dx = px - targets[j, 0]
-        dy = py - targets[j, 1]
-        d2 = dx * dx + dy * dy
-        if d2 < sig.rs_sq or d2 != d2:
-            total += g_sq(d2, sig)
+    fx = (px - lookup.lo_x) * lookup.inv_cell
+    fy = (py - lookup.lo_y) * lookup.inv_cell
+    if not (math.isfinite(px) and math.isfinite(py)):
+        for j in range(targets.shape[0]):
+            total += _field_term(px, py, targets, j, sig)
+        return total
+    if not (0.0 <= fx < lookup.nx and 0.0 <= fy < lookup.ny):
+        return total
+    c = int(fx) * lookup.ny + int(fy)
+    for k in range(lookup.start[c], lookup.start[c + 1]):
+        total += _field_term(px, py, targets, lookup.items[k], sig)
     return total
 
 
 @njit(cache=True)
-def sense(positions, targets, sig, sigma, z, drop, dropout, disabled, true_out, readings_out, valid_out):
+def sense(positions, lookup, sig, sigma, z, drop, dropout, disabled, true_out, readings_out, valid_out):
     """Eq. 1 for every agent: the true field into ``true_out``, plus ``sigma * z`` into
     ``readings_out``; ``valid_out`` False (and the reading NaN) where the agent is
-    ``disabled`` or its dropout draw ``drop[i]`` is below ``dropout``."""
+    ``disabled`` or its dropout draw ``drop[i]`` is below ``dropout``. ``lookup``: the
+    targets' :class:`TargetLookup`."""
     for i in range(positions.shape[0]):
-        field = field_at(positions[i, 0], positions[i, 1], targets, sig)
+        field = field_at(positions[i, 0], positions[i, 1], lookup, sig)
         true_out[i] = field
         ok = not disabled[i] and (dropout == 0.0 or drop[i] >= dropout)
         valid_out[i] = ok
@@ -71,6 +129,7 @@ class SensorModel:
         self.field, self.noise, self.rng = field, noise, rng
         self.sig: Signal = make_signal(field.peak, field.width, field.rs, field.profile)
         self.targets = np.ascontiguousarray(field.targets, dtype=float).reshape(-1, 2)
+        self.lookup = target_lookup(self.targets, field.rs)
         self.sigma = float(noise.sigma)
         self.dropout = float(dropout)
         self.dropout_rng = rng.spawn(1)[0] if dropout > 0 else None
@@ -112,7 +171,7 @@ class SensorModel:
         if self.row[0] >= self.z.shape[0]:
             self.refill()
         k = int(self.row[0])
-        sense(positions, self.targets, self.sig, self.sigma, self.z[k], self.drop[k], self.dropout, self.disabled,
+        sense(positions, self.lookup, self.sig, self.sigma, self.z[k], self.drop[k], self.dropout, self.disabled,
               self.true_signal, self.readings, self.valid)
         self.row[0] = k + 1
         return self.readings
