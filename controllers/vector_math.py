@@ -5,8 +5,8 @@ vectorising the loop around it (numba's PyPI build has no vector maths library).
 is the same function in plain arithmetic (Cody-Waite reduction x = k ln 2 + r, |r| <= ln 2 / 2,
 e^r by its Taylor polynomial to degree 13, 2^k from the exponent bits), which LLVM inlines
 and vectorises with the loop, so a register's samples go through it four or eight at a time.
-It agrees with libm's ``exp`` to 1 ulp over [-708, 709] (tests/test_vector_math.py), not to
-the bit: the results it feeds are held to the numpy reference at a tolerance, as everywhere
+It agrees with libm's ``exp`` to 1 ulp over [-708, 709] on the machine it was measured on
+(tests/test_vector_math.py asserts 2, room for another libm), not to the bit: the results it feeds are held to the numpy reference at a tolerance, as everywhere
 (README, Tests). Called on its own, outside a vectorised loop, it is no faster than libm.
 
 A loop that uses it is compiled with :data:`VECTOR_FASTMATH`: reassociation, so that LLVM

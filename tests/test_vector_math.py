@@ -1,6 +1,9 @@
 """controllers.vector_math: exp, sincos and atan2 against libm's, in a vectorised loop and called alone.
 
-exp to 1 ulp, sin, cos and atan2 to 2. What a wrong implementation would show: a wrong
+Measured here: exp within 1 ulp of libm's, sin, cos and atan2 within 2. Asserted: 2 and 4, which
+leaves room for another machine's libm (glibc's exp is itself within 0.52 ulp of the true value,
+other libraries' less tightly) and for another target's choice of fused multiply-adds; every
+planted defect below is off by far more. What a wrong implementation would show: a wrong
 polynomial coefficient or a lost low part of ln 2 or pi / 2 moves results by far more (the
 planted defects below); a wrong exponent bias by a factor 2; a quadrant mixed up by a sign or
 a swap; a wrong range guard turns NaN into a number or e^-750 into garbage.
@@ -34,6 +37,8 @@ def _kernels(exp_fn):
 
 
 IN_LOOP, ALONE = _kernels(exp)
+EXP_ULPS = 2.0    # asserted bounds (module docstring)
+TRIG_ULPS = 4.0
 
 
 @njit
@@ -51,9 +56,9 @@ def ulps_from_libm(kernel, x):
 
 @pytest.mark.parametrize("kernel", [IN_LOOP, ALONE], ids=["vectorised", "alone"])
 @pytest.mark.parametrize("low, high", [(-708.0, 709.0), (-30.0, 0.0), (-2.0, 0.0), (-1e-3, 1e-3)])
-def test_exp_within_one_ulp_of_libm(kernel, low, high):
+def test_exp_within_two_ulp_of_libm(kernel, low, high):
     x = np.random.default_rng(7).uniform(low, high, 100_000)
-    assert ulps_from_libm(kernel, x).max() <= 1.0
+    assert ulps_from_libm(kernel, x).max() <= EXP_ULPS
 
 
 @pytest.mark.parametrize("kernel", [IN_LOOP, ALONE], ids=["vectorised", "alone"])
@@ -63,10 +68,10 @@ def test_exp_exact_points_and_range_ends(kernel):
     out = np.empty_like(x)
     kernel(x, out)
     assert out[0] == 1.0 and out[1] == 1.0
-    assert abs(out[2] - math.e) <= np.spacing(math.e) and abs(out[3] - 1.0 / math.e) <= np.spacing(1.0 / math.e)
-    assert abs(out[4] - 2.0) <= np.spacing(2.0)
-    assert abs(out[5] - math.exp(-708.0)) <= np.spacing(math.exp(-708.0))
-    assert abs(out[6] - math.exp(709.0)) <= np.spacing(math.exp(709.0))
+    assert abs(out[2] - math.e) <= 2 * np.spacing(math.e) and abs(out[3] - 1 / math.e) <= 2 * np.spacing(1 / math.e)
+    assert abs(out[4] - 2.0) <= 2 * np.spacing(2.0)
+    assert abs(out[5] - math.exp(-708.0)) <= 2 * np.spacing(math.exp(-708.0))
+    assert abs(out[6] - math.exp(709.0)) <= 2 * np.spacing(math.exp(709.0))
     assert np.all(out[7:9] == out[6])            # held at e^709: finite, never inf
     assert np.all(out[9:13] == 0.0)              # below the normal range: 0
     assert out[13] == out[6] and math.isnan(out[14])
@@ -81,7 +86,7 @@ def test_planted_defects_in_exp_are_caught(old, new):
     variant = compile_variant(vector_math, [(old, new)])
     in_loop, _ = _kernels(variant.exp)
     x = np.random.default_rng(7).uniform(-30.0, 0.0, 100_000)
-    assert ulps_from_libm(in_loop, x).max() > 1.0
+    assert ulps_from_libm(in_loop, x).max() > 100 * EXP_ULPS
 
 
 # -- sincos and atan2 (the vehicle adapters' headings) -------------------------------------------
@@ -122,11 +127,11 @@ def trig_ulps(sin_cos, angle, x, y):
 
 
 @pytest.mark.parametrize("scale", [1.0, 4.0, 1e3, 1e6])
-def test_sincos_and_atan2_within_two_ulp_of_libm(scale):
+def test_sincos_and_atan2_within_four_ulp_of_libm(scale):
     rng = np.random.default_rng(11)
     x = rng.uniform(-scale, scale, 100_000)
     y = rng.normal(size=x.size) * 10.0 ** rng.uniform(-6, 6, x.size)
-    assert max(trig_ulps(SIN_COS, ANGLE, x, y)) <= 2.0
+    assert max(trig_ulps(SIN_COS, ANGLE, x, y)) <= TRIG_ULPS
 
 
 def test_sincos_and_atan2_at_exact_points():
@@ -134,15 +139,15 @@ def test_sincos_and_atan2_at_exact_points():
     s, c = np.empty_like(x), np.empty_like(x)
     SIN_COS(x, s, c)
     assert s[0] == 0.0 and c[0] == 1.0
-    assert abs(s[1] - 1.0) <= 1e-16 and abs(c[1]) <= 1e-16 and abs(s[2]) <= 2e-16 and abs(c[2] + 1.0) <= 1e-16
-    assert abs(s[3] + 1.0) <= 1e-16
+    assert abs(s[1] - 1.0) <= 4e-16 and abs(c[1]) <= 4e-16 and abs(s[2]) <= 4e-16 and abs(c[2] + 1.0) <= 4e-16
+    assert abs(s[3] + 1.0) <= 4e-16
     assert np.isnan(s[4:]).all() and np.isnan(c[4:]).all()   # beyond 1.6e6, inf, NaN: NaN
     ys = np.array([0.0, -0.0, 1.0, -1.0, 0.0, -0.0, 3.0, -3.0, 1e-300, 1e300])
     xs = np.array([1.0, 1.0, 0.0, 0.0, -1.0, -1.0, -3.0, -3.0, 1.0, 1e-300])
     out = np.empty_like(xs)
     ANGLE(ys, xs, out)
     expected = np.array([math.atan2(a, b) for a, b in zip(ys, xs)])
-    assert np.all(np.abs(out - expected) <= 2 * np.spacing(np.abs(expected)))
+    assert np.all(np.abs(out - expected) <= TRIG_ULPS * np.spacing(np.abs(expected)))
     assert np.array_equal(np.signbit(out), np.signbit(expected))
 
 
@@ -159,4 +164,4 @@ def test_planted_defects_in_trig_are_caught(old, new, which):
     rng = np.random.default_rng(11)
     x = rng.uniform(-1e3, 1e3, 100_000)
     y = rng.normal(size=x.size)
-    assert trig_ulps(*_trig_kernels(variant.sincos, variant.atan2), x, y)[which] > 2.0
+    assert trig_ulps(*_trig_kernels(variant.sincos, variant.atan2), x, y)[which] > 100 * TRIG_ULPS
