@@ -1,15 +1,17 @@
-"""exp for the loops the compiler vectorises (the Eq. 19 fit's sums over a register).
+"""exp, sin and cos, atan2 for the loops the compiler vectorises: Eq. 19's sums over a register,
+the pair force of Eq. 12, the vehicle adapters' headings.
 
-numba calls libm's ``exp`` for ``math.exp``: one call per element, which keeps LLVM from
-vectorising the loop around it (numba's PyPI build has no vector maths library). :func:`exp`
-is the same function in plain arithmetic (Cody-Waite reduction x = k ln 2 + r, |r| <= ln 2 / 2,
-e^r by its Taylor polynomial to degree 13, 2^k from the exponent bits), which LLVM inlines
-and vectorises with the loop, so a register's samples go through it four or eight at a time.
-It agrees with libm's ``exp`` to 1 ulp over [-708, 709] on the machine it was measured on
-(tests/test_vector_math.py asserts 2, room for another libm), not to the bit: the results it feeds are held to the numpy reference at a tolerance, as everywhere
-(README, Tests). Called on its own, outside a vectorised loop, it is no faster than libm.
+numba calls libm for ``math.exp`` and the rest: one call per element, which keeps LLVM from
+vectorising the loop around it (numba's PyPI build has no vector maths library). These are the
+same functions in plain arithmetic, which LLVM inlines and vectorises with the loop, four or eight
+elements at a time: :func:`exp` (Cody-Waite reduction x = k ln 2 + r, |r| <= ln 2 / 2, e^r by its
+Taylor polynomial to degree 13, 2^k from the exponent bits), :func:`sincos` and :func:`atan2`.
+They agree with libm's to 1 ulp (exp) and 2 (the others) on the machine they were measured on
+(tests/test_vector_math.py asserts 2 and 4, room for another libm), not to the bit: the results
+they feed are held to the numpy reference at a tolerance, as everywhere (README, Tests). Called
+on their own, outside a vectorised loop, they are slower than libm's.
 
-A loop that uses it is compiled with :data:`VECTOR_FASTMATH`: reassociation, so that LLVM
+A loop that uses them is compiled with :data:`VECTOR_FASTMATH`: reassociation, so that LLVM
 may split its sums into vector lanes, and contraction into fused multiply-adds. The sums of a
 register then come out in an order fixed by the compiled code (the same bits on every run of
 it on one machine), not in the order of the samples.
