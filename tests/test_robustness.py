@@ -434,10 +434,13 @@ def test_the_target_lookup_gives_the_sum_over_every_target_bit_for_bit():
     missed = lookup._replace(start=short.start, items=short.items, inv_cell=short.inv_cell, nx=short.nx,
                              ny=short.ny, lo_x=short.lo_x, lo_y=short.lo_y)
     swapped = TargetLookup(targets, lookup.lo_y, lookup.lo_x, lookup.inv_cell, lookup.ny, lookup.nx,
-                           lookup.start, lookup.items)
+                           lookup.start, lookup.items, False)
     for wrong in (missed, swapped):
         both(points, wrong, sig, out)
         assert not np.array_equal(out[:, 0], out[:, 1], equal_nan=True)
     empty = target_lookup(np.zeros((0, 2)), 1.0)
     both(points[:5], empty, sig, out[:5])
     assert np.all(out[:5] == 0.0)
+    broken = target_lookup(np.vstack([targets, [[np.nan, 3.0]]]), sig.rs)  # no grid: every target, NaN
+    both(points[:50], broken, sig, out[:50])
+    assert np.array_equal(out[:50, 0], out[:50, 1], equal_nan=True) and np.isnan(out[:50, 0]).all()

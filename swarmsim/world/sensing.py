@@ -42,13 +42,15 @@ class TargetLookup(NamedTuple):
     ny: int
     start: np.ndarray       # int64 (nx * ny + 1,)
     items: np.ndarray       # int64: target indices
+    every: bool             # no grid (a non-finite target, or r_s <= 0): every target is visited
 
 
 def target_lookup(targets: np.ndarray, rs: float) -> TargetLookup:
     """:class:`TargetLookup` of ``targets`` (M, 2) with sensing radius ``rs``."""
     targets = np.ascontiguousarray(targets, dtype=float).reshape(-1, 2)
     if not len(targets) or not (rs > 0.0 and np.isfinite(targets).all()):
-        return TargetLookup(targets, 0.0, 0.0, 1.0, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64))
+        return TargetLookup(targets, 0.0, 0.0, 1.0, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64),
+                            True)
     cell = float(rs)
     lo = targets.min(axis=0) - rs
     n = np.maximum(np.ceil((targets.max(axis=0) + rs - lo) / cell).astype(np.int64), 1)
@@ -61,7 +63,7 @@ def target_lookup(targets: np.ndarray, rs: float) -> TargetLookup:
     counts = reach.sum(axis=1)
     start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     items = np.nonzero(reach)[1].astype(np.int64)  # row-major: per cell, in target order
-    return TargetLookup(targets, float(lo[0]), float(lo[1]), 1.0 / cell, int(n[0]), int(n[1]), start, items)
+    return TargetLookup(targets, float(lo[0]), float(lo[1]), 1.0 / cell, int(n[0]), int(n[1]), start, items, False)
 
 
 @njit(cache=True)
@@ -79,12 +81,12 @@ def field_at(px, py, lookup, sig):
     """sum_j g(|p - y_j|) over the targets (Eq. 1 without noise); targets beyond r_s add 0.
 
     Only the targets of p's cell of ``lookup`` are visited; a p off the grid is beyond r_s of
-    every target (0), a non-finite one visits them all (NaN, as the sum would give)."""
+    every target (0); a non-finite p, or a lookup without a grid, visits them all."""
     targets = lookup.targets
     total = 0.0
     fx = (px - lookup.lo_x) * lookup.inv_cell
     fy = (py - lookup.lo_y) * lookup.inv_cell
-    if not (math.isfinite(px) and math.isfinite(py)):
+    if lookup.every or not (math.isfinite(px) and math.isfinite(py)):
         for j in range(targets.shape[0]):
             total += _field_term(px, py, targets, j, sig)
         return total
