@@ -114,11 +114,12 @@ def _g_of(e, d2, sig):
 
 
 @njit(cache=True, inline="always")
-def _slope_of(e, g, sig):
-    """dg/d(d2) inside r_s from E and g."""
+def _g_and_slope_of(e, d2, sig):
+    """(g, dg/d(d2)) at squared distance d2 < r_s^2 from E = exp(-d2 / 2w^2)."""
+    g = _g_of(e, d2, sig)
     if sig.profile == TAPERED_GAUSSIAN:
-        return sig.scale * sig.h * (sig.e_s - e)
-    return -sig.h * g
+        return g, sig.scale * sig.h * (sig.e_s - e)
+    return g, -sig.h * g
 
 
 @njit(cache=True, inline="always")
@@ -134,9 +135,7 @@ def g_and_slope_sq(d2, sig):
     """(g, dg/d(d2)) at squared distance ``d2``; both 0 from r_s on (Eq. 19's Jacobian)."""
     if not d2 < sig.rs_sq:
         return 0.0, 0.0
-    e = math.exp(-d2 * sig.h)
-    g = _g_of(e, d2, sig)
-    return g, _slope_of(e, g, sig)
+    return _g_and_slope_of(math.exp(-d2 * sig.h), d2, sig)
 
 
 @njit(cache=True, inline="always")
@@ -153,6 +152,4 @@ def g_and_slope_sq_vec(d2, sig):
     """:func:`g_and_slope_sq` for a loop compiled to be vectorised (as :func:`g_sq_vec`)."""
     if not d2 < sig.rs_sq:
         return 0.0, 0.0
-    e = vector_math.exp(-d2 * sig.h)
-    g = _g_of(e, d2, sig)
-    return g, _slope_of(e, g, sig)
+    return _g_and_slope_of(vector_math.exp(-d2 * sig.h), d2, sig)

@@ -148,7 +148,6 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
     vectorised pass (:func:`_pair_magnitudes`), then the forces. Agents with ``working``
     False get zero force and exert none.
     """
-    buf = work
     inv_lr = 1.0 / l_r
     inv_la = 1.0 / l_a
     kr = C_r / l_r
@@ -186,9 +185,9 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
                 if working[j]:
                     dx = pos[i, 0] - pos[j, 0]
                     dy = pos[i, 1] - pos[j, 1]
-                    buf[n_pairs] = dx * dx + dy * dy
+                    work[n_pairs] = dx * dx + dy * dy
                     n_pairs += 1
-    _pair_magnitudes(buf, n_pairs, inv_lr, inv_la, kr, ka, squared)
+    _pair_magnitudes(work, n_pairs, inv_lr, inv_la, kr, ka, squared)
     q = 0
     for s in range(starts.shape[0] - 1):
         b = starts[s + 1]
@@ -200,7 +199,7 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
                     continue
                 dx = pos[i, 0] - pos[j, 0]
                 dy = pos[i, 1] - pos[j, 1]
-                m = buf[q]
+                m = work[q]
                 q += 1
                 if dx * dx + dy * dy > 0.0:  # coincident agents exert no force (no direction)
                     out[i, 0] += m * dx

@@ -221,8 +221,7 @@ class Simulation:
                     n_steps - done, world.model._address, world.data._address, world.data.qpos, world.data.qvel,
                     world.data.ctrl, warnings, seen, world.index, sensor.z, sensor.drop, sensor.row, sensor.lookup,
                     sensor.sig, sensor.sigma, sensor.dropout, sensor.disabled, sensor.true_signal, sensor.readings,
-                    sensor.valid,
-                    ctl.params, ctl.state, self.adapter.law, la, self._settings(early_end))
+                    sensor.valid, ctl.params, ctl.state, self.adapter.law, la, self._settings(early_end))
             else:
                 reason, k = self._external_step(early_end)
             done += k

@@ -17,7 +17,6 @@ all. A lost reading is NaN and ``valid`` False.
 from __future__ import annotations
 
 import math
-
 from typing import NamedTuple
 
 import numpy as np
@@ -68,12 +67,10 @@ def target_lookup(targets: np.ndarray, rs: float) -> TargetLookup:
 
 @njit(cache=True)
 def _field_term(px, py, targets, j, sig):
+    """g of target j at p (0 from r_s on, NaN for a NaN distance)."""
     dx = px - targets[j, 0]
     dy = py - targets[j, 1]
-    d2 = dx * dx + dy * dy
-    if d2 < sig.rs_sq or d2 != d2:
-        return g_sq(d2, sig)
-    return 0.0
+    return g_sq(dx * dx + dy * dy, sig)
 
 
 @njit(cache=True)
@@ -84,12 +81,12 @@ def field_at(px, py, lookup, sig):
     every target (0); a non-finite p, or a lookup without a grid, visits them all."""
     targets = lookup.targets
     total = 0.0
-    fx = (px - lookup.lo_x) * lookup.inv_cell
-    fy = (py - lookup.lo_y) * lookup.inv_cell
     if lookup.every or not (math.isfinite(px) and math.isfinite(py)):
         for j in range(targets.shape[0]):
             total += _field_term(px, py, targets, j, sig)
         return total
+    fx = (px - lookup.lo_x) * lookup.inv_cell
+    fy = (py - lookup.lo_y) * lookup.inv_cell
     if not (0.0 <= fx < lookup.nx and 0.0 <= fy < lookup.ny):
         return total
     c = int(fx) * lookup.ny + int(fy)
