@@ -8,7 +8,10 @@
   registers of 20-250 samples (one noisy Gaussian target), µs per call;
 - the force law (``swarm_forces``) for 4 swarms of 8 and one swarm of 32, µs per call;
 - the hovercraft's adapter for 32 agents, the sensing step (32 agents, 20 targets) and the
-  metrics of a case-1 run, from a real default world, µs per call.
+  metrics of a case-1 run, from a real default world, µs per call; a call of the compiled loop
+  that does no step (what each return to Python and back costs);
+- MuJoCo's own stage timers (``mjData.timer``) for the point mass's worlds of seeds 0-4: the
+  loop's ``mj_step`` against the floor's (zero controls), µs per physics step by stage.
 
 Medians of 5 timings. The last line is JSON.
 """
@@ -25,6 +28,7 @@ import sys
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 from numba import njit
 
@@ -37,6 +41,7 @@ from controllers.swarming import pair_count, swarm_forces  # noqa: E402
 from controllers.vector_math import VECTOR_FASTMATH, atan2, exp, sincos  # noqa: E402
 from swarmsim.analysis.metrics import compute_metrics  # noqa: E402
 from swarmsim.config import SimConfig  # noqa: E402
+from swarmsim.loop import stepper  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
 from swarmsim.world.sensing import sense  # noqa: E402
 
@@ -200,11 +205,46 @@ def world_kernels(reps: int) -> dict:
     out["sense_us"] = timed(_sense, reps, sim.loop.positions, sen.lookup, sen.sig, sen.sigma, sen.z[0].copy(),
                             sen.drop[0].copy(), sen.dropout, sen.disabled, sen.true_signal.copy(),
                             sen.readings.copy(), sen.valid.copy(), per=reps / 1e6)
+    world, la, ctl = sim.world, sim.loop, sim.own_controller
+    guard = sim.guard
+    call = (0, world.model._address, world.data._address, world.data.qpos, world.data.qvel, world.data.ctrl,
+            guard.warnings, guard.seen, world.index, sen.z, sen.drop, sen.row, sen.lookup, sen.sig, sen.sigma,
+            sen.dropout, sen.disabled, sen.true_signal, sen.readings, sen.valid, ctl.params, ctl.state,
+            sim.adapter.law, la, sim._settings(False))  # noqa: SLF001
+    out["loop_call_us"] = timed(lambda: stepper.run_steps(*call)) * 1e6
     sim.run(early_end=False)
     regs, cfg = sim.controller.registrations, sim.cfg
     out["metrics_us"] = timed(lambda: compute_metrics(regs, sim.targets, cfg.sensor.rs, sim.time, cfg.arena_size))
     out["metrics_us"] *= 1e6
     return out
+
+
+STAGES = ("STEP", "POS_COLLISION", "COL_BROAD", "COL_NARROW", "CONSTRAINT", "ACTUATION")
+
+
+def stage_timers() -> dict:
+    """µs per physics step of MuJoCo's stages, the loop's mj_step and the floor's, seeds 0-4."""
+    loop, floor = dict.fromkeys(STAGES, 0.0), dict.fromkeys(STAGES, 0.0)
+    steps = 0
+    for seed in range(5):
+        sim = Simulation(SimConfig(), seed)
+        d = sim.world.data
+        qpos, qvel, t0 = d.qpos.copy(), d.qvel.copy(), d.time
+        sim.run(early_end=False)
+        bare = Simulation(SimConfig(), seed)
+        fm, fd = bare.world.model, bare.world.data
+        fd.qpos[:], fd.qvel[:], fd.time, fd.ctrl[:] = qpos, qvel, t0, 0.0
+        mujoco.mj_forward(fm, fd)
+        for timer in fd.timer:
+            timer.duration, timer.number = 0.0, 0
+        mujoco.mj_step(fm, fd, nstep=sim.sim_steps)
+        steps += sim.sim_steps
+        for name in STAGES:
+            k = int(getattr(mujoco.mjtTimer, "mjTIMER_" + name))
+            loop[name] += d.timer[k].duration
+            floor[name] += fd.timer[k].duration
+    return {**{f"mj_{n.lower()}_loop_us": v / steps * 1e6 for n, v in loop.items()},
+            **{f"mj_{n.lower()}_floor_us": v / steps * 1e6 for n, v in floor.items()}}
 
 
 def main(argv=None) -> dict:
@@ -214,14 +254,17 @@ def main(argv=None) -> dict:
     if args.reps < 1:
         parser.error("--reps must be >= 1")
     r = {**elementwise(args.reps), **fits(max(1, args.reps // 20)), **forces(args.reps * 10),
-         **world_kernels(args.reps * 10)}
+         **world_kernels(args.reps * 10), **stage_timers()}
     for name in ("exp", "sincos", "atan2"):
         print(f"{name:8s} {r[name + '_ns']:6.2f} ns an element (libm's {r[name + '_libm_ns']:.2f})")
     print(f"fit_target {r['fit_us']:.2f} µs, one_or_two {r['one_or_two_us']:.2f} µs "
           f"(registers of {r['mean_samples']:.0f} samples on average)")
     print(f"swarm_forces 4 x 8 {r['forces_4x8_us']:.2f} µs, 1 x 32 {r['forces_1x32_us']:.2f} µs")
     print(f"hovercraft adapter (32) {r['hovercraft_adapt_us']:.2f} µs, sense (32 agents, 20 targets) "
-          f"{r['sense_us']:.2f} µs, metrics of a case-1 run {r['metrics_us']:.0f} µs")
+          f"{r['sense_us']:.2f} µs, metrics of a case-1 run {r['metrics_us']:.0f} µs, a call of the loop that "
+          f"does no step {r['loop_call_us']:.1f} µs")
+    print("MuJoCo's stages, µs per physics step, the loop / the floor (point mass, seeds 0-4): " + ", ".join(
+        f"{n.lower()} {r[f'mj_{n.lower()}_loop_us']:.2f} / {r[f'mj_{n.lower()}_floor_us']:.2f}" for n in STAGES))
     out = {k: round(v, 3) for k, v in r.items()}
     out.update(cpus=os.cpu_count(), machine=platform.machine())
     print(json.dumps(out))
