@@ -105,17 +105,14 @@ def _one_or_two(pos, val, n, sig, start, work, reps):
     return s
 
 
-# NRT off, as in the compiled step: swarm_forces and adapt return their output array, and their
-# cached code (compiled for the step, without reference counting) would have an NRT caller release
-# that array (README, Performance).
-@njit(_nrt=False)
+@njit
 def _forces(reps, pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, steer, brake, out, work):
     for _ in range(reps):
         swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, steer, brake,
                      0.5, 1.0, 0.5, 0.5, 1.0, 1.4, out, work)
 
 
-@njit(_nrt=False)
+@njit
 def _adapt(reps, law, force, vel, yaw, rate, out):
     for _ in range(reps):
         adapt(law, force, vel, yaw, rate, out)

@@ -97,9 +97,9 @@ def _zeros(force):
 
 
 def _call(law, force, vel, yaw, yaw_rate, out):
-    """``adapt`` from Python: a vehicle without a heading passes None for yaw and yaw rate."""
-    return adapt(law, force, vel, _zeros(force) if yaw is None else yaw, _zeros(force) if yaw_rate is None else yaw_rate,
-                 out)
+    """``adapt`` from Python: a vehicle without a heading passes None for yaw and yaw rate. Returns ``out``."""
+    adapt(law, force, vel, _zeros(force) if yaw is None else yaw, _zeros(force) if yaw_rate is None else yaw_rate, out)
+    return out
 
 
 @njit(cache=True)
@@ -111,7 +111,6 @@ def _holonomic_law(force, vel, mass, damping, lo, hi, out):
             if scaled:
                 u = u * mass + damping * vel[i, j]
             out[i, j] = min(max(u, lo[i, j]), hi[i, j])
-    return out
 
 @njit(cache=True, inline="always")
 def _joint_scale(u0, u1, lo0, hi0, lo1, hi1):
@@ -150,7 +149,6 @@ def _differential_law(force, vel, yaw, rate, mass, inertia, damping, yaw_damping
         k = _joint_scale(left, right, lo[i, 0], hi[i, 0], lo[i, 1], hi[i, 1])
         out[i, 0] = _clamp(k * left, lo[i, 0], hi[i, 0])
         out[i, 1] = _clamp(k * right, lo[i, 1], hi[i, 1])
-    return out
 
 
 @njit(cache=True, fastmath=VECTOR_FASTMATH, error_model="numpy")
@@ -171,7 +169,6 @@ def _hovercraft_law(force, vel, yaw, rate, mass, inertia, damping, yaw_damping, 
         err = err if vx * vx + vy * vy > hold_speed * hold_speed else 0.0
         tau = inertia * (kp * err - kd * w) + yaw_damping * w
         out[i, 2] = _clamp(tau, lo[i, 2], hi[i, 2])
-    return out
 
 
 class DifferentialDriveAdapter:
@@ -309,7 +306,6 @@ def _discrete_servos(steer, throttle, speed, turn_rate):
 def _discrete_receiver(steer, throttle, speed, turn_rate, out):
     for i in range(out.shape[0]):
         out[i, 0], out[i, 1] = _discrete_servos(steer[i], throttle[i], speed[i], turn_rate[i])
-    return out
 
 
 @njit(cache=True)
@@ -319,21 +315,28 @@ def _discrete_controls(force, vel, yaw, law, out):
         steer, throttle = _discrete_command(force[i, 0], force[i, 1], vel[i, 0], vel[i, 1], yaw[i], law.horizon,
                                             law.hi[i, 0], law.deadband)
         out[i, 0], out[i, 1] = _discrete_servos(steer, throttle, law.hi[i, 0], law.hi[i, 1])
-    return out
 
 
 @njit(cache=True)
 def adapt(law, force, vel, yaw, yaw_rate, out):
-    """Controls (N, k) of the vehicles of ``law`` for the desired unit-mass forces (N, 2), into ``out``."""
+    """Controls (N, k) of the vehicles of ``law`` for the desired unit-mass forces (N, 2), into ``out``.
+
+    Returns nothing, like every kernel the compiled step calls: it is cached compiled without
+    reference counting (the step's ``_nrt=False``), and an array it returned to a caller that
+    counts references (any plain ``@njit`` function) would be released by that caller, which
+    never owned it."""
     if law.kind == DISCRETE:
-        return _discrete_controls(force, vel, yaw, law, out)
+        _discrete_controls(force, vel, yaw, law, out)
+        return
     if law.kind == DIFFERENTIAL:
-        return _differential_law(force, vel, yaw, yaw_rate, law.mass, law.inertia, law.damping, law.yaw_damping,
-                                 law.d, law.track, law.lo, law.hi, out)
+        _differential_law(force, vel, yaw, yaw_rate, law.mass, law.inertia, law.damping, law.yaw_damping,
+                          law.d, law.track, law.lo, law.hi, out)
+        return
     if law.kind == HOVERCRAFT:
-        return _hovercraft_law(force, vel, yaw, yaw_rate, law.mass, law.inertia, law.damping, law.yaw_damping,
-                               law.kp, law.kd, law.hold_speed, law.lo, law.hi, out)
-    return _holonomic_law(force, vel, law.mass, law.damping, law.lo, law.hi, out)
+        _hovercraft_law(force, vel, yaw, yaw_rate, law.mass, law.inertia, law.damping, law.yaw_damping,
+                        law.kp, law.kd, law.hold_speed, law.lo, law.hi, out)
+        return
+    _holonomic_law(force, vel, law.mass, law.damping, law.lo, law.hi, out)
 
 
 class DiscreteSteeringAdapter:
@@ -382,8 +385,9 @@ class DiscreteSteeringAdapter:
 
     def actuate(self, steer, throttle, out):
         """The receiver: the servos' targets (N, 2) from steer and throttle."""
-        return _discrete_receiver(np.ascontiguousarray(steer), np.ascontiguousarray(throttle), self.speed,
-                                  self.turn_rate, out)
+        _discrete_receiver(np.ascontiguousarray(steer), np.ascontiguousarray(throttle), self.speed, self.turn_rate,
+                           out)
+        return out
 
     def __call__(self, force, vel, yaw, yaw_rate, out):
         return _call(self.law, force, vel, yaw, yaw_rate, out)

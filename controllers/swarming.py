@@ -146,7 +146,9 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
     visits only swarm-mates, each pair once (Newton's third law): their squared distances into
     ``work`` (at least :func:`pair_count` long), their magnitudes in one
     vectorised pass (:func:`_pair_magnitudes`), then the forces. Agents with ``working``
-    False get zero force and exert none.
+    False get zero force and exert none. Returns nothing (see ``controllers.adapters.adapt``:
+    an array returned from code cached without reference counting would be released by a
+    caller that counts them).
     """
     inv_lr = 1.0 / l_r
     inv_la = 1.0 / l_a
@@ -206,7 +208,6 @@ def swarm_forces(pos, vel, starts, working, alpha, C_o, C_c, estimate, heading, 
                     out[i, 1] += m * dy
                     out[j, 0] -= m * dx
                     out[j, 1] -= m * dy
-    return out
 
 
 def wall_force_numpy(pos: np.ndarray, arena: np.ndarray, strength: float, reach: float,

@@ -151,11 +151,10 @@ def test_numba_kernel_equals_numpy_reference():
         expected = swarm_forces_numpy(pos, vel, swarm_of_agent, alpha, C_o, C_c, estimate, heading, steer, brake,
                                       beta, C_r, l_r, C_a, l_a, speed)
         out = np.full((n, 2), np.nan)
-        got = swarm_forces(pos, vel, swarm_starts(swarm_of_agent), np.ones(n, dtype=bool), alpha, C_o, C_c, estimate,
-                           heading, steer, brake,
-                           beta, C_r, l_r, C_a, l_a, speed, out,
-                           np.empty(pair_count(swarm_starts(swarm_of_agent))))
-        assert got is out
+        assert swarm_forces(pos, vel, swarm_starts(swarm_of_agent), np.ones(n, dtype=bool), alpha, C_o, C_c,
+                            estimate, heading, steer, brake, beta, C_r, l_r, C_a, l_a, speed, out,
+                            np.empty(pair_count(swarm_starts(swarm_of_agent)))) is None  # written in place
+        got = out
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12, err_msg=f"trial {trial}")
 
 

@@ -76,9 +76,9 @@ def test_forces_are_finite_for_any_positions_and_kernel_equals_numpy(fleet, data
     alpha, C_o, C_c, estimate, heading, steer, brake = _per_swarm(data.draw, s)
     ref = swarm_forces_numpy(pos, vel, soa, alpha, C_o, C_c, estimate, heading, steer, brake,
                              beta, C_r, l_r, C_a, l_a, 2.0)
-    got = swarm_forces(pos, vel, swarm_starts(soa), np.ones(len(soa), dtype=bool), alpha, C_o, C_c, estimate,
-                       heading, steer, brake, beta, C_r, l_r, C_a, l_a, 2.0, np.empty_like(pos),
-                       np.empty(pair_count(swarm_starts(soa))))
+    got = np.empty_like(pos)
+    swarm_forces(pos, vel, swarm_starts(soa), np.ones(len(soa), dtype=bool), alpha, C_o, C_c, estimate,
+                 heading, steer, brake, beta, C_r, l_r, C_a, l_a, 2.0, got, np.empty(pair_count(swarm_starts(soa))))
     assert np.all(np.isfinite(ref)) and np.all(np.isfinite(got))
     scale = 1.0 + np.abs(ref).max()
     np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9 * scale)
