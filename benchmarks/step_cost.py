@@ -43,11 +43,14 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
+import numpy as np
+from numba import njit
 
 from swarmsim.config import FaultParams, SimConfig, apply_preset, with_overrides
 from swarmsim.presets import PRESETS
 from swarmsim.loop.batch import run_batch
 from swarmsim.loop.simulation import Simulation, run_trial
+from swarmsim.loop.stepper import _mj_step
 from swarmsim.ui.run import _fail_spec, _noise_spec
 
 #: --no-guard: time the loop without the numerical guard (swarmsim.loop.guards), to measure its cost.
@@ -96,10 +99,27 @@ def floor_us(cfg: SimConfig, seed: int, n_steps: int, rounds: int) -> tuple[floa
     return statistics.median(out), statistics.median(cpu)
 
 
+@njit(nogil=True)
+def _replay_steps(model_address, data_address, ctrl, dof_damping, controls, interval, change_at, change_damping):
+    """mj_step (MuJoCo's C function, as the loop calls it) replaying ``controls`` (one row per control
+    step), the model's damping set to ``change_damping[c]`` before control step ``change_at[c]``."""
+    c = 0
+    for k in range(controls.shape[0]):
+        if c < change_at.shape[0] and change_at[c] == k:
+            for j in range(dof_damping.shape[0]):
+                dof_damping[j] = change_damping[c, j]
+            c += 1
+        for j in range(ctrl.shape[0]):
+            ctrl[j] = controls[k, j]
+        for _ in range(interval):
+            _mj_step(model_address, data_address)
+
+
 def replay_us(cfg: SimConfig, seed: int, rounds: int) -> tuple[float, float]:
     """Median (wall, CPU) µs per physics step of bare mj_step replaying the loop's own controls from
     the same initial state: the physics of the loop's trajectory (flocked agents touch more than
-    the floor's idle ones), without any of the algorithm. The same trajectory, bit for bit."""
+    the floor's idle ones), without any of the algorithm. The same trajectory, bit for bit. The
+    replay is compiled (no Python between steps), so the loop less it is the algorithm's cost."""
     sim = _fresh(cfg, seed)
     m, d = sim.world.model, sim.world.data
     qpos, qvel, start_time = d.qpos.copy(), d.qvel.copy(), d.time
@@ -109,19 +129,19 @@ def replay_us(cfg: SimConfig, seed: int, rounds: int) -> tuple[float, float]:
         controls.append(d.ctrl.copy())
         dampings.append(m.dof_damping.copy())
     final = d.qpos.copy()
+    controls = np.array(controls)
+    change_at = np.array([k for k in range(len(dampings)) if k == 0 or (dampings[k] != dampings[k - 1]).any()],
+                         dtype=np.int64)
+    change_damping = np.array([dampings[k] for k in change_at]).reshape(len(change_at), m.nv)
     out, cpu = [], []
     for _ in range(rounds):
         replay = Simulation(cfg, seed)
         rm, rd = replay.world.model, replay.world.data
         rd.qpos[:], rd.qvel[:], rd.time = qpos, qvel, start_time
         mujoco.mj_forward(rm, rd)
-        changes = [k for k in range(len(dampings)) if k == 0 or (dampings[k] != dampings[k - 1]).any()]
         t0, c0 = time.perf_counter(), time.process_time()
-        for k, ctrl in enumerate(controls):
-            if k in changes:
-                rm.dof_damping[:] = dampings[k]
-            rd.ctrl[:] = ctrl
-            mujoco.mj_step(rm, rd, nstep=cfg.control_interval)
+        _replay_steps(rm._address, rd._address, rd.ctrl, rm.dof_damping, controls, cfg.control_interval, change_at,
+                      change_damping)
         out.append((time.perf_counter() - t0) / sim.sim_steps * 1e6)
         cpu.append((time.process_time() - c0) / sim.sim_steps * 1e6)
         assert (rd.qpos == final).all(), "the replay left the loop's trajectory"
@@ -245,7 +265,7 @@ def interleaved(cfg: SimConfig, seeds: list[int], rounds: int) -> dict:
     _fresh(cfg, seeds[0]).run(early_end=False)  # kernels loaded, caches hot
     keys = ("loop", "loop_cpu", "floor", "floor_cpu", "replay", "replay_cpu", "step")
     per = {k: [] for k in keys}
-    ratios, ratios_cpu, replay_ratios = [], [], []
+    ratios, ratios_cpu, replay_ratios, own_ratios = [], [], [], []
     by_seed = {seed: [] for seed in seeds}
     n_steps = 0
     for _ in range(rounds):
@@ -266,9 +286,11 @@ def interleaved(cfg: SimConfig, seeds: list[int], rounds: int) -> dict:
         ratios.append(total["loop"] / total["floor"])
         ratios_cpu.append(total["loop_cpu"] / total["floor_cpu"])
         replay_ratios.append(total["replay_cpu"] / total["floor_cpu"])
+        own_ratios.append(total["loop"] / total["replay"])
     med = {k: statistics.median(v) for k, v in per.items()}
     return {**med, "ratio": statistics.median(ratios), "ratio_cpu": statistics.median(ratios_cpu),
-            "replay_ratio_cpu": statistics.median(replay_ratios), "physics_steps": n_steps,
+            "replay_ratio_cpu": statistics.median(replay_ratios), "own_physics_ratio": statistics.median(own_ratios),
+            "physics_steps": n_steps,
             "ratio_by_seed": {seed: round(statistics.median(v), 3) for seed, v in by_seed.items()}}
 
 
@@ -284,6 +306,7 @@ def measure(cfg: SimConfig, seeds: list[int], rounds: int, trials: int) -> dict:
         "floor_cpu_us": round(floor_cpu, 2), "loop_cpu_us": round(loop_cpu, 2),
         "ratio_cpu": round(m["ratio_cpu"], 3),
         "physics_ratio_cpu": round(m["replay_ratio_cpu"], 3),
+        "ratio_to_own_physics": round(m["own_physics_ratio"], 3),
         "step_loop_us": round(step_loop, 2), "step_loop_ratio": round(step_loop / floor, 3),
         "physics_of_loop_us": round(replay, 2), "physics_of_loop_cpu_us": round(replay_cpu, 2),
         "algorithm_us_per_control_step": round((loop - replay) * cfg.control_interval, 1),
@@ -304,6 +327,8 @@ def _table(r: dict, cfg: SimConfig, trials: int) -> list[tuple[str, str]]:
         ("mj_step on the loop's own trajectory (its controls replayed)",
          f"{r['physics_of_loop_us']:8.2f} µs/step  (CPU {r['physics_of_loop_cpu_us']:.2f}; "
          f"{r['physics_ratio_cpu']:.2f} x the floor)"),
+        ("ratio loop / its own physics replayed (what the algorithm adds)",
+         f"{r['ratio_to_own_physics']:8.2f} x"),
         ("the algorithm: loop less its own physics, per control step", f"{r['algorithm_us_per_control_step']:8.1f} µs"),
         ("work beyond the floor per control step", f"{r['work_us_per_control_step']:8.1f} µs"),
         (f"case 1 (duration 50, 20 targets), {trials} trials",
