@@ -51,6 +51,18 @@ every trial runs for the whole ``--duration`` (no early end), on one core.
     many registers they disagree about success. The registers recorded must be as many as
     the fits (a) counted in the loop, or the script stops.
 
+(c) The same loop split by difference, with no timer inside (the timers of (a) cost some
+    tens of ns each, which inflates the small parts): each trial is recorded once (every
+    control step's desired forces and actuator controls), then, back to back in each of 3
+    rounds, (1) the real loop (``Simulation.run``), and the time inside its compiled calls;
+    (2) a compiled loop that does everything but ``control_step``: the state read, Eq. 1's field,
+    the noise and dropout, then the recorded forces through the adapter, the failed agents,
+    the guard, the controls and ``mj_step`` (``actuate_phase``); (3) ``mj_step`` alone on the
+    recorded controls. (2) and (3) must end on the loop's own trajectory, bit for bit, or the
+    script stops. The parts: Python between the compiled calls = (1) less its compiled time;
+    the control step = compiled time less (2); sensing, adapter and guard = (2) less (3);
+    MuJoCo = (3). Medians of the rounds, µs per physics step.
+
 The last line printed is JSON.
 """
 
@@ -63,6 +75,7 @@ import json
 import math
 import os
 import platform
+import statistics
 import sys
 import tempfile
 import time
@@ -357,6 +370,114 @@ def fit_costs(cfg: SimConfig, registers: list, rounds: int = 3) -> dict:
     return result
 
 
+@njit(nogil=True)
+def _loop_without_controller(start, stop, physics_only, model_address, data_address, qpos, qvel, ctrl, warnings, seen,
+                             index, z, drop, lookup, sig, sigma, dropout, disabled, true_signal, readings, valid, law, la,
+                             settings, forces_seq, controls_seq, registered):
+    """Control steps start..stop-1 of ``run_steps`` with the recorded forces in place of ``control_step``
+    (``physics_only``: the recorded controls and ``mj_step`` alone)."""
+    for k in range(start, stop):
+        if physics_only:
+            for j in range(ctrl.shape[0]):
+                ctrl[j] = controls_seq[k, j]
+            for _ in range(settings.interval):
+                stepper._mj_step(model_address, data_address)
+            la.sim_steps[0] += settings.interval
+            continue
+        t = la.sim_steps[0] * settings.timestep
+        if t < settings.warmup - 1e-9:
+            stepper.quiet_phase(qpos, qvel, index, true_signal, readings, valid, la)
+        else:
+            stepper.sense_phase(qpos, qvel, index, z, drop, k, lookup, sig, sigma, dropout, disabled, true_signal,
+                                readings, valid, la)
+        for i in range(forces_seq.shape[1]):
+            la.forces[i, 0] = forces_seq[k, i, 0]
+            la.forces[i, 1] = forces_seq[k, i, 1]
+        stepper.actuate_phase(model_address, data_address, qpos, qvel, ctrl, warnings, seen, index, law, la, settings,
+                              registered, 0, False)
+
+
+def _without_controller(cfg: SimConfig, seed: int, record: dict, physics_only: bool) -> float:
+    """Seconds of (2) (or, ``physics_only``, (3)) of part (c) for one recorded trial."""
+    sim = Simulation(cfg, seed)
+    w, sen, g = sim.world, sim.sensor, sim.guard
+    forces, controls = record["forces"], record["controls"]
+    n = forces.shape[0]
+    rng = np.random.default_rng(seed)  # stand-in draws: the recorded forces, not the readings, drive the trial
+    z = sim.sensor.noise.standard(rng, (n, cfg.n_agents))
+    drop = rng.random((n, cfg.n_agents)) if cfg.faults.sensor_dropout > 0 else np.ones((n, cfg.n_agents))
+    fail_at = record["fail_at"]
+    segments = [(0, fail_at), (fail_at, n)] if 0 <= fail_at < n else [(0, n)]
+    elapsed = 0.0
+    for a, b in segments:
+        if a == fail_at and a > 0:
+            sim.fail_agents()
+        settings = sim._settings(False)
+        t0 = time.perf_counter()
+        _loop_without_controller(a, b, physics_only, w.model._address, w.data._address, w.data.qpos, w.data.qvel,
+                                 w.data.ctrl, g.warnings, g.seen, w.index, z, drop, sen.lookup, sen.sig, sen.sigma,
+                                 sen.dropout, sen.disabled, sen.true_signal, sen.readings, sen.valid, sim.adapter.law,
+                                 sim.loop, settings, forces, controls, sim.own_controller.state.registered)
+        elapsed += time.perf_counter() - t0
+    if not np.array_equal(w.data.qpos, record["qpos"]):
+        raise SystemExit(f"loop_breakdown: the loop without its controller left the trajectory (seed {seed})")
+    return elapsed
+
+
+def loop_by_difference(cfg: SimConfig, seeds: list[int], rounds: int = 3) -> dict:
+    """Part (c): the loop split by difference, no timer inside (see the module docstring)."""
+    records = {}
+    for seed in seeds:
+        sim = Simulation(cfg, seed)
+        forces, controls, fail_at = [], [], -1
+        for k in range(sim.n_control_steps):
+            if sim.failure_pending and sim.time >= cfg.faults.fail_time - 1e-9:
+                fail_at = k
+            sim.step()
+            forces.append(sim.loop.forces.copy())
+            controls.append(sim.world.data.ctrl.copy())
+        records[seed] = {"forces": np.array(forces), "controls": np.array(controls), "fail_at": fail_at,
+                         "qpos": sim.world.data.qpos.copy(), "steps": sim.sim_steps}
+    steps = sum(r["steps"] for r in records.values())
+    inside = [0.0]
+    original = stepper.run_steps
+
+    def counted(*args):
+        t0 = time.perf_counter()
+        out = original(*args)
+        inside[0] += time.perf_counter() - t0
+        return out
+
+    per = {"loop": [], "compiled": [], "without_controller": [], "physics": []}
+    for seed in seeds[:1]:  # every kernel of (2) and (3) loaded
+        _without_controller(cfg, seed, records[seed], False)
+        _without_controller(cfg, seed, records[seed], True)
+    stepper.run_steps = counted
+    try:
+        for _ in range(rounds):
+            total = dict.fromkeys(per, 0.0)
+            inside[0] = 0.0
+            for seed in seeds:
+                sim = Simulation(cfg, seed)
+                t0 = time.perf_counter()
+                sim.run(early_end=False)
+                total["loop"] += time.perf_counter() - t0
+                total["without_controller"] += _without_controller(cfg, seed, records[seed], False)
+                total["physics"] += _without_controller(cfg, seed, records[seed], True)
+            total["compiled"] = inside[0]
+            for k in per:
+                per[k].append(total[k] / steps * 1e6)
+    finally:
+        stepper.run_steps = original
+    med = {k: statistics.median(v) for k, v in per.items()}
+    return {"by_difference_us_per_physics_step": {
+        "Python between the compiled calls": round(med["loop"] - med["compiled"], 3),
+        "control_step": round(med["compiled"] - med["without_controller"], 3),
+        "sensing, adapter, guard, controls": round(med["without_controller"] - med["physics"], 3),
+        "mj_step on the loop's trajectory": round(med["physics"], 3)},
+        "by_difference_total_us_per_physics_step": round(med["loop"], 3)}
+
+
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=5, help="case-1 trials (seeds 1..N) per measurement")
@@ -389,6 +510,7 @@ def main(argv=None) -> dict:
         raise SystemExit(f"loop_breakdown: {len(registers)} registers recorded, but the loop made "
                          f"{parts['fits_per_trial'] * len(seeds):.0f} fits: update this script")
     fits = fit_costs(cfg, registers) if registers else {"registers": 0}
+    split = loop_by_difference(cfg, seeds)
     print(f"world: {cfg.n_agents} {cfg.vehicle} agents, {cfg.n_swarms} swarms, {cfg.n_targets} targets, duration "
           f"{cfg.duration}, timestep {cfg.timestep}, control_interval {cfg.control_interval}, {cfg.faults}; seeds "
           f"{seeds}, no early end; {parts['physics_steps']} physics steps; {os.cpu_count()} CPUs")
@@ -407,7 +529,10 @@ def main(argv=None) -> dict:
               f"({fits['kernel_scipy_over_1e-3_apart']} over 1e-3), {fits['ok_disagreements']} disagreements on ok")
     else:
         print("one fit: no register was fitted in these trials (try more trials or a longer duration)")
-    out = {**parts, **fits, "trials": args.trials, "duration": cfg.duration, "vehicle": cfg.vehicle,
+    print(f"the loop by difference, no timer inside (total {split['by_difference_total_us_per_physics_step']:.2f}):")
+    for name, value in split["by_difference_us_per_physics_step"].items():
+        print(f"  {name:48s} {value:7.3f}")
+    out = {**parts, **fits, **split, "trials": args.trials, "duration": cfg.duration, "vehicle": cfg.vehicle,
            "faults": dataclasses.asdict(cfg.faults), "cpus": os.cpu_count(),
            "machine": platform.machine(), "processor": platform.processor() or platform.machine()}
     print(json.dumps(out))
