@@ -19,19 +19,20 @@ from swarmsim.loop.simulation import filter_params
 from swarmsim.scenarios import SCENARIOS
 from swarmsim.schema import arg_type, check_value, iter_specs, spec_of
 
-# Digests of swarmsim 0.7.0's configs (recorded sweeps resume by them): the schema's declarations
+# Digests of swarmsim 0.7.1's configs (recorded sweeps resume by them): the schema's declarations
 # add only metadata, so building, validating and rebuilding a config must not change them. (0.1.0's,
 # before the schema, were the same values with the schema; 0.2.0 added fields and the version;
 # 0.3.0 changed the control step and the wall defaults; 0.4.0 added search.wall_leg_weight and wall_leg_agents;
 # 0.5.0 computes the pair force with one exp per pair and the hovercraft's heading error with one atan2;
-# 0.6.0 added locating.beside_radius and leave_unresolved; 0.7.0 sums Eq. 19's registers in vector lanes.)
+# 0.6.0 added locating.beside_radius and leave_unresolved; 0.7.0 sums Eq. 19's registers in vector lanes;
+# 0.7.1 changes no number: its kernels return nothing, and the version is in the digest.)
 DIGESTS = {
-    "default": "23b2cdc9f833e217",
-    "case2": "6358ce78d6b910bf",
-    "flyover": "fad1ff6cafc22731",
-    "filters": "6b2190519f17ae2e",
-    "faults": "1e6cd93a52b9c421",
-    "psnr-roam-8": "2c6bcde86e83e80f",
+    "default": "9eec91c40e36f0b5",
+    "case2": "013c217533b01cb4",
+    "flyover": "f4addab850892299",
+    "filters": "af11430043e966a8",
+    "faults": "bafdfd35763b7bc8",
+    "psnr-roam-8": "c8da250363d72f51",
 }
 
 
