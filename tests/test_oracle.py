@@ -249,8 +249,9 @@ def check_forces(kernel, working_fraction=1.0, seed=2):
         args = (0.25, 2.0, 0.5, 1.0, 1.0, 2.0)
         ref = swarm_forces_numpy(pos, vel, soa, per[0], per[1], per[2], estimate, heading, per[3], per[4], *args,
                                  working=working)
-        got = kernel(pos, vel, swarm_starts(soa), working, per[0], per[1], per[2], estimate, heading, per[3],
-                     per[4], *args, np.empty((32, 2)), np.empty(pair_count(swarm_starts(soa))))
+        got = np.empty((32, 2))
+        kernel(pos, vel, swarm_starts(soa), working, per[0], per[1], per[2], estimate, heading, per[3], per[4], *args,
+               got, np.empty(pair_count(swarm_starts(soa))))
         scale = 1.0 + 10.0 * np.abs(ref).max()  # the size of the largest term
         close(got, ref, scale=scale, what="forces")
 
