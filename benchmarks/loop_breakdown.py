@@ -51,8 +51,8 @@ every trial runs for the whole ``--duration`` (no early end), on one core.
     many registers they disagree about success. The registers recorded must be as many as
     the fits (a) counted in the loop, or the script stops.
 
-(c) The same loop split by difference, with no timer inside (the timers of (a) cost some
-    tens of ns each, which inflates the small parts): each trial is recorded once (every
+(c) The same loop split by difference, with no timer inside (so no timer's own cost in any
+    part, and nothing left over as "rest"): each trial is recorded once (every
     control step's desired forces and actuator controls), then, back to back in each of 3
     rounds, (1) the real loop (``Simulation.run``), and the time inside its compiled calls;
     (2) a compiled loop that does everything but ``control_step``: the state read, Eq. 1's field,
