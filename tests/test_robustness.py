@@ -438,6 +438,11 @@ def test_the_target_lookup_gives_the_sum_over_every_target_bit_for_bit():
     for wrong in (missed, swapped):
         both(points, wrong, sig, out)
         assert not np.array_equal(out[:, 0], out[:, 1], equal_nan=True)
+    wide = np.vstack([targets, [[3000.0, 3000.0]]])  # spread over more than MAX_LOOKUP_CELLS cells of r_s
+    coarse = target_lookup(wide, sig.rs)
+    assert 1.0 / coarse.inv_cell > sig.rs
+    both(points, coarse, sig, out)
+    assert np.array_equal(out[:, 0], out[:, 1], equal_nan=True)
     empty = target_lookup(np.zeros((0, 2)), 1.0)
     both(points[:5], empty, sig, out[:5])
     assert np.all(out[:5] == 0.0)

@@ -28,7 +28,8 @@ from swarmsim.world.targets import TargetField
 
 
 class TargetLookup(NamedTuple):
-    """The targets, and for each square cell of side r_s over them the targets whose sensing disc
+    """The targets, and for each square cell over them (of side r_s, or larger where the targets
+    spread over more than ``MAX_LOOKUP_CELLS`` such cells an axis) the targets whose sensing disc
     reaches into it (``items[start[c]:start[c + 1]]``, cell c = ix * ny + iy, in target order).
     Targets are fixed, so :func:`field_at` reads an agent's cell instead of every target: the
     same terms in the same order (a target beyond r_s adds exactly 0), so the same bits."""
@@ -44,24 +45,40 @@ class TargetLookup(NamedTuple):
     every: bool             # no grid (a non-finite target, or r_s <= 0): every target is visited
 
 
+#: Cells of a TargetLookup along each axis at most (8 MB of cell starts).
+MAX_LOOKUP_CELLS = 1024
+
+
 def target_lookup(targets: np.ndarray, rs: float) -> TargetLookup:
     """:class:`TargetLookup` of ``targets`` (M, 2) with sensing radius ``rs``."""
     targets = np.ascontiguousarray(targets, dtype=float).reshape(-1, 2)
     if not len(targets) or not (rs > 0.0 and np.isfinite(targets).all()):
         return TargetLookup(targets, 0.0, 0.0, 1.0, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64),
                             True)
-    cell = float(rs)
     lo = targets.min(axis=0) - rs
+    extent = float(np.max(targets.max(axis=0) + rs - lo))
+    cell = max(float(rs), extent / MAX_LOOKUP_CELLS)  # r_s, or larger for a huge spread of targets
     n = np.maximum(np.ceil((targets.max(axis=0) + rs - lo) / cell).astype(np.int64), 1)
-    ix, iy = np.meshgrid(np.arange(n[0]), np.arange(n[1]), indexing="ij")
-    x0, y0 = lo[0] + ix.ravel() * cell, lo[1] + iy.ravel() * cell          # each cell's lower corner
-    # distance from every target to every cell (its closed square, grown a little against rounding)
-    dx = np.maximum(np.maximum(x0[:, None] - targets[None, :, 0], targets[None, :, 0] - (x0[:, None] + cell)), 0.0)
-    dy = np.maximum(np.maximum(y0[:, None] - targets[None, :, 1], targets[None, :, 1] - (y0[:, None] + cell)), 0.0)
+    # A disc of radius r_s <= one cell reaches at most 3 cells an axis: the candidates are the 5 x 5
+    # from one cell before that of its lower corner (one more each side against rounding), so the
+    # work is per target, not per cell and target.
+    first = np.floor((targets - rs - lo) / cell).astype(np.int64)
+    sx, sy = np.meshgrid(np.arange(-1, 4), np.arange(-1, 4), indexing="ij")
+    ix = (first[:, 0, None, None] + sx).ravel()
+    iy = (first[:, 1, None, None] + sy).ravel()
+    j = np.repeat(np.arange(len(targets)), sx.size)
+    on_grid = (ix >= 0) & (ix < n[0]) & (iy >= 0) & (iy < n[1])
+    ix, iy, j = ix[on_grid], iy[on_grid], j[on_grid]
+    x0, y0 = lo[0] + ix * cell, lo[1] + iy * cell          # each candidate cell's lower corner
+    tx, ty = targets[j, 0], targets[j, 1]
+    # distance from the target to the cell (its closed square, grown a little against rounding)
+    dx = np.maximum(np.maximum(x0 - tx, tx - (x0 + cell)), 0.0)
+    dy = np.maximum(np.maximum(y0 - ty, ty - (y0 + cell)), 0.0)
     reach = np.hypot(dx, dy) <= rs * (1.0 + 1e-9) + 1e-9 * cell
-    counts = reach.sum(axis=1)
-    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    items = np.nonzero(reach)[1].astype(np.int64)  # row-major: per cell, in target order
+    c, j = ix[reach] * n[1] + iy[reach], j[reach]
+    order = np.lexsort((j, c))  # per cell, in target order
+    start = np.concatenate([[0], np.cumsum(np.bincount(c, minlength=int(n[0] * n[1])))]).astype(np.int64)
+    items = j[order].astype(np.int64)
     return TargetLookup(targets, float(lo[0]), float(lo[1]), 1.0 / cell, int(n[0]), int(n[1]), start, items, False)
 
 
