@@ -35,7 +35,7 @@ from numba import njit
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from controllers.adapters import adapt  # noqa: E402
-from controllers.locating import fit_target, one_or_two  # noqa: E402
+from controllers.locating import MIN_SPREAD_FRACTION, fit_target, one_or_two  # noqa: E402
 from controllers.signal_model import make_signal  # noqa: E402
 from controllers.swarming import pair_count, swarm_forces  # noqa: E402
 from controllers.vector_math import VECTOR_FASTMATH, atan2, exp, sincos  # noqa: E402
@@ -93,7 +93,7 @@ def _atan2_libm(y, x, a, reps):
 def _fits(pos, val, n, sig, work, reps):
     s = 0.0
     for _ in range(reps):
-        s += fit_target(pos, val, n, sig, True, 5.0, 5.0, 1e-3, work)[1]
+        s += fit_target(pos, val, n, sig, True, 5.0, 5.0, MIN_SPREAD_FRACTION, work)[1]
     return s
 
 

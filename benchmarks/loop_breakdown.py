@@ -95,7 +95,9 @@ from controllers.step import control_step  # noqa: E402
 from swarmsim.config import SimConfig, apply_preset  # noqa: E402
 from swarmsim.presets import PRESETS  # noqa: E402
 from swarmsim.loop.simulation import Simulation, signal_profile  # noqa: E402
-from step_cost import add_fault_flags, faults_from  # noqa: E402  (benchmarks/step_cost.py, beside this script)
+from step_cost import _replay_steps, add_fault_flags, faults_from  # noqa: E402  (benchmarks/step_cost.py, beside this script)
+
+NO_CHANGE, NO_DAMPING = np.zeros(0, dtype=np.int64), np.zeros((0, 0))  # _replay_steps without damping changes
 
 #: Accumulator slots of the timed copies (ns), in the order printed.
 PARTS = {"mj_step": 0, "sense (state read, Eq. 1 field, noise, dropout)": 1,
@@ -371,19 +373,11 @@ def fit_costs(cfg: SimConfig, registers: list, rounds: int = 3) -> dict:
 
 
 @njit(nogil=True)
-def _loop_without_controller(start, stop, physics_only, model_address, data_address, qpos, qvel, ctrl, warnings, seen,
-                             index, z, drop, lookup, sig, sigma, dropout, disabled, true_signal, readings, valid, law, la,
-                             settings, forces_seq, controls_seq, registered):
-    """Control steps start..stop-1 of ``run_steps`` with the recorded forces in place of ``control_step``
-    (``physics_only``: the recorded controls and ``mj_step`` alone)."""
+def _loop_without_controller(start, stop, model_address, data_address, qpos, qvel, ctrl, warnings, seen, index, z,
+                             drop, lookup, sig, sigma, dropout, disabled, true_signal, readings, valid, law, la,
+                             settings, forces_seq, registered):
+    """Control steps start..stop-1 of ``run_steps`` with the recorded forces in place of ``control_step``."""
     for k in range(start, stop):
-        if physics_only:
-            for j in range(ctrl.shape[0]):
-                ctrl[j] = controls_seq[k, j]
-            for _ in range(settings.interval):
-                stepper._mj_step(model_address, data_address)
-            la.sim_steps[0] += settings.interval
-            continue
         t = la.sim_steps[0] * settings.timestep
         if t < settings.warmup - 1e-9:
             stepper.quiet_phase(qpos, qvel, index, true_signal, readings, valid, la)
@@ -414,10 +408,14 @@ def _without_controller(cfg: SimConfig, seed: int, record: dict, physics_only: b
             sim.fail_agents()
         settings = sim._settings(False)
         t0 = time.perf_counter()
-        _loop_without_controller(a, b, physics_only, w.model._address, w.data._address, w.data.qpos, w.data.qvel,
-                                 w.data.ctrl, g.warnings, g.seen, w.index, z, drop, sen.lookup, sen.sig, sen.sigma,
-                                 sen.dropout, sen.disabled, sen.true_signal, sen.readings, sen.valid, sim.adapter.law,
-                                 sim.loop, settings, forces, controls, sim.own_controller.state.registered)
+        if physics_only:  # step_cost's replay (the failure's damping set above, between the segments)
+            _replay_steps(w.model._address, w.data._address, w.data.ctrl, w.model.dof_damping, controls[a:b],
+                          settings.interval, NO_CHANGE, NO_DAMPING)
+        else:
+            _loop_without_controller(a, b, w.model._address, w.data._address, w.data.qpos, w.data.qvel, w.data.ctrl,
+                                     g.warnings, g.seen, w.index, z, drop, sen.lookup, sen.sig, sen.sigma, sen.dropout,
+                                     sen.disabled, sen.true_signal, sen.readings, sen.valid, sim.adapter.law,
+                                     sim.loop, settings, forces, sim.own_controller.state.registered)
         elapsed += time.perf_counter() - t0
     if not np.array_equal(w.data.qpos, record["qpos"]):
         raise SystemExit(f"loop_breakdown: the loop without its controller left the trajectory (seed {seed})")

@@ -321,10 +321,9 @@ def _discrete_controls(force, vel, yaw, law, out):
 def adapt(law, force, vel, yaw, yaw_rate, out):
     """Controls (N, k) of the vehicles of ``law`` for the desired unit-mass forces (N, 2), into ``out``.
 
-    Returns nothing, like every kernel the compiled step calls: it is cached compiled without
-    reference counting (the step's ``_nrt=False``), and an array it returned to a caller that
-    counts references (any plain ``@njit`` function) would be released by that caller, which
-    never owned it."""
+    Returns nothing: it is cached compiled without reference counting (the step's
+    ``_nrt=False``), and an array it returned to a caller that counts references (any plain
+    ``@njit`` function) would be released by that caller, which never owned it."""
     if law.kind == DISCRETE:
         _discrete_controls(force, vel, yaw, law, out)
         return
