@@ -1,0 +1,167 @@
+"""Where a preset's registrations, false ones above all, come from: each registration of the
+tables' own trials traced to the locating phase that made it (README, "The paper preset").
+
+    python benchmarks/registration_trace.py --preset paper                  # 30 trials a row, 2 workers
+    python benchmarks/registration_trace.py --preset paper --rows 1:16*,2:2 --trials 10
+
+Each row (``CASE:LABEL``, e.g. ``1:4*`` for case 1, 4 swarms under divide-and-conquer) runs
+the first ``--trials`` trials of the tables sweep (the same configurations and seeds as
+``python -m swarmsim.experiments tables --preset NAME``, base seed 0), stepping with
+``Simulation.step`` (the compiled step ``Simulation.run`` calls, bit for bit) and ending as
+``run`` does when every target has been truly registered. For every registration it records:
+
+- whether it is *false* (not within r_s of any target: the tables' metric);
+- its register's size, and how many of its swarm's agents were at b = 1 when it was made;
+- whether its locating phase started within ``RETRIGGER_WINDOW`` of the same swarm's
+  previous registration (a *re-trigger*: with no CUSUM reset the agents still at b = 1 over
+  Eq. 20's residual of the target just registered form the consensus again at once);
+- how long before it its register last grew (*quiet*: the time since an agent at b = 1 last
+  added a reading; the estimates of that stretch are fits of the same samples, so they agree
+  exactly, and the stabilisation window spans ``(window - 1) x estimate_interval``).
+
+Printed per row: registrations per run, the false share, the average error (true ones), the
+median register size and quiet time, and for the false registrations alone: the share that
+were re-triggers, their median quiet time and the share made with no agent at b = 1. The last line printed is JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages first
+
+from swarmsim.config import PRESET_NAMES, SimConfig, apply_preset  # noqa: E402
+from swarmsim.loop.simulation import Simulation  # noqa: E402
+from swarmsim.sweeps.tables import CASES, ROW_LABELS, table_config, table_seed  # noqa: E402
+
+#: A phase that starts this soon after its swarm's previous registration is a re-trigger.
+RETRIGGER_WINDOW = 0.2
+DEFAULT_ROWS = "1:4*,1:8*,1:16*,2:2,2:4*,2:8*"
+
+
+def parse_row_list(text: str) -> list[tuple[int, str]]:
+    """``"1:4*,2:2"`` -> ``[(1, "4*"), (2, "2")]``; ValueError naming the bad part and what is allowed."""
+    rows = []
+    for part in text.split(","):
+        case, _, label = part.strip().partition(":")
+        if not case.isdigit() or int(case) not in CASES or label not in ROW_LABELS:
+            raise ValueError(f"bad row {part.strip()!r}; allowed: CASE:LABEL with CASE in "
+                             f"{','.join(map(str, sorted(CASES)))} and LABEL in {','.join(ROW_LABELS)}")
+        rows.append((int(case), label))
+    return list(dict.fromkeys(rows))
+
+
+def trace_trial(preset: str, case: int, label: str, k: int) -> list[dict]:
+    """Every registration of trial ``k`` of a tables row, with where it came from."""
+    cfg = table_config(apply_preset(SimConfig(), preset), case, label)
+    sim = Simulation(cfg, table_seed(0, case, label, k))
+    rs = cfg.sensor.rs
+    targets = np.asarray(sim.targets, dtype=float).reshape(-1, 2)
+    starts = sim.own_controller.params.starts
+    st = sim.own_controller.state
+    n_swarms = st.phase.shape[0]
+    phase = st.phase.copy()
+    sizes = st.reg_size.copy()
+    n_registered = int(st.n_registered[0])
+    started = [0.0] * n_swarms
+    last_registration = [-math.inf] * n_swarms
+    records = []
+    for _ in range(sim.n_control_steps):
+        t = sim.time
+        sim.step()
+        st = sim.own_controller.state
+        for s in range(n_swarms):
+            if st.phase[s] and not phase[s]:
+                started[s] = t
+        for j in range(n_registered, int(st.n_registered[0])):
+            s = int(st.reg_swarm[j])
+            y = st.registered[j]
+            d = float(np.min(np.hypot(targets[:, 0] - y[0], targets[:, 1] - y[1]))) if len(targets) else math.inf
+            records.append({
+                "false": bool(d >= rs), "error": d, "size": int(sizes[s]),
+                "sensing": int(st.status_b[starts[s]:starts[s + 1]].sum()),
+                "retrigger": bool(started[s] - last_registration[s] <= RETRIGGER_WINDOW),
+                "quiet": t - float(st.last_seen[s]),
+            })
+            last_registration[s] = t
+        phase = st.phase.copy()
+        sizes = st.reg_size.copy()
+        n_registered = int(st.n_registered[0])
+        if sim.all_found():
+            break
+    return records
+
+
+def _job(args: tuple) -> tuple[tuple[int, str], list[dict]]:
+    preset, case, label, k = args
+    return (case, label), trace_trial(preset, case, label, k)
+
+
+def _share(records: list[dict], key: str) -> float:
+    return float(np.mean([r[key] for r in records])) if records else math.nan
+
+
+def row_report(records: list[dict], trials: int) -> dict:
+    false = [r for r in records if r["false"]]
+    true = [r for r in records if not r["false"]]
+    return {
+        "registrations_per_run": len(records) / trials,
+        "false_pct": 100.0 * len(false) / len(records) if records else math.nan,
+        "false_per_run": len(false) / trials,
+        "avg_error": float(np.mean([r["error"] for r in true])) if true else math.nan,
+        "median_register": float(np.median([r["size"] for r in records])) if records else math.nan,
+        "retrigger": _share(records, "retrigger"),
+        "median_quiet": float(np.median([r["quiet"] for r in records])) if records else math.nan,
+        "false_retrigger": _share(false, "retrigger"),
+        "false_median_quiet": float(np.median([r["quiet"] for r in false])) if false else math.nan,
+        "false_none_sensing": float(np.mean([r["sensing"] == 0 for r in false])) if false else math.nan,
+    }
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--preset", default="paper", help=f"the preset ({', '.join(PRESET_NAMES)}; default paper)")
+    p.add_argument("--rows", default=DEFAULT_ROWS, help=f"CASE:LABEL,... (default {DEFAULT_ROWS})")
+    p.add_argument("--trials", type=int, default=30, help="trials per row, the tables' first ones (default 30)")
+    p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
+    args = p.parse_args(argv)
+    if args.preset not in PRESET_NAMES:
+        p.error(f"unknown preset {args.preset!r}; allowed: {', '.join(PRESET_NAMES)}")
+    try:
+        rows = parse_row_list(args.rows)
+    except ValueError as e:
+        p.error(str(e))
+    if args.trials < 1 or args.workers < 1:
+        p.error("--trials and --workers must be integers >= 1")
+    jobs = [(args.preset, c, label, k) for c, label in rows for k in range(args.trials)]
+    with ProcessPoolExecutor(args.workers) as pool:
+        results = list(pool.map(_job, jobs))
+    report = {}
+    for c, label in rows:
+        records = [r for key, recs in results if key == (c, label) for r in recs]
+        report[f"{c}:{label}"] = row_report(records, args.trials)
+    print(f"preset {args.preset}, the tables' first {args.trials} trials a row, stepped to the run's end "
+          f"(re-trigger: a phase started within {RETRIGGER_WINDOW:g} of the swarm's previous registration)")
+    print(f"{'row':6s} {'reg/run':>7s} {'false':>6s} {'error':>6s} {'register':>8s} {'retrig':>6s} {'quiet':>6s}"
+          f" | the false: {'retrig':>6s} {'quiet':>6s} {'none at b=1':>11s}")
+    for name, r in report.items():
+        print(f"{name:6s} {r['registrations_per_run']:7.2f} {r['false_pct']:5.1f}% {r['avg_error']:6.3f} "
+              f"{r['median_register']:8.0f} {r['retrigger']:6.2f} {r['median_quiet']:6.2f} | {'':10s} "
+              f"{r['false_retrigger']:6.2f} {r['false_median_quiet']:6.2f} {r['false_none_sensing']:11.2f}")
+    out = {"preset": args.preset, "trials": args.trials, "rows": report, "cpus": os.cpu_count(),
+           "machine": platform.machine()}
+    print(json.dumps(out, allow_nan=True))
+    return out
+
+
+if __name__ == "__main__":
+    main()
