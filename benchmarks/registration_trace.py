@@ -20,8 +20,10 @@ the first ``--trials`` trials of the tables sweep (the same configurations and s
   exactly, and the stabilisation window spans ``(window - 1) x estimate_interval``).
 
 Printed per row: registrations per run, the false share, the average error (true ones), the
-median register size and quiet time, and for the false registrations alone: the share that
-were re-triggers, their median quiet time and the share made with no agent at b = 1. The last line printed is JSON.
+median register size and quiet time; for the false registrations alone, the share that were
+re-triggers, their median quiet time and the share made with no agent at b = 1; and the
+re-triggered locating phases per run with the share of them that ended in a registration
+(the others were lost: no agent at b = 1 for ``lost_timeout``, or cut at ``max_duration``). The last line printed is JSON.
 """
 
 from __future__ import annotations
@@ -60,8 +62,10 @@ def parse_row_list(text: str) -> list[tuple[int, str]]:
     return list(dict.fromkeys(rows))
 
 
-def trace_trial(preset: str, case: int, label: str, k: int) -> list[dict]:
-    """Every registration of trial ``k`` of a tables row, with where it came from."""
+def trace_trial(preset: str, case: int, label: str, k: int) -> dict[str, list[dict]]:
+    """Trial ``k`` of a tables row: every registration, with where it came from
+    (``"registrations"``), and every locating phase that ended, whether it was a re-trigger
+    and whether it registered (``"phases"``)."""
     cfg = table_config(apply_preset(SimConfig(), preset), case, label)
     sim = Simulation(cfg, table_seed(0, case, label, k))
     rs = cfg.sensor.rs
@@ -75,6 +79,7 @@ def trace_trial(preset: str, case: int, label: str, k: int) -> list[dict]:
     started = [0.0] * n_swarms
     last_registration = [-math.inf] * n_swarms
     records = []
+    phases = []
     for _ in range(sim.n_control_steps):
         t = sim.time
         sim.step()
@@ -82,6 +87,10 @@ def trace_trial(preset: str, case: int, label: str, k: int) -> list[dict]:
         for s in range(n_swarms):
             if st.phase[s] and not phase[s]:
                 started[s] = t
+            elif phase[s] and not st.phase[s]:
+                registered = any(int(st.reg_swarm[j]) == s for j in range(n_registered, int(st.n_registered[0])))
+                phases.append({"retrigger": bool(started[s] - last_registration[s] <= RETRIGGER_WINDOW),
+                               "registered": registered})
         for j in range(n_registered, int(st.n_registered[0])):
             s = int(st.reg_swarm[j])
             y = st.registered[j]
@@ -98,10 +107,10 @@ def trace_trial(preset: str, case: int, label: str, k: int) -> list[dict]:
         n_registered = int(st.n_registered[0])
         if sim.all_found():
             break
-    return records
+    return {"registrations": records, "phases": phases}
 
 
-def _job(args: tuple) -> tuple[tuple[int, str], list[dict]]:
+def _job(args: tuple) -> tuple[tuple[int, str], dict[str, list[dict]]]:
     preset, case, label, k = args
     return (case, label), trace_trial(preset, case, label, k)
 
@@ -110,8 +119,9 @@ def _share(records: list[dict], key: str) -> float:
     return float(np.mean([r[key] for r in records])) if records else math.nan
 
 
-def row_report(records: list[dict], trials: int) -> dict:
+def row_report(records: list[dict], trials: int, phases: list[dict] = ()) -> dict:
     false = [r for r in records if r["false"]]
+    retriggers = [ph for ph in phases if ph["retrigger"]]
     true = [r for r in records if not r["false"]]
     return {
         "registrations_per_run": len(records) / trials,
@@ -124,6 +134,8 @@ def row_report(records: list[dict], trials: int) -> dict:
         "false_retrigger": _share(false, "retrigger"),
         "false_median_quiet": float(np.median([r["quiet"] for r in false])) if false else math.nan,
         "false_none_sensing": float(np.mean([r["sensing"] == 0 for r in false])) if false else math.nan,
+        "retrigger_phases_per_run": len(retriggers) / trials,
+        "retrigger_phases_registering": _share(retriggers, "registered"),
     }
 
 
@@ -147,16 +159,19 @@ def main(argv=None) -> dict:
         results = list(pool.map(_job, jobs))
     report = {}
     for c, label in rows:
-        records = [r for key, recs in results if key == (c, label) for r in recs]
-        report[f"{c}:{label}"] = row_report(records, args.trials)
+        traced = [trace for key, trace in results if key == (c, label)]
+        report[f"{c}:{label}"] = row_report([r for tr in traced for r in tr["registrations"]], args.trials,
+                                            [ph for tr in traced for ph in tr["phases"]])
     print(f"preset {args.preset}, the tables' first {args.trials} trials a row, stepped to the run's end "
           f"(re-trigger: a phase started within {RETRIGGER_WINDOW:g} of the swarm's previous registration)")
     print(f"{'row':6s} {'reg/run':>7s} {'false':>6s} {'error':>6s} {'register':>8s} {'retrig':>6s} {'quiet':>6s}"
-          f" | the false: {'retrig':>6s} {'quiet':>6s} {'none at b=1':>11s}")
+          f" | the false: {'retrig':>6s} {'quiet':>6s} {'none at b=1':>11s}"
+          f" | re-triggered phases: {'per run':>7s} {'registering':>11s}")
     for name, r in report.items():
         print(f"{name:6s} {r['registrations_per_run']:7.2f} {r['false_pct']:5.1f}% {r['avg_error']:6.3f} "
               f"{r['median_register']:8.0f} {r['retrigger']:6.2f} {r['median_quiet']:6.2f} | {'':10s} "
-              f"{r['false_retrigger']:6.2f} {r['false_median_quiet']:6.2f} {r['false_none_sensing']:11.2f}")
+              f"{r['false_retrigger']:6.2f} {r['false_median_quiet']:6.2f} {r['false_none_sensing']:11.2f} | {'':20s} "
+              f"{r['retrigger_phases_per_run']:7.2f} {r['retrigger_phases_registering']:11.2f}")
     out = {"preset": args.preset, "trials": args.trials, "rows": report, "cpus": os.cpu_count(),
            "machine": platform.machine()}
     print(json.dumps(out, allow_nan=True))

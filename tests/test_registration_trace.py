@@ -22,24 +22,30 @@ _spec.loader.exec_module(trace)
 @pytest.mark.parametrize("preset, case, label, k", [("paper", 1, "4*", 0), ("paper", 2, "8*", 1),
                                                     ("swarmsim", 1, "16*", 2)])
 def test_trace_sees_the_registrations_of_the_tables_trial(preset, case, label, k):
-    records = trace.trace_trial(preset, case, label, k)
+    traced = trace.trace_trial(preset, case, label, k)
+    records = traced["registrations"]
     cfg = table_config(apply_preset(SimConfig(), preset), case, label)
     metrics = Simulation(cfg, table_seed(0, case, label, k)).run().metrics
     assert len(records) == metrics.registered > 0
     assert sum(r["false"] for r in records) == metrics.false_registers
     assert all((r["error"] >= cfg.sensor.rs) == r["false"] for r in records)
     assert all(r["quiet"] >= 0.0 and 0 <= r["sensing"] <= cfg.agents_per_swarm for r in records)
+    # a registration ends its phase in these presets (one target per register at most here)
+    assert sum(ph["registered"] for ph in traced["phases"]) <= len(records) <= len(traced["phases"]) + cfg.n_swarms
 
 
 def test_report_shares():
     records = [{"false": True, "error": 1.5, "size": 10, "sensing": 0, "retrigger": True, "quiet": 0.5},
                {"false": False, "error": 0.1, "size": 30, "sensing": 2, "retrigger": False, "quiet": 0.0},
                {"false": False, "error": 0.3, "size": 20, "sensing": 1, "retrigger": True, "quiet": 0.0}]
-    r = trace.row_report(records, trials=2)
+    phases = [{"retrigger": True, "registered": True}, {"retrigger": True, "registered": False},
+              {"retrigger": False, "registered": True}]
+    r = trace.row_report(records, trials=2, phases=phases)
     assert r["registrations_per_run"] == 1.5 and r["false_per_run"] == 0.5
     assert r["false_pct"] == pytest.approx(100 / 3) and r["avg_error"] == pytest.approx(0.2)
     assert r["median_register"] == 20 and r["retrigger"] == pytest.approx(2 / 3)
     assert r["false_retrigger"] == 1.0 and r["false_median_quiet"] == 0.5 and r["false_none_sensing"] == 1.0
+    assert r["retrigger_phases_per_run"] == 1.0 and r["retrigger_phases_registering"] == 0.5
 
 
 @pytest.mark.parametrize("text", ["1:5", "3:4*", "4*", "1:4*,x"])
