@@ -11,7 +11,9 @@ the first ``--trials`` trials of the tables sweep (the same configurations and s
 ``run`` does when every target has been truly registered. For every registration it records:
 
 - whether it is *false* (not within r_s of any target: the tables' metric);
-- its register's size, and how many of its swarm's agents were at b = 1 when it was made;
+- its register's size at the control step before (the registration's own step adds at most
+  one sample per sensing agent; its return to search empties the register), and how many of
+  its swarm's agents were at b = 1 when it was made;
 - whether its locating phase started within ``RETRIGGER_WINDOW`` of the same swarm's
   previous registration (a *re-trigger*: with no CUSUM reset the agents still at b = 1 over
   Eq. 20's residual of the target just registered form the consensus again at once);
