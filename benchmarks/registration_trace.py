@@ -25,7 +25,10 @@ Printed per row: registrations per run, the false share, the average error (true
 median register size and quiet time; for the false registrations alone, the share that were
 re-triggers, their median quiet time and the share made with no agent at b = 1; and the
 re-triggered locating phases per run with the share of them that ended in a registration
-(the others were lost: no agent at b = 1 for ``lost_timeout``, or cut at ``max_duration``). The last line printed is JSON.
+(the others were lost: no agent at b = 1 for ``lost_timeout``, or cut at ``max_duration``).
+Then, apart for the registrations of *first* phases (not re-triggers) and of re-triggered
+ones: per run, the false share and the error of the true ones (mean and 90th percentile).
+The last line printed is JSON.
 """
 
 from __future__ import annotations
@@ -121,6 +124,17 @@ def _share(records: list[dict], key: str) -> float:
     return float(np.mean([r[key] for r in records])) if records else math.nan
 
 
+def _kind_report(records: list[dict], trials: int, prefix: str) -> dict:
+    """Per run, false share and error (mean and 90th percentile, true ones) of one kind of registration."""
+    true = [r["error"] for r in records if not r["false"]]
+    return {
+        f"{prefix}_per_run": len(records) / trials,
+        f"{prefix}_false_pct": 100.0 * _share(records, "false") if records else math.nan,
+        f"{prefix}_avg_error": float(np.mean(true)) if true else math.nan,
+        f"{prefix}_p90_error": float(np.percentile(true, 90)) if true else math.nan,
+    }
+
+
 def row_report(records: list[dict], trials: int, phases: list[dict] = ()) -> dict:
     false = [r for r in records if r["false"]]
     retriggers = [ph for ph in phases if ph["retrigger"]]
@@ -138,6 +152,8 @@ def row_report(records: list[dict], trials: int, phases: list[dict] = ()) -> dic
         "false_none_sensing": float(np.mean([r["sensing"] == 0 for r in false])) if false else math.nan,
         "retrigger_phases_per_run": len(retriggers) / trials,
         "retrigger_phases_registering": _share(retriggers, "registered"),
+        **_kind_report([r for r in records if not r["retrigger"]], trials, "first"),
+        **_kind_report([r for r in records if r["retrigger"]], trials, "retriggered"),
     }
 
 
@@ -174,6 +190,12 @@ def main(argv=None) -> dict:
               f"{r['median_register']:8.0f} {r['retrigger']:6.2f} {r['median_quiet']:6.2f} | {'':10s} "
               f"{r['false_retrigger']:6.2f} {r['false_median_quiet']:6.2f} {r['false_none_sensing']:11.2f} | {'':20s} "
               f"{r['retrigger_phases_per_run']:7.2f} {r['retrigger_phases_registering']:11.2f}")
+    print("\nby the phase that made them: per run, false share, error of the true ones (mean, 90th percentile)")
+    print(f"{'row':6s} | {'first phases':^29s} | {'re-triggered phases':^29s}")
+    for name, r in report.items():
+        print(f"{name:6s} | " + " | ".join(
+            f"{r[k + '_per_run']:5.2f} {r[k + '_false_pct']:5.1f}% {r[k + '_avg_error']:6.3f} {r[k + '_p90_error']:6.3f}"
+            for k in ("first", "retriggered")))
     out = {"preset": args.preset, "trials": args.trials, "rows": report, "cpus": os.cpu_count(),
            "machine": platform.machine()}
     print(json.dumps(out, allow_nan=True))

@@ -46,6 +46,11 @@ def test_report_shares():
     assert r["median_register"] == 20 and r["retrigger"] == pytest.approx(2 / 3)
     assert r["false_retrigger"] == 1.0 and r["false_median_quiet"] == 0.5 and r["false_none_sensing"] == 1.0
     assert r["retrigger_phases_per_run"] == 1.0 and r["retrigger_phases_registering"] == 0.5
+    # apart by the phase that made them: one first-phase registration, two re-triggered
+    assert r["first_per_run"] == 0.5 and r["first_false_pct"] == 0.0 and r["first_avg_error"] == pytest.approx(0.1)
+    assert r["retriggered_per_run"] == 1.0 and r["retriggered_false_pct"] == 50.0
+    assert r["retriggered_avg_error"] == pytest.approx(0.3) and r["retriggered_p90_error"] == pytest.approx(0.3)
+    assert r["first_p90_error"] == pytest.approx(0.1)
 
 
 @pytest.mark.parametrize("text", ["1:5", "3:4*", "4*", "1:4*,x"])
