@@ -15,7 +15,8 @@ Each candidate of a grid over them runs ``--trials`` trials of case 1 row 4* (20
     loss = sum over (fleet-wide time per registration, average error, false registers %)
            of log(ours / paper)^2,
 
-all three together, on the same seeds for every candidate. The ``--top`` best are run again
+all three together, on the same seeds for every candidate. ``--windows`` and ``--tolerances`` replace the
+stabilisation rule's part of the grid (the thresholds' and Q's stay). The ``--top`` best are run again
 on ``--confirm`` fresh seeds and the best of those is the answer, printed as the preset's
 values. Trials go through the sweep runner (``trials.csv`` in ``--out``, resumable: rerun the
 same command after a kill). Nothing here is checked against any other row: that is the
@@ -66,9 +67,26 @@ def candidate_overrides(c: dict) -> dict:
                                 "locating": {"window": c["window"], "tolerance": c["tolerance"]}})
 
 
-def candidates() -> list[dict]:
+def candidates(grid: dict = GRID) -> list[dict]:
     keys = list(GRID)
-    return [dict(zip(keys, values)) for values in itertools.product(*(GRID[k] for k in keys))]
+    return [dict(zip(keys, values)) for values in itertools.product(*(grid[k] for k in keys))]
+
+
+def parse_values(text: str, kind: type, lowest: float, strict: bool, highest: float) -> tuple:
+    """``"3,4,6"`` -> (3, 4, 6) of ``kind``, each above ``lowest`` (or at it, unless ``strict``)
+    and at most ``highest`` (the config's bounds); ValueError naming the bad part and what is allowed."""
+    bound = f"in {'(' if strict else '['}{lowest:g}, {highest:g}]"
+    allowed = f"allowed: a comma-separated list of {'integers' if kind is int else 'numbers'} {bound}"
+    values = []
+    for part in text.split(","):
+        try:
+            v = kind(part.strip())
+        except ValueError:
+            raise ValueError(f"{part.strip()!r} is not {'an integer' if kind is int else 'a number'}; {allowed}") from None
+        if not (math.isfinite(v) and (v > lowest if strict else v >= lowest) and v <= highest):
+            raise ValueError(f"{part.strip()!r} is out of range; {allowed}")
+        values.append(v)
+    return tuple(dict.fromkeys(values))
 
 
 def _label(c: dict) -> str:
@@ -109,15 +127,30 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: the CPUs available)")
     p.add_argument("--out", default="results/calibration", help="output folder (default results/calibration)")
+    p.add_argument("--windows", default=",".join(map(str, GRID["window"])),
+                   help="the stabilisation windows of the grid, comma-separated (default %(default)s)")
+    p.add_argument("--tolerances", default=",".join(f"{t:g}" for t in GRID["tolerance"]),
+                   help="the stabilisation tolerances of the grid, comma-separated (default %(default)s)")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     for name in ("trials", "top", "confirm"):
         if getattr(args, name) < 1:
             p.error(f"--{name} must be an integer >= 1")
+    if args.workers is not None and args.workers < 1:
+        p.error("--workers must be an integer >= 1")
+    grid = dict(GRID)
+    try:
+        grid["window"] = parse_values(args.windows, int, 1, strict=False, highest=10_000)
+    except ValueError as e:
+        p.error(f"argument --windows: {e}")
+    try:
+        grid["tolerance"] = parse_values(args.tolerances, float, 0.0, strict=True, highest=1e4)
+    except ValueError as e:
+        p.error(f"argument --tolerances: {e}")
     paper = next(r for r in paper_rows() if r["case"] == 1 and r["row"] == "4*")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cands = candidates()
+    cands = candidates(grid)
     with ProcessPoolEngine(args.workers or default_workers()) as engine:
         grid = run_sweep(tasks_for(cands, args.trials, args.seed, "grid"), out / "trials.csv", executor=engine,
                          progress=not args.quiet, desc="calibration: grid")

@@ -1,0 +1,70 @@
+"""The paper preset's calibration (``python -m swarmsim.sweeps.calibration``): its grid, its
+refusal of bad flags, a whole (tiny) run, and the preset's values being what it prints."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from swarmsim.presets import PAPER_CALIBRATED
+from swarmsim.sweeps import calibration
+
+
+def test_the_presets_values_are_the_calibrations_candidate():
+    chosen = {"U_llr": 10.0, "L_llr": 8.0, "Q_factor": 1.0, "window": 12, "tolerance": 0.015}
+    values = calibration.candidate_overrides(chosen)
+    assert values["filters"]["U_bar"] == pytest.approx(PAPER_CALIBRATED["filters"]["U_bar"], rel=1e-12)
+    assert values["filters"]["L_bar"] == pytest.approx(PAPER_CALIBRATED["filters"]["L_bar"], rel=1e-12)
+    assert values["filters"]["Q"] == pytest.approx(PAPER_CALIBRATED["filters"]["Q"], rel=1e-12)
+    assert {k: values["locating"][k] for k in ("window", "tolerance")} == PAPER_CALIBRATED["locating"]
+    assert chosen in calibration.candidates()
+
+
+def test_windows_and_tolerances_replace_the_rules_part_of_the_grid():
+    grid = dict(calibration.GRID, window=(3, 4), tolerance=(0.05,))
+    cands = calibration.candidates(grid)
+    others = len(calibration.GRID["U_llr"]) * len(calibration.GRID["L_llr"]) * len(calibration.GRID["Q_factor"])
+    assert len(cands) == 2 * others
+    assert {(c["window"], c["tolerance"]) for c in cands} == {(3, 0.05), (4, 0.05)}
+    assert calibration.parse_values("3, 4,3", int, 1, strict=False, highest=10_000) == (3, 4)
+    assert calibration.parse_values("0.05,1e-2", float, 0.0, strict=True, highest=1e4) == (0.05, 0.01)
+
+
+@pytest.mark.parametrize("flags, name", [
+    (["--windows", "0"], "--windows"), (["--windows", "3.5"], "--windows"), (["--windows", "4,"], "--windows"),
+    (["--tolerances", "0"], "--tolerances"), (["--tolerances", "nan"], "--tolerances"),
+    (["--tolerances", "x"], "--tolerances"), (["--workers", "0"], "--workers"), (["--trials", "0"], "--trials")])
+def test_bad_flags_are_refused_in_one_line_before_any_work(tmp_path, flags, name):
+    out = tmp_path / "cal"
+    proc = subprocess.run([sys.executable, "-m", "swarmsim.sweeps.calibration", *flags, "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert name in lines[-1] and "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_a_tiny_calibration_writes_its_choice(tmp_path, capsys):
+    out = tmp_path / "cal"
+    assert calibration.main(["--trials", "1", "--top", "2", "--confirm", "1", "--windows", "12",
+                             "--tolerances", "0.015", "--workers", "1", "--out", str(out), "--quiet"]) == 0
+    result = json.loads((out / "calibration.json").read_text())
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == result
+    assert (result["chosen"]["window"], result["chosen"]["tolerance"]) == (12, 0.015)
+    assert result["preset_values"] == json.loads(json.dumps(calibration.candidate_overrides(result["chosen"])))
+    rows = list(csv.DictReader((out / "calibration.csv").open()))
+    assert [r["stage"] for r in rows].count("grid") == len(calibration.candidates(dict(
+        calibration.GRID, window=(12,), tolerance=(0.015,))))
+    confirmed = [r for r in rows if r["stage"] == "confirm"]
+    assert len(confirmed) == 2
+    # the choice is the confirmed candidate of least loss, on all three metrics together
+    best = min(confirmed, key=lambda r: float(r["loss"]))
+    assert best["candidate"] == calibration._label(result["chosen"])
+    paper = result["paper_row"]
+    loss = sum(math.log(max(float(best[m]), 1e-3) / paper[m]) ** 2 for m in calibration.METRICS)
+    assert float(best["loss"]) == pytest.approx(loss)
