@@ -39,13 +39,22 @@ def test_windows_and_tolerances_replace_the_rules_part_of_the_grid():
     (["--windows", "0"], "--windows"), (["--windows", "3.5"], "--windows"), (["--windows", "4,"], "--windows"),
     (["--tolerances", "0"], "--tolerances"), (["--tolerances", "nan"], "--tolerances"),
     (["--tolerances", "x"], "--tolerances"), (["--workers", "0"], "--workers"), (["--trials", "0"], "--trials")])
-def test_bad_flags_are_refused_in_one_line_before_any_work(tmp_path, flags, name):
+def test_bad_flags_are_refused_in_one_line_before_any_work(tmp_path, capsys, flags, name):
     out = tmp_path / "cal"
-    proc = subprocess.run([sys.executable, "-m", "swarmsim.sweeps.calibration", *flags, "--out", str(out)],
+    with pytest.raises(SystemExit) as exit_:
+        calibration.main([*flags, "--out", str(out)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert name in err[-1] and ("allowed" in err[-1] or "must be" in err[-1])
+    assert not out.exists()
+
+
+def test_a_bad_flag_from_the_command_line_exits_2_without_a_traceback(tmp_path):
+    out = tmp_path / "cal"
+    proc = subprocess.run([sys.executable, "-m", "swarmsim.sweeps.calibration", "--tolerances", "0,x", "--out", str(out)],
                           capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert name in lines[-1] and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].endswith("allowed: a comma-separated list of numbers in (0, 10000]")
     assert not out.exists()
 
 
