@@ -138,19 +138,19 @@ def main(argv=None) -> int:
             p.error(f"--{name} must be an integer >= 1")
     if args.workers is not None and args.workers < 1:
         p.error("--workers must be an integer >= 1")
-    grid = dict(GRID)
+    search = dict(GRID)
     try:
-        grid["window"] = parse_values(args.windows, int, 1, strict=False, highest=10_000)
+        search["window"] = parse_values(args.windows, int, 1, strict=False, highest=10_000)
     except ValueError as e:
         p.error(f"argument --windows: {e}")
     try:
-        grid["tolerance"] = parse_values(args.tolerances, float, 0.0, strict=True, highest=1e4)
+        search["tolerance"] = parse_values(args.tolerances, float, 0.0, strict=True, highest=1e4)
     except ValueError as e:
         p.error(f"argument --tolerances: {e}")
     paper = next(r for r in paper_rows() if r["case"] == 1 and r["row"] == "4*")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cands = candidates(grid)
+    cands = candidates(search)
     with ProcessPoolEngine(args.workers or default_workers()) as engine:
         grid = run_sweep(tasks_for(cands, args.trials, args.seed, "grid"), out / "trials.csv", executor=engine,
                          progress=not args.quiet, desc="calibration: grid")
