@@ -31,8 +31,8 @@ def test_windows_and_tolerances_replace_the_rules_part_of_the_grid():
     others = len(calibration.GRID["U_llr"]) * len(calibration.GRID["L_llr"]) * len(calibration.GRID["Q_factor"])
     assert len(cands) == 2 * others
     assert {(c["window"], c["tolerance"]) for c in cands} == {(3, 0.05), (4, 0.05)}
-    assert calibration.parse_values("3, 4,3", int, 1, strict=False, highest=10_000) == (3, 4)
-    assert calibration.parse_values("0.05,1e-2", float, 0.0, strict=True, highest=1e4) == (0.05, 0.01)
+    assert calibration.parse_values("3, 4,3", "locating.window") == (3, 4)
+    assert calibration.parse_values("0.05,1e-2", "locating.tolerance") == (0.05, 0.01)
 
 
 @pytest.mark.parametrize("flags, name", [

@@ -34,6 +34,7 @@ from pathlib import Path
 
 from swarmsim.config import SimConfig, with_overrides
 from swarmsim.presets import PAPER_RULES, _merge
+from swarmsim.schema import arg_type, spec_of
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
 from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text
 from swarmsim.sweeps.runner import run_sweep
@@ -72,20 +73,18 @@ def candidates(grid: dict = GRID) -> list[dict]:
     return [dict(zip(keys, values)) for values in itertools.product(*(grid[k] for k in keys))]
 
 
-def parse_values(text: str, kind: type, lowest: float, strict: bool, highest: float) -> tuple:
-    """``"3,4,6"`` -> (3, 4, 6) of ``kind``, each above ``lowest`` (or at it, unless ``strict``)
-    and at most ``highest`` (the config's bounds); ValueError naming the bad part and what is allowed."""
-    bound = f"in {'(' if strict else '['}{lowest:g}, {highest:g}]"
-    allowed = f"allowed: a comma-separated list of {'integers' if kind is int else 'numbers'} {bound}"
+def parse_values(text: str, key: str) -> tuple:
+    """``"3,4,6"`` -> (3, 4, 6): each item parsed and range-checked by the config field ``key``'s
+    own declaration (``schema.arg_type``); ValueError naming the bad part and what is allowed."""
+    spec = spec_of(SimConfig, key)
+    one = arg_type(spec)
+    plural = spec.allowed().replace("an integer", "integers", 1).replace("a finite number", "numbers", 1)
     values = []
     for part in text.split(","):
         try:
-            v = kind(part.strip())
-        except ValueError:
-            raise ValueError(f"{part.strip()!r} is not {'an integer' if kind is int else 'a number'}; {allowed}") from None
-        if not (math.isfinite(v) and (v > lowest if strict else v >= lowest) and v <= highest):
-            raise ValueError(f"{part.strip()!r} is out of range; {allowed}")
-        values.append(v)
+            values.append(one(part.strip()))
+        except argparse.ArgumentTypeError as e:
+            raise ValueError(f"{str(e).partition('; allowed: ')[0]}; allowed: a comma-separated list of {plural}") from None
     return tuple(dict.fromkeys(values))
 
 
@@ -140,11 +139,11 @@ def main(argv=None) -> int:
         p.error("--workers must be an integer >= 1")
     search = dict(GRID)
     try:
-        search["window"] = parse_values(args.windows, int, 1, strict=False, highest=10_000)
+        search["window"] = parse_values(args.windows, "locating.window")
     except ValueError as e:
         p.error(f"argument --windows: {e}")
     try:
-        search["tolerance"] = parse_values(args.tolerances, float, 0.0, strict=True, highest=1e4)
+        search["tolerance"] = parse_values(args.tolerances, "locating.tolerance")
     except ValueError as e:
         p.error(f"argument --tolerances: {e}")
     paper = next(r for r in paper_rows() if r["case"] == 1 and r["row"] == "4*")
