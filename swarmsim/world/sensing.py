@@ -56,9 +56,9 @@ def target_lookup(targets: np.ndarray, rs: float) -> TargetLookup:
         return TargetLookup(targets, 0.0, 0.0, 1.0, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64),
                             True)
     lo = targets.min(axis=0) - rs
-    extent = float(np.max(targets.max(axis=0) + rs - lo))
-    cell = max(float(rs), extent / MAX_LOOKUP_CELLS)  # r_s, or larger for a huge spread of targets
-    n = np.maximum(np.ceil((targets.max(axis=0) + rs - lo) / cell).astype(np.int64), 1)
+    span = targets.max(axis=0) + rs - lo
+    cell = max(float(rs), float(np.max(span)) / MAX_LOOKUP_CELLS)  # r_s, or larger for a huge spread of targets
+    n = np.maximum(np.ceil(span / cell).astype(np.int64), 1)
     # A disc of radius r_s <= one cell reaches at most 3 cells an axis: the candidates are the 5 x 5
     # from one cell before that of its lower corner (one more each side against rounding), so the
     # work is per target, not per cell and target.
