@@ -1,11 +1,13 @@
 # Two commands do all the set-up on a fresh machine with Python 3.11+ and make:
 #   make run    create .venv on first use, install swarmsim, run python -m swarmsim.run --arena 20
-#   make test   same set-up, then python -m pytest
+#   make test   same set-up, then python -m pytest on TEST_WORKERS processes (pytest-xdist; 2 by default)
 #   make screenshot   docs/figures/viewer.png: the viewer on the default run at t = 25 (needs a Vulkan driver)
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# The suite on both of CI's two cores; TEST_WORKERS=0 runs it in this one process.
+TEST_WORKERS ?= 2
 
 .PHONY: run test tables scaling bench screenshot clean
 
@@ -20,7 +22,7 @@ run: $(STAMP)
 	$(PY) -m swarmsim.run --arena 20 $(ARGS)
 
 test: $(STAMP)
-	$(PY) -m pytest $(ARGS)
+	$(PY) -m pytest -n $(TEST_WORKERS) $(ARGS)
 
 tables: $(STAMP)
 	$(PY) -m swarmsim.experiments tables --trials 100 --out results/tables $(ARGS)
