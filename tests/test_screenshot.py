@@ -3,6 +3,13 @@ everywhere), and a real headless screenshot where one is installed (skipped othe
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -49,3 +56,37 @@ def test_screenshot_shows_the_arena_y_up(tmp_path):
 
     (by, bx), (oy, ox) = centroid(SWARM_PALETTE[0]), centroid(SWARM_PALETTE[1])
     assert by < oy and bx < ox, ((by, bx), (oy, ox))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return not Path(f"/proc/{pid}/stat").read_text().split(") ")[-1].startswith("Z")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_stopping_the_viewer_stops_its_launchers_child(tmp_path):
+    """The ``rerun`` of a virtual environment is a launcher whose child is the viewer: stopping
+    the launcher alone (what ``take_screenshot`` did) leaves the child running, and each test run
+    left a headless viewer behind; stopping the group ends both."""
+    def launch():
+        pid_file = tmp_path / f"child{len(list(tmp_path.iterdir()))}"
+        proc = subprocess.Popen(["sh", "-c", f"sleep 300 & echo $! > {pid_file}; wait"], start_new_session=True)
+        while not (pid_file.exists() and pid_file.read_text().strip()):
+            time.sleep(0.01)
+        return proc, int(pid_file.read_text())
+
+    proc, child = launch()
+    proc.terminate()
+    proc.wait(timeout=10)
+    assert _alive(child)  # the old way: the launcher ends, its child does not
+    os.kill(child, signal.SIGKILL)
+
+    proc, child = launch()
+    screenshot.stop_process_group(proc, grace=5.0)
+    deadline = time.monotonic() + 5.0
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert proc.returncode is not None and not _alive(child)

@@ -17,6 +17,7 @@ import ctypes.util
 import glob
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -110,6 +111,7 @@ def take_screenshot(rrd: Path, out: Path, t: float, window_size: str = WINDOW_SI
                 [rerun_executable(), "--headless", "--window-size", window_size, "--port", str(port),
                  "--hide-welcome-screen", "--renderer", "vulkan"],
                 stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                start_new_session=True,
             )
         try:
             client = _wait("the viewer to start", lambda: _connected(ViewerClient, port), timeout, viewer, log)
@@ -122,13 +124,31 @@ def take_screenshot(rrd: Path, out: Path, t: float, window_size: str = WINDOW_SI
             _wait("the screenshot", lambda: tmp_out.is_file() and tmp_out.stat().st_size > 0, timeout, viewer, log)
             os.replace(tmp_out, out)
         finally:
-            viewer.terminate()
-            try:
-                viewer.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                viewer.kill()
-                viewer.wait()
+            stop_process_group(viewer)
     return out
+
+
+def stop_process_group(proc: subprocess.Popen, grace: float = 10.0) -> None:
+    """Stop ``proc`` and every process of its group (it was started with ``start_new_session``):
+    SIGTERM, then SIGKILL after ``grace`` seconds. The ``rerun`` next to a virtual environment's
+    interpreter is a Python launcher whose child is the viewer, so stopping the launcher alone
+    would leave the viewer running."""
+    def signal_group(sig) -> bool:
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return False
+        return True
+
+    for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, 5.0)):
+        signal_group(sig)
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            proc.poll()  # reap the leader, or the group never empties
+            if not signal_group(0):
+                return
+            time.sleep(0.02)
+    proc.wait()
 
 
 def _connected(viewer_client, port: int):
