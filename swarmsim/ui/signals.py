@@ -128,6 +128,27 @@ def startup_interrupted(prog: str, exc: BaseException) -> int:
     return exit_status(exc)
 
 
+def _flush() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+
+
+def _leave(code: int) -> None:
+    """Exit with ``code`` after an interruption that was handled. A KeyboardInterrupt raised
+    inside code that an extension ran through PyRun_String (a library import cut short, at
+    start-up or later) leaves CPython's "unhandled Ctrl-C" flag set even though it was handled
+    here, and the interpreter would then kill itself with SIGINT at exit (status -2 instead of
+    130). Run the exit handlers and leave with our status instead."""
+    import atexit
+
+    _flush()
+    atexit._run_exitfuncs()
+    os._exit(code)
+
+
 def entry(prog: str, load_main) -> int:
     """Run ``load_main()()`` (an entry point whose import is heavy) with the signals handled:
     an interruption during the import is one line and 130 / 143 as well. Once ``main`` has
@@ -143,27 +164,18 @@ def entry(prog: str, load_main) -> int:
     try:
         main = load_main()
     except KeyboardInterrupt as exc:
-        return startup_interrupted(prog, exc)
+        _leave(startup_interrupted(prog, exc))
     except ImportError:
         if interrupted() is None:
             raise
         # pybind11 modules (MuJoCo's) turn a KeyboardInterrupt during their set-up into
         # "ImportError: initialization failed".
-        return startup_interrupted(prog, KeyboardInterrupt())
+        _leave(startup_interrupted(prog, KeyboardInterrupt()))
     status = main()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            pass
     code = status if isinstance(status, int) else 1
     if interrupted() is not None:
-        # A KeyboardInterrupt raised inside code that an extension ran through PyRun_String (a
-        # library import cut short) leaves CPython's "unhandled Ctrl-C" flag set even though it
-        # was handled here, and the interpreter would then kill itself with SIGINT at exit
-        # (status -2 instead of 130). Run the exit handlers and leave with our status instead.
-        atexit._run_exitfuncs()
-        os._exit(code)
+        _leave(code)
+    _flush()
 
     def finished(signum, frame):
         os._exit(code)
