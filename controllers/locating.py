@@ -122,6 +122,7 @@ def estimate_target(
     sensing_radius: float,
     start: np.ndarray | None = None,
     profile: int = CUT_GAUSSIAN,
+    only_start: bool = False,
 ) -> tuple[np.ndarray, bool]:
     """Least-squares target position of Eq. 19,
 
@@ -141,6 +142,9 @@ def estimate_target(
     whose mirror-image ambiguity cannot be resolved); the solver fails; or the
     solution is at least r_s from every sample. On failure ``y`` is the start
     point (or the origin if that is not finite either).
+
+    With ``only_start`` (``locating.warm_start``) a given start is the only one: the solver
+    continues from it and is not also started from the weighted centre.
 
     This is the readable specification, solved by ``scipy.optimize.least_squares``
     (MINPACK's Levenberg-Marquardt); the control step runs :func:`fit_target`.
@@ -200,7 +204,8 @@ def estimate_target(
     if centre is None:
         with np.errstate(all="ignore"):
             centre = _weighted_centre(positions, values)
-    starts = [start] if not np.isfinite(centre).all() or np.allclose(centre, start) else [start, centre]
+    single = only_start or not np.isfinite(centre).all() or np.allclose(centre, start)
+    starts = [start] if single else [start, centre]
     best, best_cost = None, np.inf
     for y0 in starts:
         try:
@@ -509,13 +514,13 @@ def weighted_centre(positions, values, n):
 
 
 @njit(cache=True)
-def fit_target(positions, values, n, sig, has_start, start0, start1, min_spread_fraction, work):
+def fit_target(positions, values, n, sig, has_start, start0, start1, min_spread_fraction, work, only_start=False):
     """:func:`estimate_target` on the first ``n`` samples, compiled (the control step's Eq. 19).
 
     The same rules: at least 3 finite samples spanning a plane, started from ``start`` (if
     given) and from the f-weighted centre, each start clipped into the samples' bounding
     box grown by r_s, the answer inside that box and within r_s of a sample, the cheaper of
-    the two kept. Returns (ok, y0, y1, fallback0, fallback1): the fallback is the start
+    the two kept (with ``only_start``, a given start alone). Returns (ok, y0, y1, fallback0, fallback1): the fallback is the start
     point (the weighted centre without one), or the origin. ``work``: a float buffer of at
     least 10.
     """
@@ -550,7 +555,7 @@ def fit_target(positions, values, n, sig, has_start, start0, start1, min_spread_
     b1 = f1
     found = False
     same = abs(c0 - f0) <= 1e-8 + 1e-5 * abs(f0) and abs(c1 - f1) <= 1e-8 + 1e-5 * abs(f1)  # np.allclose
-    two = has_start and math.isfinite(c0) and math.isfinite(c1) and not same
+    two = has_start and not only_start and math.isfinite(c0) and math.isfinite(c1) and not same
     for attempt in range(2 if two else 1):
         s0 = f0 if attempt == 0 else c0
         s1 = f1 if attempt == 0 else c1

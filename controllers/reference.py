@@ -40,10 +40,12 @@ def swarm_of_agent(p: ControlParams) -> np.ndarray:
     return np.repeat(np.arange(p.n_swarms), np.diff(p.starts))
 
 
-def scipy_fit(positions, values, p: ControlParams):
-    """Eq. 19 by ``locating.estimate_target`` (scipy's least_squares), the reference solver."""
+def scipy_fit(positions, values, p: ControlParams, start=None):
+    """Eq. 19 by ``locating.estimate_target`` (scipy's least_squares), the reference solver;
+    ``start``: the previous estimate to continue from (``warm_start``), or None."""
     sig = p.sig
-    return estimate_target(positions, values, sig.peak, sig.width, sig.rs, profile=sig.profile)
+    return estimate_target(positions, values, sig.peak, sig.width, sig.rs, start=start, profile=sig.profile,
+                           only_start=True)
 
 
 def _stand_in_estimate(s: int, positions: np.ndarray, p: ControlParams, st: ControlState) -> None:
@@ -131,7 +133,8 @@ def _locate(s: int, t: float, positions: np.ndarray, p: ControlParams, st: Contr
         st.next_estimate[s] = t + p.estimate_interval
         had_latest = st.mon_count[s] > 0
         if size >= 3:
-            y, ok = fit(st.reg_pos[s, :size], st.reg_val[s, :size], p)
+            start = st.estimate[s].copy() if p.warm_start and np.isfinite(st.estimate[s]).all() else None
+            y, ok = fit(st.reg_pos[s, :size], st.reg_val[s, :size], p, start)
             record_estimate(st.mon_recent, st.mon_count, st.mon_next, s, y, ok)
             if ok:
                 st.estimate[s] = y

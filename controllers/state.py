@@ -96,6 +96,7 @@ class ControlParams(NamedTuple):
     beside_radius: float     # a target found beside a re-examined registration: its duplicate radius (ours)
     leave_unresolved: bool   # leave an unresolved pair's site before locating again (ours)
     min_spread_fraction: float
+    warm_start: bool         # each Eq. 19 solution starts from the swarm's previous estimate
     starts: np.ndarray       # (S + 1,) first agent of each swarm (agents of a swarm are contiguous)
     regions: np.ndarray      # (S, 4) each swarm's assigned region [xmin, ymin, xmax, ymax]
     arena: np.ndarray        # (4,) the whole arena (the union of the regions)
@@ -189,7 +190,7 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
     estimate_interval, lost_timeout, max_duration, duplicate_radius, min_agents, reset_on_return;
     ``locating`` may also have refine, refine_radius, multi_target, min_separation,
     beside_radius, leave_unresolved (our rules; off when absent, beside_radius then
-    duplicate_radius); ``filters``: Q, R, B, U_bar, L_bar.
+    duplicate_radius) and warm_start (off when absent); ``filters``: Q, R, B, U_bar, L_bar.
     """
     starts = swarm_starts(np.asarray(swarm_of_agent, dtype=np.int64))
     regions = np.ascontiguousarray(regions, dtype=float).reshape(-1, 4)
@@ -232,7 +233,7 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
         reset_on_return=bool(getattr(locating, "reset_on_return", True)),
         beside_radius=float(getattr(locating, "beside_radius", locating.duplicate_radius)),
         leave_unresolved=bool(getattr(locating, "leave_unresolved", False)), min_spread_fraction=float(MIN_SPREAD_FRACTION),
-        starts=starts, regions=regions, arena=arena, region_cells=cells,
+        warm_start=bool(getattr(locating, "warm_start", False)), starts=starts, regions=regions, arena=arena, region_cells=cells,
         region_cell_count=cells.reshape(cells.shape[0], -1).sum(axis=1).astype(np.int64))
 
 

@@ -403,8 +403,9 @@ def locate(s, t, positions, p, st):
         st.next_estimate[s] = t + p.estimate_interval
         had_latest = st.mon_count[s] > 0
         if size >= 3:
-            ok, y0, y1, _, _ = fit_target(st.reg_pos[s], st.reg_val[s], size, p.sig, False, 0.0, 0.0,
-                                          p.min_spread_fraction, st.lm_work)
+            ok, y0, y1, _, _ = fit_target(st.reg_pos[s], st.reg_val[s], size, p.sig, p.warm_start,
+                                          st.estimate[s, 0], st.estimate[s, 1], p.min_spread_fraction,
+                                          st.lm_work, True)
             record_estimate_kernel(st.mon_recent, st.mon_count, st.mon_next, s, y0, y1, ok)
             if ok:
                 st.estimate[s, 0] = y0

@@ -21,4 +21,4 @@ if _sys.argv[:1] == ["-m"] and any(a == "-m" and b in _CLI_MODULES for a, b in z
 else:
     import controllers  # noqa: F401  (first: it keys numba's kernel cache to the kernels' sources)
 
-__version__ = "0.7.1"
+__version__ = "0.8.0"

@@ -229,6 +229,11 @@ class LocatingParams:
         from where that phase ended. Locating phases that start again where the swarm's last one
         changed nothing: 139 -> 66 in those 30 runs (177 -> 91 swarm time units), with as many
         targets found (17.90 -> 17.93).
+    warm_start: how each solution of Eq. 19 starts, which the paper leaves open. False (ours):
+        from the register's f-weighted centre every time, so an answer depends on the register
+        alone. True: from the swarm's previous estimate of the phase (the first from the centre),
+        as an estimator that tracks its answer would; where the cut-off leaves the cost flat
+        it can stay in a local minimum as the register grows, and stabilise there.
     solver: how Eq. 19 is solved: "kernel", Levenberg-Marquardt in the compiled control step
         (``controllers.locating.fit_target``) with ``scipy.optimize.least_squares``' stopping
         tolerances; tests hold it to least_squares' answers (tests/test_oracle.py). It is the
@@ -252,6 +257,7 @@ class LocatingParams:
     split_correlation: float = param(10.0, ge=1.0, le=1e6)
     beside_radius: float = param(0.3, ge=0.0, le=1e4)
     leave_unresolved: bool = param(True)
+    warm_start: bool = param(False)
     solver: str = param("kernel", choices=SOLVERS)
 
 

@@ -14,7 +14,8 @@ so their results compare algorithms, never better-sensing or faster agents.
   the locating phase (``max_duration = 1e6``, beyond any run), no
   CUSUM reset on returning to search (``reset_on_return = false``), no least register size
   beyond the 3 samples a fit needs (``min_samples = 3``). Its open values (the CUSUM
-  thresholds Ū and L̄, the Kalman Q, the stabilisation rule's ``window`` and ``tolerance``)
+  thresholds Ū and L̄, the Kalman Q, the stabilisation rule's ``window`` and ``tolerance``,
+  where each solution of Eq. 19 starts: ``warm_start``)
   were calibrated once against Table 1's row 4* on all three
   metrics together (``python -m swarmsim.sweeps.calibration``, README "The paper preset"),
   then checked, never tuned, on every other row of both tables.
@@ -37,7 +38,7 @@ _LLR = _SIGMA**2 / (2 * 0.1)      # one log-likelihood unit of Eq. 6 at B = 0.1,
 #: The paper preset's calibrated values (python -m swarmsim.sweeps.calibration; see README).
 PAPER_CALIBRATED: dict[str, Any] = {
     "filters": {"U_bar": 10.0 * _LLR, "L_bar": -8.0 * _LLR, "Q": 0.02595790138195861},
-    "locating": {"window": 12, "tolerance": 0.015},
+    "locating": {"window": 12, "tolerance": 0.015, "warm_start": False},
 }
 
 #: The paper's own rules in place of this project's extra ones (the preset's fixed part).

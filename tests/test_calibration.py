@@ -16,19 +16,20 @@ from swarmsim.sweeps import calibration
 
 
 def test_the_presets_values_are_the_calibrations_candidate():
-    chosen = {"U_llr": 10.0, "L_llr": 8.0, "Q_factor": 1.0, "window": 12, "tolerance": 0.015}
+    chosen = {"U_llr": 10.0, "L_llr": 8.0, "Q_factor": 1.0, "window": 12, "tolerance": 0.015, "warm_start": False}
     values = calibration.candidate_overrides(chosen)
     assert values["filters"]["U_bar"] == pytest.approx(PAPER_CALIBRATED["filters"]["U_bar"], rel=1e-12)
     assert values["filters"]["L_bar"] == pytest.approx(PAPER_CALIBRATED["filters"]["L_bar"], rel=1e-12)
     assert values["filters"]["Q"] == pytest.approx(PAPER_CALIBRATED["filters"]["Q"], rel=1e-12)
-    assert {k: values["locating"][k] for k in ("window", "tolerance")} == PAPER_CALIBRATED["locating"]
+    assert {k: values["locating"][k] for k in ("window", "tolerance", "warm_start")} == PAPER_CALIBRATED["locating"]
     assert chosen in calibration.candidates()
 
 
 def test_windows_and_tolerances_replace_the_rules_part_of_the_grid():
     grid = dict(calibration.GRID, window=(3, 4), tolerance=(0.05,))
     cands = calibration.candidates(grid)
-    others = len(calibration.GRID["U_llr"]) * len(calibration.GRID["L_llr"]) * len(calibration.GRID["Q_factor"])
+    others = (len(calibration.GRID["U_llr"]) * len(calibration.GRID["L_llr"]) * len(calibration.GRID["Q_factor"])
+              * len(calibration.GRID["warm_start"]))
     assert len(cands) == 2 * others
     assert {(c["window"], c["tolerance"]) for c in cands} == {(3, 0.05), (4, 0.05)}
     assert calibration.parse_values("3, 4,3", "locating.window") == (3, 4)

@@ -42,7 +42,7 @@ def _disc_samples(target, n, rng, noise=SIGMA / 3):
     return positions, values
 
 
-def kernel_estimate(positions, values, peak, width, rs, start=None):
+def kernel_estimate(positions, values, peak, width, rs, start=None, only_start=False):
     """``estimate_target``'s interface over the compiled ``fit_target``."""
     positions = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(-1, 2))
     values = np.ascontiguousarray(np.asarray(values, dtype=float).reshape(-1))
@@ -51,7 +51,7 @@ def kernel_estimate(positions, values, peak, width, rs, start=None):
     has = start is not None
     s0, s1 = (float(start[0]), float(start[1])) if has else (0.0, 0.0)
     ok, y0, y1, f0, f1 = fit_target(positions, values, values.shape[0], make_signal(peak, width, rs), has, s0, s1,
-                                    MIN_SPREAD_FRACTION, np.empty(10))
+                                    MIN_SPREAD_FRACTION, np.empty(10), only_start)
     return (np.array([y0, y1]), bool(ok)) if ok else (np.array([f0, f1]), False)
 
 

@@ -47,7 +47,7 @@ from controllers.state import ControlState, state_copy
 from controllers.step import control_step
 from controllers.swarming import (pair_count, swarm_forces, swarm_forces_numpy, swarm_geometry, swarm_geometry_numpy,
                                  swarm_starts)
-from swarmsim.config import FaultParams, SearchParams, SimConfig, StartParams
+from swarmsim.config import FaultParams, SearchParams, SimConfig, StartParams, apply_preset, with_overrides
 from swarmsim.loop.simulation import Simulation
 from swarmsim.presets import PRESETS
 from swarmsim.world.noise import GaussianNoise, LaplaceNoise, StudentTNoise
@@ -331,13 +331,13 @@ def _cost(y, positions, values, profile=CUT_GAUSSIAN):
     return 0.5 * np.sum((signal(distance, PEAK, WIDTH, RS, profile) - values) ** 2)
 
 
-def _kernel_fit(positions, values, profile=CUT_GAUSSIAN, start=None):
+def _kernel_fit(positions, values, profile=CUT_GAUSSIAN, start=None, only_start=False):
     n = len(values)
     has = start is not None
     s0, s1 = (float(start[0]), float(start[1])) if has else (0.0, 0.0)
     ok, y0, y1, f0, f1 = fit_target(np.ascontiguousarray(positions), np.ascontiguousarray(values), n,
                                     make_signal(PEAK, WIDTH, RS, profile), has, s0, s1,
-                                    locating_module.MIN_SPREAD_FRACTION, np.empty(10))
+                                    locating_module.MIN_SPREAD_FRACTION, np.empty(10), only_start)
     return (np.array([y0, y1]), True) if ok else (np.array([f0, f1]), False)
 
 
@@ -375,8 +375,9 @@ def test_lm_solve_reports_non_finite_and_budget():
     assert status == 0 and evaluations == 5  # tolerances that can never be met: the budget ends it
 
 
+@pytest.mark.parametrize("only_start", [False, True], ids=["two-starts", "only-start"])
 @pytest.mark.parametrize("profile", [CUT_GAUSSIAN, TAPERED_GAUSSIAN])
-def test_kernel_fit_agrees_with_scipy(profile):
+def test_kernel_fit_agrees_with_scipy(profile, only_start):
     """The cost is flat beyond r_s of every sample (and, for the cut profile, steps at r_s), so two
     solvers can stop in neighbouring local minima; the kernel must decide as least_squares does
     and land on the same point nearly always, and be no worse on the whole."""
@@ -395,8 +396,9 @@ def test_kernel_fit_agrees_with_scipy(profile):
         close(y_k, y_ref, what="fallback point")
     same_decision, near, costs_k, costs_ref = 0, 0, [], []
     for positions, values, start in cases:
-        y_ref, ok_ref = estimate_target(positions, values, PEAK, WIDTH, RS, start=start, profile=profile)
-        y_k, ok_k = _kernel_fit(positions, values, profile, start)
+        y_ref, ok_ref = estimate_target(positions, values, PEAK, WIDTH, RS, start=start, profile=profile,
+                                        only_start=only_start)
+        y_k, ok_k = _kernel_fit(positions, values, profile, start, only_start)
         same_decision += ok_k == ok_ref
         if ok_k and ok_ref:
             near += np.abs(y_k - y_ref).max() < 1e-2
@@ -406,6 +408,27 @@ def test_kernel_fit_agrees_with_scipy(profile):
     assert same_decision >= 0.97 * len(cases) and both > 100
     assert near >= 0.9 * both
     assert np.sum(costs_k) <= 1.01 * np.sum(costs_ref)
+
+
+def test_only_start_continues_from_the_start_in_its_own_minimum():
+    """``warm_start``'s solver: a register that reads a strong target A and, 2.5 r_s away, a weak
+    bump B (a residual). Started at B alone, both solvers stay in B's minimum; with the centre
+    as a second start they keep A, the cheaper answer. A solver that ignored ``only_start``
+    would answer A in both cases; one that ignored the start, A or the centre's basin."""
+    rng = np.random.default_rng(12)
+    a, b = np.array([5.0, 5.0]), np.array([7.5, 5.0])
+    pos_a, pos_b = a + rng.normal(0, 0.4, (60, 2)), b + rng.normal(0, 0.4, (40, 2))
+    positions = np.vstack([pos_a, pos_b])
+    values = np.concatenate([signal(np.linalg.norm(pos_a - a, axis=1), PEAK, WIDTH, RS),
+                             0.6 * signal(np.linalg.norm(pos_b - b, axis=1), PEAK, WIDTH, RS)])
+    start = b + [0.1, -0.1]
+    for only_start, expected, other in ((True, b, a), (False, a, b)):
+        y_ref, ok_ref = estimate_target(positions, values, PEAK, WIDTH, RS, start=start, only_start=only_start)
+        y_k, ok_k = _kernel_fit(positions, values, CUT_GAUSSIAN, start, only_start)
+        assert ok_ref and ok_k
+        for y in (y_ref, y_k):  # B's minimum lies off B (a full-height model fits the 0.6 bump from its flank)
+            assert np.linalg.norm(y - expected) < 0.6 and np.linalg.norm(y - other) > 1.5, (only_start, y_ref, y_k)
+        close(y_k, y_ref, rel=1e-5, what=f"only_start={only_start}")  # the two solvers stop within their tolerances
 
 
 def test_planar_spread_decision_agrees_with_svd_when_decided():
@@ -432,12 +455,16 @@ STEP_CASES = {
     # it, finds the other too close to register and leaves the unresolved site (may_locate)
     "unresolved_pair": dataclasses.replace(SimConfig(), duration=14.0, n_targets=5, start=dataclasses.replace(
         ON_TARGETS, targets=((5.2, 5.1), (5.35, 5.1)) + ON_TARGETS.targets[1:])),
+    # the paper preset with each Eq. 19 solution continued from the previous estimate
+    "paper_warm_start": with_overrides(dataclasses.replace(apply_preset(SimConfig(), "paper"), duration=14.0,
+                                                           n_targets=4, start=ON_TARGETS),
+                                       {"locating": {"warm_start": True}}),
 }
 
 
-def kernel_fit_for_reference(positions, values, p):
+def kernel_fit_for_reference(positions, values, p, start=None):
     sig = p.sig
-    return _kernel_fit(positions, values, sig.profile)
+    return _kernel_fit(positions, values, sig.profile, start, only_start=True)
 
 
 def compare_steps(cfg, step_fn=control_step, fit=None, seed=3, every=1):
@@ -445,6 +472,7 @@ def compare_steps(cfg, step_fn=control_step, fit=None, seed=3, every=1):
     copies of the same state with the step's inputs, and compare every field of the results."""
     sim = Simulation(cfg, seed)
     ctl = sim.own_controller
+    assert ctl.params.warm_start == cfg.locating.warm_start  # a switch the parameters dropped would pass both sides
     compared = {"locating": 0, "registrations": 0, "fits": 0, "unresolved": 0}
     for k in range(sim.n_control_steps):
         if sim.failure_pending and sim.time >= cfg.faults.fail_time - 1e-9:

@@ -105,7 +105,7 @@ def test_controller_forces_finite_with_any_readings_and_step_equals_reference(fl
         assert np.all(np.isfinite(forces))
         ref_forces = np.zeros_like(forces)
         reference_step(0.05 * k, pos, vel, readings, np.ones(n, dtype=bool) if valid is None else valid, ctl.params,
-                       before, ref_forces, fit=lambda x, f, p: kernel_estimate(x, f, 1.0, 0.5, 1.0))
+                       before, ref_forces, fit=lambda x, f, p, start: kernel_estimate(x, f, 1.0, 0.5, 1.0, start, True))
         np.testing.assert_allclose(forces, ref_forces, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(ref_forces).max()))
         for name in ("kalman_f", "kalman_P", "cusum_U", "cusum_L", "centre", "radius"):
             np.testing.assert_allclose(getattr(ctl.state, name), getattr(before, name), rtol=1e-12, atol=1e-12)

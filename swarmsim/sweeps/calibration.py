@@ -7,7 +7,9 @@ The paper gives the form of its filters and its stabilisation but not their thre
 - the Kalman Q (Eq. 2), as a factor on (max |g'| x step length)^2, Section 2.1's definition;
 - the stabilisation rule of Section 4 ("if the estimated position of the target stabilizes"):
   the ``window`` of consecutive estimates that must agree within ``tolerance`` (the register's
-  least size stays at the 3 samples a fit needs: a larger one is this project's own rule).
+  least size stays at the 3 samples a fit needs: a larger one is this project's own rule);
+- where each solution of Eq. 19 starts (``locating.warm_start``): from the register's
+  f-weighted centre, or from the swarm's previous estimate.
 
 Each candidate of a grid over them runs ``--trials`` trials of case 1 row 4* (20 targets,
 50 time units, 4 swarms of 8, divide) and is scored by
@@ -53,6 +55,7 @@ GRID = {
     "Q_factor": (1.0, 4.0),
     "window": (6, 8, 10, 12, 15),
     "tolerance": (0.01, 0.015, 0.02, 0.03),
+    "warm_start": (False, True),
 }
 METRICS = ("time_per_registration", "avg_error", "false_register_pct")
 PAPER_KEYS = {"time_per_registration": "avg_time", "avg_error": "avg_error", "false_register_pct": "false_register_pct"}
@@ -65,7 +68,8 @@ def candidate_overrides(c: dict) -> dict:
     base = with_overrides(SimConfig(), PAPER_RULES)
     q = filter_params(base).Q * c["Q_factor"]
     return _merge(PAPER_RULES, {"filters": {"U_bar": c["U_llr"] * LLR, "L_bar": -c["L_llr"] * LLR, "Q": q},
-                                "locating": {"window": c["window"], "tolerance": c["tolerance"]}})
+                                "locating": {"window": c["window"], "tolerance": c["tolerance"],
+                                             "warm_start": bool(c["warm_start"])}})
 
 
 def candidates(grid: dict = GRID) -> list[dict]:
