@@ -170,8 +170,9 @@ def timed_step_source() -> str:
                    f"p.wall_reach, forces)\n    ACC[{P['force law (swarm_forces, virtual wall)']}] += now(TB) - t4\n"
                    "    return made")
     src = _replace(src, "def locate(s, t, positions, p, st):", "def locate(s, t, positions, p, st, TB, ACC):")
-    fit = ("ok, y0, y1, _, _ = fit_target(st.reg_pos[s], st.reg_val[s], size, p.sig, False, 0.0, 0.0,\n"
-           "                                          p.min_spread_fraction, st.lm_work)")
+    fit = ("ok, y0, y1, _, _ = fit_target(st.reg_pos[s], st.reg_val[s], size, p.sig, p.warm_start,\n"
+           "                                          st.estimate[s, 0], st.estimate[s, 1], p.min_spread_fraction,\n"
+           "                                          st.lm_work, True)")
     src = _insert(src, fit, "tf = now(TB)", before=True)
     src = _insert(src, fit, f"ACC[{P['Eq. 19 fits']}] += now(TB) - tf; ACC[{FIT_COUNT}] += 1")
     settle = "made = settle_registration(s, t, st.mon_recent[s, j, 0], st.mon_recent[s, j, 1], p, st)"
