@@ -520,9 +520,9 @@ def fit_target(positions, values, n, sig, has_start, start0, start1, min_spread_
     The same rules: at least 3 finite samples spanning a plane, started from ``start`` (if
     given) and from the f-weighted centre, each start clipped into the samples' bounding
     box grown by r_s, the answer inside that box and within r_s of a sample, the cheaper of
-    the two kept (with ``only_start``, a given start alone). Returns (ok, y0, y1, fallback0, fallback1): the fallback is the start
-    point (the weighted centre without one), or the origin. ``work``: a float buffer of at
-    least 10.
+    the two kept (with ``only_start``, a given start alone). Returns (ok, y0, y1, fallback0,
+    fallback1): the fallback is the start point (the weighted centre without one), or the
+    origin. ``work``: a float buffer of at least 10.
     """
     rs = sig.rs
     f0 = 0.0

@@ -233,7 +233,8 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
         reset_on_return=bool(getattr(locating, "reset_on_return", True)),
         beside_radius=float(getattr(locating, "beside_radius", locating.duplicate_radius)),
         leave_unresolved=bool(getattr(locating, "leave_unresolved", False)), min_spread_fraction=float(MIN_SPREAD_FRACTION),
-        warm_start=bool(getattr(locating, "warm_start", False)), starts=starts, regions=regions, arena=arena, region_cells=cells,
+        warm_start=bool(getattr(locating, "warm_start", False)),
+        starts=starts, regions=regions, arena=arena, region_cells=cells,
         region_cell_count=cells.reshape(cells.shape[0], -1).sum(axis=1).astype(np.int64))
 
 
