@@ -61,9 +61,10 @@ def test_screenshot_shows_the_arena_y_up(tmp_path):
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
-    except ProcessLookupError:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except (ProcessLookupError, FileNotFoundError):  # gone, or reaped between the two looks
         return False
-    return not Path(f"/proc/{pid}/stat").read_text().split(") ")[-1].startswith("Z")
+    return not stat.split(") ")[-1].startswith("Z")
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
