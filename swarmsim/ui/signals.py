@@ -7,6 +7,7 @@ install it before they import MuJoCo or numba: a signal during start-up is handl
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import sys
@@ -142,8 +143,6 @@ def _leave(code: int) -> None:
     start-up or later) leaves CPython's "unhandled Ctrl-C" flag set even though it was handled
     here, and the interpreter would then kill itself with SIGINT at exit (status -2 instead of
     130). Run the exit handlers and leave with our status instead."""
-    import atexit
-
     _flush()
     atexit._run_exitfuncs()
     os._exit(code)
@@ -154,8 +153,6 @@ def entry(prog: str, load_main) -> int:
     an interruption during the import is one line and 130 / 143 as well. Once ``main`` has
     returned its status, a signal during the interpreter's shutdown ends the process with that
     status at once (the work is done and its outputs are complete) instead of a traceback."""
-    import atexit
-
     install()
     # Exit handlers run last-registered first, so this one runs after those registered later
     # (the libraries'): from then on a signal is ignored instead of killing the interpreter in
