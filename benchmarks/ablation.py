@@ -15,7 +15,6 @@ sweep, through the experiments' sweep runner, so a killed run resumes; the cells
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 from pathlib import Path
@@ -28,6 +27,7 @@ from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci
 from swarmsim.sweeps.tables import table_config
 from swarmsim.sweeps.tasks import Task
+from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, count_arg
 
 #: Every part off: the default preset as it was before these improvements.
 OFF = {"swarm": {"wall_repulsion": 0.0},
@@ -85,11 +85,11 @@ def trial(cfg: SimConfig, seed: int) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--trials", type=int, default=100)
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--trials", type=count_arg(), default=100)
     p.add_argument("--out", default="results/ablation")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0)
+    p.add_argument("--workers", type=count_arg(), default=None)
     args = p.parse_args(argv)
     from swarmsim.sweeps.tasks import RESULT_COLUMNS
 

@@ -65,7 +65,6 @@ happen inside compiled code, so they are recorded by replay over the whole durat
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -99,6 +98,7 @@ from swarmsim.loop.simulation import Simulation, filter_params, signal_profile, 
 from swarmsim.loop.stepper import DONE, LoopArrays, LoopSettings, actuate_phase  # noqa: E402
 from swarmsim.world.assembly import Arena, Vehicle, World, build_world, read_planar_state  # noqa: E402
 from swarmsim.world.sensing import sense, target_lookup  # noqa: E402
+from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, count_arg, spec_of  # noqa: E402
 
 GAP = 5.0  # arenas are L + GAP apart along x
 
@@ -499,16 +499,16 @@ def one_model_divergence(cfg: SimConfig, B: int, vehicle: Vehicle) -> list[dict]
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16])
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0)
     p.add_argument("--rounds", type=int, default=5, help="rounds per median")
     p.add_argument("--warm-steps", type=int, default=200, help="control steps before the flocked state is taken")
     p.add_argument("--calls", type=int, default=200, help="mj_step(nstep=control_interval) calls per trial per round")
     p.add_argument("--control-steps", type=int, default=256,
                    help="control steps per round in (c) (256: one noise block of SensorModel)")
-    p.add_argument("--nthread", type=int, default=2, help="Rollout threads")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--nthread", type=count_arg(maximum=1024), default=2, help="Rollout threads")
+    p.add_argument("--duration", type=arg_type(spec_of(SimConfig, "duration")), default=None,
                    help="override SimConfig.duration (default 50) for the single-trial loop, the fits and (e)")
     args = p.parse_args(argv)
     if min(args.batches) < 1 or args.rounds < 1 or args.calls < 1 or args.control_steps < 1 or args.warm_steps < 0:
@@ -517,7 +517,7 @@ def main(argv=None) -> dict:
     cfg = SimConfig()
     if args.duration is not None:
         cfg = dataclasses.replace(cfg, duration=args.duration)
-    cfg.validate()
+    step_cost.refuse_bad_config(p, cfg)
     if args.warm_steps > math.ceil(round(cfg.duration / cfg.control_dt, 9)):
         p.error("--warm-steps must not exceed the duration's control steps")
     ci, N = cfg.control_interval, cfg.n_agents

@@ -15,12 +15,15 @@ expected to disagree by chance alone even when nothing changed. The last line pr
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
 import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages first
+
+from swarmsim.schema import OneLineParser  # noqa: E402
 
 METRICS = ("time_per_registration", "avg_error", "false_register_pct", "avg_time", "found_fraction")
 
@@ -52,7 +55,7 @@ def compare(a: dict, b: dict) -> list[dict]:
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("before", type=Path, help="folder of the first sweep (its summary.csv)")
     p.add_argument("after", type=Path, help="folder of the second sweep")
     args = p.parse_args(argv)

@@ -18,7 +18,6 @@ Medians of 5 timings. The last line is JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -44,6 +43,7 @@ from swarmsim.config import SimConfig  # noqa: E402
 from swarmsim.loop import stepper  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
 from swarmsim.world.sensing import sense  # noqa: E402
+from swarmsim.schema import OneLineParser  # noqa: E402
 
 
 @njit(fastmath=VECTOR_FASTMATH)
@@ -245,7 +245,7 @@ def stage_timers() -> dict:
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=200, help="repetitions inside each timed call")
     args = parser.parse_args(argv)
     if args.reps < 1:

@@ -23,7 +23,6 @@ repeats that changed anything. The last line printed is JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -37,6 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 from swarmsim.analysis.metrics import compute_metrics  # noqa: E402
 from swarmsim.config import SimConfig, with_overrides  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
+from swarmsim.schema import OneLineParser  # noqa: E402
 
 CONFIGS = {
     "default preset": {},
@@ -94,7 +94,7 @@ def _job(args: tuple) -> tuple[str, dict]:
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=30, help="seeds 0..N-1 per configuration (default 30)")
     p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
     args = p.parse_args(argv)

@@ -68,7 +68,6 @@ The last line printed is JSON.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import importlib.util
 import json
@@ -95,7 +94,8 @@ from controllers.step import control_step  # noqa: E402
 from swarmsim.config import SimConfig, apply_preset  # noqa: E402
 from swarmsim.presets import PRESETS  # noqa: E402
 from swarmsim.loop.simulation import Simulation, signal_profile  # noqa: E402
-from step_cost import _replay_steps, add_fault_flags, faults_from  # noqa: E402  (benchmarks/step_cost.py, beside this script)
+from swarmsim.schema import OneLineParser  # noqa: E402
+from step_cost import _replay_steps, add_fault_flags, faults_from, refuse_bad_config  # noqa: E402  (benchmarks/step_cost.py, beside this script)
 
 NO_CHANGE, NO_DAMPING = np.zeros(0, dtype=np.int64), np.zeros((0, 0))  # _replay_steps without damping changes
 
@@ -478,7 +478,7 @@ def loop_by_difference(cfg: SimConfig, seeds: list[int], rounds: int = 3) -> dic
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=5, help="case-1 trials (seeds 1..N) per measurement")
     p.add_argument("--duration", type=float, default=None, help="override SimConfig.duration (default 50: case 1)")
     p.add_argument("--timestep", type=float, default=None, help="override SimConfig.timestep (default 0.025)")
@@ -501,7 +501,7 @@ def main(argv=None) -> dict:
     if args.preset is not None:
         cfg = apply_preset(cfg, args.preset)
     cfg = dataclasses.replace(cfg, faults=faults_from(args))
-    cfg.validate()
+    refuse_bad_config(p, cfg)
     seeds = list(range(1, args.trials + 1))
     parts = loop_parts(cfg, seeds)
     registers = record_registers(cfg, seeds)

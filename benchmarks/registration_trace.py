@@ -33,7 +33,6 @@ The last line printed is JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -49,6 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 from swarmsim.config import PRESET_NAMES, SimConfig, apply_preset  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
 from swarmsim.sweeps.tables import CASES, ROW_LABELS, table_config, table_seed  # noqa: E402
+from swarmsim.schema import OneLineParser  # noqa: E402
 
 #: A phase that starts this soon after its swarm's previous registration is a re-trigger.
 RETRIGGER_WINDOW = 0.2
@@ -158,7 +158,7 @@ def row_report(records: list[dict], trials: int, phases: list[dict] = ()) -> dic
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--preset", default="paper", help=f"the preset ({', '.join(PRESET_NAMES)}; default paper)")
     p.add_argument("--rows", default=DEFAULT_ROWS, help=f"CASE:LABEL,... (default {DEFAULT_ROWS})")
     p.add_argument("--trials", type=int, default=30, help="trials per row, the tables' first ones (default 30)")

@@ -25,7 +25,6 @@ draws from a child of the sensor's stream), so the conditions are paired compari
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -33,6 +32,7 @@ from pathlib import Path
 
 from swarmsim.config import SimConfig, with_overrides
 from swarmsim.sweeps import Task, atomic_write_csv, atomic_write_text, make_engine, run_sweep, summarize
+from swarmsim.schema import OneLineParser
 
 #: (label, [faults] overrides) in the table's order.
 CONDITIONS = (
@@ -79,7 +79,7 @@ def markdown(summary: list[dict], seeds: int, command: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> str:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per condition (default 20)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 0: this process)")
     p.add_argument("--out", type=Path, default=Path("results/robustness"), help="output folder")

@@ -46,12 +46,14 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from swarmsim.config import FaultParams, SimConfig, apply_preset, with_overrides
+from swarmsim.config import ConfigError, FaultParams, SimConfig, apply_preset, with_overrides
 from swarmsim.presets import PRESETS
 from swarmsim.loop.batch import run_batch
 from swarmsim.loop.simulation import Simulation, run_trial
 from swarmsim.loop.stepper import _mj_step
+from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, spec_of
 from swarmsim.ui.run import _fail_spec, _noise_spec
+from swarmsim.world.assembly import Vehicle, VehicleError
 
 #: --no-guard: time the loop without the numerical guard (swarmsim.loop.guards), to measure its cost.
 GUARD = True
@@ -60,8 +62,18 @@ GUARD = True
 def add_fault_flags(parser: argparse.ArgumentParser) -> None:
     """The run CLI's fault flags (``--fail-agents K@T``, ``--sensor-dropout P``, ``--noise SPEC``)."""
     parser.add_argument("--fail-agents", type=_fail_spec, metavar="K@T", help="as python -m swarmsim.run")
-    parser.add_argument("--sensor-dropout", type=float, metavar="P", help="as python -m swarmsim.run")
+    parser.add_argument("--sensor-dropout", type=arg_type(spec_of(SimConfig, "faults.sensor_dropout")), metavar="P", help="as python -m swarmsim.run")
     parser.add_argument("--noise", type=_noise_spec, metavar="SPEC", help="as python -m swarmsim.run")
+
+
+def refuse_bad_config(parser: argparse.ArgumentParser, cfg: SimConfig) -> None:
+    """A configuration the flags made that the simulator would refuse (a field out of range, an
+    unknown or broken vehicle) ends the script in one line, exit 2, before any timing."""
+    try:
+        cfg.validate()
+        Vehicle.load(cfg.vehicle)
+    except (ConfigError, VehicleError) as e:
+        parser.error(" ".join(str(e).split()))
 
 
 def faults_from(args: argparse.Namespace) -> FaultParams:
@@ -351,8 +363,8 @@ def _table(r: dict, cfg: SimConfig, trials: int) -> list[tuple[str, str]]:
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seed", type=int, default=0, help="the first world seed (default 0)")
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0, help="the first world seed (default 0)")
     p.add_argument("--seeds", type=int, default=5,
                    help="world seeds --seed .. --seed + N - 1, timed together in each round (default 5)")
     p.add_argument("--rounds", type=int, default=5, help="rounds per median")
@@ -392,7 +404,7 @@ def main(argv=None) -> dict:
         cfg = dataclasses.replace(cfg, timestep=args.timestep)
     if args.control_interval is not None:
         cfg = dataclasses.replace(cfg, control_interval=args.control_interval)
-    cfg.validate()
+    refuse_bad_config(p, cfg)
 
     result = measure(cfg, list(range(args.seed, args.seed + args.seeds)), args.rounds, args.trials)
     if args.batch > 0:

@@ -12,7 +12,6 @@ The last line printed is JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -22,6 +21,10 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages first
+
+from swarmsim.schema import OneLineParser, count_arg  # noqa: E402
 
 
 def timed_sweep(out: Path, trials: int, workers: int | None, rows: str | None = None, cases: str | None = None) -> float:
@@ -38,9 +41,9 @@ def timed_sweep(out: Path, trials: int, workers: int | None, rows: str | None = 
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--trials", type=int, default=100)
-    p.add_argument("--workers", type=int, default=None, help="default: every CPU")
+    p = OneLineParser(description=__doc__.splitlines()[0])
+    p.add_argument("--trials", type=count_arg(), default=100)
+    p.add_argument("--workers", type=count_arg(), default=None, help="default: every CPU")
     p.add_argument("--out", type=Path, default=None, help="keep the outputs here (default: a temporary folder)")
     p.add_argument("--efficiency", action="store_true", help="also measure the parallel efficiency (1 vs 2 workers)")
     args = p.parse_args()

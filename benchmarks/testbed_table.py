@@ -27,7 +27,6 @@ machine.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -47,6 +46,7 @@ from swarmsim.sweeps.stats import mean_ci
 from swarmsim.testbed.link import LocalClient, TestbedLink
 from swarmsim.testbed.remote import NodeProcess, RemoteClient, free_port
 from swarmsim.ui.run import summary_dict
+from swarmsim.schema import OneLineParser
 
 METRICS = (("avg_time", "avg time", 2, ""), ("time_per_registration", "time per reg.", 2, ""),
            ("avg_error", "avg error", 3, ""), ("false_register_pct", "false reg.", 2, "%"),
@@ -204,7 +204,7 @@ def cell(values, decimals, unit) -> str:
 
 
 def main(argv=None) -> str:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per condition (default 20)")
     p.add_argument("--out", type=Path, default=Path("results/testbed"), help="output folder")
     args = p.parse_args(argv)

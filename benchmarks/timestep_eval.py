@@ -16,7 +16,6 @@ printed is JSON: the per-configuration means.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -33,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout
 
 from swarmsim.config import SimConfig  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
+from swarmsim.schema import OneLineParser, arg_type, spec_of  # noqa: E402
 
 CONFIGS = [(0.01, 5), (0.02, 2), (0.02, 3), (0.025, 2), (0.05, 1), (0.01, 10), (0.02, 5)]
 
@@ -62,10 +62,10 @@ def _mean(v) -> float | None:
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=10, metavar="N", help="seeds 0..N-1 per configuration")
     p.add_argument("--out", default=None, metavar="FILE", help="write every trial's row as JSON to FILE")
-    p.add_argument("--duration", type=float, default=None, help="override SimConfig.duration (default 50)")
+    p.add_argument("--duration", type=arg_type(spec_of(SimConfig, "duration")), default=None, help="override SimConfig.duration (default 50)")
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     args = p.parse_args(argv)
     if args.seeds < 1 or args.workers < 1:

@@ -14,7 +14,6 @@ specs (``swarmsim.world.assembly._compile_world``) against copying the compiled 
 
 from __future__ import annotations
 
-import argparse
 import copy
 import cProfile
 import json
@@ -27,6 +26,7 @@ import time
 from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import run_trial
 from swarmsim.world.assembly import Vehicle, _compile_world
+from swarmsim.schema import OneLineParser
 
 #: (label, file suffix, function name) of the parts reported; cumulative time of each.
 PARTS = [("the loop (Simulation._advance: compiled run_steps, refills)", "simulation.py", "_advance"),
@@ -65,7 +65,7 @@ def compile_vs_copy(cfg: SimConfig, rounds: int) -> tuple[float, float]:
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=60)
     p.add_argument("--rounds", type=int, default=20, help="rounds of the compile-vs-copy timing")
     args = p.parse_args(argv)

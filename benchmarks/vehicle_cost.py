@@ -24,7 +24,6 @@ The last line printed is JSON.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -44,6 +43,7 @@ from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import run_trial
 from swarmsim.sweeps import mean_ci
 from swarmsim.world.assembly import builtin_vehicles
+from swarmsim.schema import OneLineParser
 
 METRICS = ("avg_time", "avg_error", "false_register_pct")
 
@@ -62,7 +62,7 @@ def step_cost(cfg: SimConfig, seeds: list[int], rounds: int) -> dict:
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per vehicle (default 20; 0: timing only)")
     p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
     p.add_argument("--rounds", type=int, default=3, help="timing rounds per measurement (default 3)")

@@ -12,7 +12,8 @@ allowed strings (``choices``) and the unit in the field's ``metadata``. Floats a
 finite. Everything else reads the declarations: :func:`check_value` (type and range of one
 value), :func:`coerce` (a TOML or JSON value into the field's type), :func:`validate_fields`
 (every field of a config tree) and :func:`arg_type` (an argparse ``type=`` for a command-line
-flag, with the same range and the same "allowed" text). Rules between fields (divisibility,
+flag, with the same range and the same "allowed" text), and :class:`OneLineParser` reports a
+bad flag of any command line in one line. Rules between fields (divisibility,
 counts, derived quantities) are the config's own (``SimConfig.validate``).
 
 This is the standard library on purpose: the configs stay frozen ``dataclasses`` (built with
@@ -269,6 +270,31 @@ def arg_type(spec: Spec, *, scale: float = 1.0, unit: str | None = None,
 
     parse.__name__ = spec.key  # argparse names the type in some messages
     return parse
+
+
+#: A seed flag's values (``--seed`` of every command line): numpy's SeedSequence takes any integer >= 0,
+#: and the summaries and trial logs keep it in a signed 64-bit column.
+SEED_SPEC = Spec("seed", "int", False, Bounds(ge=0, le=2**63 - 1))
+
+
+def count_arg(minimum: int = 1, maximum: int = 10**9):
+    """An argparse ``type=`` for a count flag (trials, seeds, rounds, workers): an integer in
+    [minimum, maximum], refused in the same words as a config field's flag."""
+    return arg_type(Spec("count", "int", False, Bounds(ge=minimum, le=maximum)))
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors are one stderr line naming the problem (no usage block), exit 2.
+
+    Every command line of the project (``python -m swarmsim...`` and ``benchmarks/``) parses with
+    it; :meth:`one_line` is where a command rewrites its messages (e.g. to list its commands).
+    """
+
+    def one_line(self, message: str) -> str:
+        return " ".join(message.split())
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {self.one_line(message)}\n")
 
 
 def describe(cls: type) -> list[str]:

@@ -21,7 +21,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, with_overrides
-from swarmsim.schema import arg_type, spec_of
+from swarmsim.schema import OneLineParser, arg_type, spec_of
 from swarmsim.ui import signals
 from swarmsim.sweeps import (
     DEFAULT_TRIAL_FN,
@@ -66,14 +66,14 @@ class UsageError(ValueError):
 # --------------------------------------------------------------------------
 # command line
 # --------------------------------------------------------------------------
-class _OneLineParser(argparse.ArgumentParser):
-    """argparse whose errors are one stderr line naming the flag (no usage block), exit 2."""
+class _OneLineParser(OneLineParser):
+    """The one-line errors name the flag alone, and a missing command lists the commands."""
 
-    def error(self, message: str):  # noqa: D401 - argparse API
-        message = re.sub(r"^argument (\S+?)(/\S+)?: ", r"\1: ", message)
+    def one_line(self, message: str) -> str:
+        message = re.sub(r"^argument (\S+?)(/\S+)?: ", r"\1: ", super().one_line(message))
         if message.endswith("required: COMMAND"):
             message += f"; allowed: {', '.join(COMMANDS)}"
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        return message
 
 
 def _int_arg(minimum: int, allowed: str) -> Callable[[str], int]:

@@ -30,19 +30,11 @@ from pathlib import Path
 
 
 from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, field_value, with_overrides
-from swarmsim.schema import Bounds, Spec, arg_type, check_value, spec_of
+from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, check_value, spec_of
 from swarmsim.testbed import cli as testbed_cli
 from swarmsim.world.assembly import VehicleError, Vehicle, builtin_vehicles
 
 PROG = "python -m swarmsim.run"
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse that reports errors as one line (no usage block) and exits 2."""
-
-    def error(self, message: str):  # noqa: D401 - argparse API
-        sys.stderr.write(f"{self.prog}: error: {' '.join(message.split())}\n")
-        raise SystemExit(2)
 
 
 #: The flags that set one config field: (flag, dotted config key, help). Each flag's type, range
@@ -247,8 +239,6 @@ def _source(exc: ConfigError, flags: dict, toml_keys: set[str], args: argparse.N
     return f"argument --scenario: {args.scenario or 'case1'}"
 
 
-#: --seed: not a config field, but declared the same way.
-SEED_SPEC = Spec("seed", "int", False, Bounds(ge=0, le=2**63 - 1))
 #: The flags that set the model or the seed: a replay takes all of them from its summary.
 MODEL_FLAGS = ("scenario", "preset", "seed", "config", *(_dest(flag) for flag, _, _ in FIELD_FLAGS),
                *(_dest(flag) for flag in COMPOSITE_FLAGS), "testbed")

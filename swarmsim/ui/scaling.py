@@ -11,17 +11,10 @@ from typing import Sequence
 
 from swarmsim.analysis.scaling import diameter_upper_bound, optimal_diameter
 from swarmsim.config import SimConfig
-from swarmsim.schema import Bounds, Spec, arg_type, spec_of
+from swarmsim.schema import Bounds, OneLineParser, Spec, arg_type, spec_of
 
 
 # --------------------------------------------------------------------------
-class _OneLineParser(argparse.ArgumentParser):
-    """ArgumentParser whose errors are one stderr line (no usage block), exit 2."""
-
-    def error(self, message):  # noqa: D401 - argparse API
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
 #: The flags take their ranges from the simulator's declarations (swarmsim/config.py): r_s is
 #: sensor.rs, P is locating.consensus (but < 1), and A_field is at most the largest arena's area.
 _RS = spec_of(SimConfig, "sensor.rs")
@@ -34,7 +27,7 @@ _area_arg = arg_type(_AREA)
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = _OneLineParser(
+    parser = OneLineParser(
         prog="python -m swarmsim.scaling",
         description=(
             "Scaling theory of Section 6 (Eq. 21-26): for target sensing radius RS "

@@ -165,14 +165,32 @@ def _loaded(client, timeline: str, t: float) -> bool:
     return bool(lines) and lines[0].end is not None and lines[0].end >= int(t * 1e9) * 0.99
 
 
+def _window_size(text: str) -> str:
+    """``--window-size``: WIDTHxHEIGHT in points, each an integer in [64, 8192]."""
+    width, sep, height = text.partition("x")
+    if not (sep and width.isdigit() and height.isdigit() and 64 <= int(width) <= 8192 and 64 <= int(height) <= 8192):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: WIDTHxHEIGHT, each an integer in [64, 8192]")
+    return f"{int(width)}x{int(height)}"
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m swarmsim.ui.screenshot", description=__doc__.split("\n\n")[0])
+    from swarmsim.schema import SEED_SPEC, Bounds, OneLineParser, Spec, arg_type
+
+    p = OneLineParser(prog="python -m swarmsim.ui.screenshot", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"PNG to write (default {DEFAULT_OUT})")
-    p.add_argument("--time", type=float, default=25.0, help="simulation time to show (default 25)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the default run (default 0)")
+    p.add_argument("--time", type=arg_type(Spec("time", "float", False, Bounds(ge=0.0, le=1e6))), default=25.0,
+                   help="simulation time to show (default 25)")
+    p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0, help="seed of the default run (default 0)")
     p.add_argument("--rrd", type=Path, help="screenshot this recording instead of running the simulation")
-    p.add_argument("--window-size", default=WINDOW_SIZE, help=f"viewer size in points (default {WINDOW_SIZE})")
+    p.add_argument("--window-size", type=_window_size, default=WINDOW_SIZE,
+                   help=f"viewer size in points, WIDTHxHEIGHT (default {WINDOW_SIZE})")
     args = p.parse_args(argv)
+    if args.rrd is None:
+        from swarmsim.config import SimConfig
+
+        duration = SimConfig().duration
+        if args.time > duration:
+            p.error(f"argument --time: {args.time:g} is past the default run's end; allowed: a number in [0, {duration:g}]")
 
     why = missing_graphics()
     if why:
