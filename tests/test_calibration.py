@@ -36,16 +36,36 @@ def test_windows_and_tolerances_replace_the_rules_part_of_the_grid():
     assert calibration.parse_values("0.05,1e-2", "locating.tolerance") == (0.05, 0.01)
 
 
+def test_threshold_flags_replace_the_thresholds_part_of_the_grid(tmp_path, monkeypatch):
+    assert calibration.parse_values("12, 14,12", calibration.THRESHOLD_UNITS) == (12.0, 14.0)
+    seen = {}
+
+    def fake_run_sweep(tasks, *args, **kwargs):  # the grid's tasks, then stop before any trial runs
+        seen["U_bar"] = sorted({t.config.filters.U_bar for t in tasks})
+        seen["L_bar"] = sorted({t.config.filters.L_bar for t in tasks})
+        raise SystemExit(0)
+
+    monkeypatch.setattr(calibration, "run_sweep", fake_run_sweep)
+    with pytest.raises(SystemExit):
+        calibration.main(["--entry-thresholds", "12,14", "--exit-thresholds", "9", "--windows", "12",
+                          "--tolerances", "0.015", "--workers", "1", "--out", str(tmp_path / "cal"), "--quiet"])
+    assert seen["U_bar"] == pytest.approx([12 * calibration.LLR, 14 * calibration.LLR])
+    assert seen["L_bar"] == pytest.approx([-9 * calibration.LLR])
+
+
 @pytest.mark.parametrize("flags, name", [
     (["--windows", "0"], "--windows"), (["--windows", "3.5"], "--windows"), (["--windows", "4,"], "--windows"),
     (["--tolerances", "0"], "--tolerances"), (["--tolerances", "nan"], "--tolerances"),
-    (["--tolerances", "x"], "--tolerances"), (["--workers", "0"], "--workers"), (["--trials", "0"], "--trials")])
+    (["--tolerances", "x"], "--tolerances"), (["--workers", "0"], "--workers"), (["--trials", "0"], "--trials"),
+    (["--entry-thresholds", "0"], "--entry-thresholds"), (["--exit-thresholds", "4,x"], "--exit-thresholds"),
+    (["--exit-thresholds", "-3"], "--exit-thresholds"), (["--seed", "-1"], "--seed")])
 def test_bad_flags_are_refused_in_one_line_before_any_work(tmp_path, capsys, flags, name):
     out = tmp_path / "cal"
     with pytest.raises(SystemExit) as exit_:
         calibration.main([*flags, "--out", str(out)])
     assert exit_.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1  # no usage block
     assert name in err[-1] and ("allowed" in err[-1] or "must be" in err[-1])
     assert not out.exists()
 

@@ -18,7 +18,8 @@ Each candidate of a grid over them runs ``--trials`` trials of case 1 row 4* (20
            of log(ours / paper)^2,
 
 all three together, on the same seeds for every candidate. ``--windows`` and ``--tolerances`` replace the
-stabilisation rule's part of the grid (the thresholds' and Q's stay). The ``--top`` best are run again
+stabilisation rule's part of the grid, ``--entry-thresholds`` and ``--exit-thresholds`` (Ū and |L̄|, in
+log-likelihood units) the thresholds' part; Q's and the start's stay. The ``--top`` best are run again
 on ``--confirm`` fresh seeds and the best of those is the answer, printed as the preset's
 values. Trials go through the sweep runner (``trials.csv`` in ``--out``, resumable: rerun the
 same command after a kill). Nothing here is checked against any other row: that is the
@@ -36,7 +37,7 @@ from pathlib import Path
 
 from swarmsim.config import SimConfig, with_overrides
 from swarmsim.presets import PAPER_RULES, _merge
-from swarmsim.schema import arg_type, spec_of
+from swarmsim.schema import SEED_SPEC, Bounds, OneLineParser, Spec, arg_type, spec_of
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
 from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text
 from swarmsim.sweeps.runner import run_sweep
@@ -57,6 +58,9 @@ GRID = {
     "tolerance": (0.01, 0.015, 0.02, 0.03),
     "warm_start": (False, True),
 }
+#: A CUSUM threshold of the grid, Ū or |L̄| (``U_llr``, ``L_llr``), as ``--entry-thresholds`` and
+#: ``--exit-thresholds`` take it: no config field holds it in these units.
+THRESHOLD_UNITS = Spec("threshold", "float", False, Bounds(gt=0.0, le=1e4, unit="log-likelihood units"))
 METRICS = ("time_per_registration", "avg_error", "false_register_pct")
 PAPER_KEYS = {"time_per_registration": "avg_time", "avg_error": "avg_error", "false_register_pct": "false_register_pct"}
 
@@ -77,10 +81,11 @@ def candidates(grid: dict = GRID) -> list[dict]:
     return [dict(zip(keys, values)) for values in itertools.product(*(grid[k] for k in keys))]
 
 
-def parse_values(text: str, key: str) -> tuple:
+def parse_values(text: str, key: str | Spec) -> tuple:
     """``"3,4,6"`` -> (3, 4, 6): each item parsed and range-checked by the config field ``key``'s
-    own declaration (``schema.arg_type``); ValueError naming the bad part and what is allowed."""
-    spec = spec_of(SimConfig, key)
+    own declaration (or by the :class:`~swarmsim.schema.Spec` given; ``schema.arg_type``);
+    ValueError naming the bad part and what is allowed."""
+    spec = key if isinstance(key, Spec) else spec_of(SimConfig, key)
     one = arg_type(spec)
     plural = spec.allowed().replace("an integer", "integers", 1).replace("a finite number", "numbers", 1)
     values = []
@@ -123,17 +128,23 @@ def score(records: list[dict], paper: dict) -> dict[str, dict]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=40, help="trials per candidate in the grid (default 40)")
     p.add_argument("--top", type=int, default=5, help="candidates confirmed on fresh seeds (default 5)")
     p.add_argument("--confirm", type=int, default=100, help="trials per confirmed candidate (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0, help="base seed (default 0)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: the CPUs available)")
     p.add_argument("--out", default="results/calibration", help="output folder (default results/calibration)")
     p.add_argument("--windows", default=",".join(map(str, GRID["window"])),
                    help="the stabilisation windows of the grid, comma-separated (default %(default)s)")
     p.add_argument("--tolerances", default=",".join(f"{t:g}" for t in GRID["tolerance"]),
                    help="the stabilisation tolerances of the grid, comma-separated (default %(default)s)")
+    p.add_argument("--entry-thresholds", default=",".join(f"{u:g}" for u in GRID["U_llr"]),
+                   help="the CUSUM entry thresholds Ū of the grid, in log-likelihood units, comma-separated "
+                        "(default %(default)s)")
+    p.add_argument("--exit-thresholds", default=",".join(f"{u:g}" for u in GRID["L_llr"]),
+                   help="the CUSUM exit thresholds |L̄| of the grid, in log-likelihood units, comma-separated "
+                        "(default %(default)s)")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     for name in ("trials", "top", "confirm"):
@@ -150,6 +161,11 @@ def main(argv=None) -> int:
         search["tolerance"] = parse_values(args.tolerances, "locating.tolerance")
     except ValueError as e:
         p.error(f"argument --tolerances: {e}")
+    for flag, key in (("--entry-thresholds", "U_llr"), ("--exit-thresholds", "L_llr")):
+        try:
+            search[key] = parse_values(getattr(args, flag[2:].replace("-", "_")), THRESHOLD_UNITS)
+        except ValueError as e:
+            p.error(f"argument {flag}: {e}")
     paper = next(r for r in paper_rows() if r["case"] == 1 and r["row"] == "4*")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
