@@ -62,7 +62,8 @@ GUARD = True
 def add_fault_flags(parser: argparse.ArgumentParser) -> None:
     """The run CLI's fault flags (``--fail-agents K@T``, ``--sensor-dropout P``, ``--noise SPEC``)."""
     parser.add_argument("--fail-agents", type=_fail_spec, metavar="K@T", help="as python -m swarmsim.run")
-    parser.add_argument("--sensor-dropout", type=arg_type(spec_of(SimConfig, "faults.sensor_dropout")), metavar="P", help="as python -m swarmsim.run")
+    parser.add_argument("--sensor-dropout", type=arg_type(spec_of(SimConfig, "faults.sensor_dropout")), metavar="P",
+                        help="as python -m swarmsim.run")
     parser.add_argument("--noise", type=_noise_spec, metavar="SPEC", help="as python -m swarmsim.run")
 
 

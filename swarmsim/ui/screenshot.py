@@ -169,7 +169,8 @@ def _window_size(text: str) -> str:
     """``--window-size``: WIDTHxHEIGHT in points, each an integer in [64, 8192]."""
     width, sep, height = text.partition("x")
     if not (sep and width.isdigit() and height.isdigit() and 64 <= int(width) <= 8192 and 64 <= int(height) <= 8192):
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: WIDTHxHEIGHT, each an integer in [64, 8192]")
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed; allowed: WIDTHxHEIGHT, each an integer in [64, 8192]")
     return f"{int(width)}x{int(height)}"
 
 
@@ -190,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
 
         duration = SimConfig().duration
         if args.time > duration:
-            p.error(f"argument --time: {args.time:g} is past the default run's end; allowed: a number in [0, {duration:g}]")
+            p.error(f"argument --time: {args.time:g} is past the default run's end; "
+                    f"allowed: a number in [0, {duration:g}]")
 
     why = missing_graphics()
     if why:
