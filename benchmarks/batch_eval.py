@@ -99,6 +99,7 @@ from swarmsim.loop.stepper import DONE, LoopArrays, LoopSettings, actuate_phase 
 from swarmsim.world.assembly import Arena, Vehicle, World, build_world, read_planar_state  # noqa: E402
 from swarmsim.world.sensing import sense, target_lookup  # noqa: E402
 from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, count_arg, spec_of  # noqa: E402
+from swarmsim.sweeps.runner import progress_bar  # noqa: E402
 
 GAP = 5.0  # arenas are L + GAP apart along x
 
@@ -521,6 +522,7 @@ def main(argv=None) -> dict:
     if args.warm_steps > math.ceil(round(cfg.duration / cfg.control_dt, 9)):
         p.error("--warm-steps must not exceed the duration's control steps")
     ci, N = cfg.control_interval, cfg.n_agents
+    bar = progress_bar(2 + len(args.batches), "batch_eval", unit="part")  # the baseline, the fits, each B
     vehicle = Vehicle.load(cfg.vehicle)
     state = flocked_state(cfg, args.seed, args.warm_steps)
     single = build_world(cfg.arena_size, N, vehicle, cfg.timestep)
@@ -530,6 +532,7 @@ def main(argv=None) -> dict:
     loop1, loop1_cpu, n_steps = step_cost.loop_us(cfg, args.seed, args.rounds)
     floor1, _ = step_cost.floor_us(cfg, args.seed, n_steps, args.rounds)
     loop1_phys, _ = step_cost.replay_us(cfg, args.seed, args.rounds)
+    bar.update()
 
     # (d) fits.
     synth = fit_cost_synthetic(cfg, 200, 200, args.rounds, args.seed)
@@ -537,6 +540,7 @@ def main(argv=None) -> dict:
     fits = fit_count_trial(cfg, args.seed)
     fits_per_trial_step_us = fits["fits"] * fits["fit_us"] / fits["sim_steps"]
     fits_per_trial_step_synth = fits["fits"] * fit_us / fits["sim_steps"]
+    bar.update()
 
     per_b = {}
     for B in args.batches:
@@ -565,6 +569,8 @@ def main(argv=None) -> dict:
              "full_model_batched_us": round(full_b, 2), "full_model_separate_us": round(full_s, 2),
              "full_brief_formula_batched_us": round(brief_b, 2)}
         per_b[B] = r
+        bar.update()
+    bar.close()
 
     # The table.
     Bs = args.batches

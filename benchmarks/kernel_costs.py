@@ -44,6 +44,7 @@ from swarmsim.loop import stepper  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
 from swarmsim.world.sensing import sense  # noqa: E402
 from swarmsim.schema import OneLineParser  # noqa: E402
+from swarmsim.sweeps.runner import progress_bar  # noqa: E402
 
 
 @njit(fastmath=VECTOR_FASTMATH)
@@ -250,8 +251,13 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     if args.reps < 1:
         parser.error("--reps must be >= 1")
-    r = {**elementwise(args.reps), **fits(max(1, args.reps // 20)), **forces(args.reps * 10),
-         **world_kernels(args.reps * 10), **stage_timers()}
+    r = {}
+    parts = (lambda: elementwise(args.reps), lambda: fits(max(1, args.reps // 20)), lambda: forces(args.reps * 10),
+             lambda: world_kernels(args.reps * 10), stage_timers)
+    with progress_bar(len(parts), "kernel_costs", unit="part") as bar:
+        for part in parts:
+            r.update(part())
+            bar.update()
     for name in ("exp", "sincos", "atan2"):
         print(f"{name:8s} {r[name + '_ns']:6.2f} ns an element (libm's {r[name + '_libm_ns']:.2f})")
     print(f"fit_target {r['fit_us']:.2f} µs, one_or_two {r['one_or_two_us']:.2f} µs "

@@ -37,6 +37,7 @@ from swarmsim.analysis.metrics import compute_metrics  # noqa: E402
 from swarmsim.config import SimConfig, with_overrides  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
 from swarmsim.schema import OneLineParser  # noqa: E402
+from swarmsim.sweeps.runner import progress_bar  # noqa: E402
 
 CONFIGS = {
     "default preset": {},
@@ -101,8 +102,11 @@ def main(argv=None) -> dict:
     if args.seeds < 1 or args.workers < 1:
         p.error("--seeds and --workers must be integers >= 1")
     jobs = [(name, seed) for name in CONFIGS for seed in range(args.seeds)]
-    with ProcessPoolExecutor(args.workers) as pool:
-        results = list(pool.map(_job, jobs))
+    results = []
+    with ProcessPoolExecutor(args.workers) as pool, progress_bar(len(jobs), "locating_phases") as bar:
+        for result in pool.map(_job, jobs):
+            results.append(result)
+            bar.update()
     report = {}
     for name in CONFIGS:
         runs = [r for n, r in results if n == name]

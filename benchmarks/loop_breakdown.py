@@ -95,6 +95,7 @@ from swarmsim.config import SimConfig, apply_preset  # noqa: E402
 from swarmsim.presets import PRESETS  # noqa: E402
 from swarmsim.loop.simulation import Simulation, signal_profile  # noqa: E402
 from swarmsim.schema import OneLineParser  # noqa: E402
+from swarmsim.sweeps.runner import progress_bar  # noqa: E402
 from step_cost import _replay_steps, add_fault_flags, faults_from, refuse_bad_config  # noqa: E402  (benchmarks/step_cost.py, beside this script)
 
 NO_CHANGE, NO_DAMPING = np.zeros(0, dtype=np.int64), np.zeros((0, 0))  # _replay_steps without damping changes
@@ -503,13 +504,19 @@ def main(argv=None) -> dict:
     cfg = dataclasses.replace(cfg, faults=faults_from(args))
     refuse_bad_config(p, cfg)
     seeds = list(range(1, args.trials + 1))
+    bar = progress_bar(4, "loop_breakdown", unit="part")  # (a), the registers, the fits, (c)
     parts = loop_parts(cfg, seeds)
+    bar.update()
     registers = record_registers(cfg, seeds)
+    bar.update()
     if len(registers) != parts["fits_per_trial"] * len(seeds):
         raise SystemExit(f"loop_breakdown: {len(registers)} registers recorded, but the loop made "
                          f"{parts['fits_per_trial'] * len(seeds):.0f} fits: update this script")
     fits = fit_costs(cfg, registers) if registers else {"registers": 0}
+    bar.update()
     split = loop_by_difference(cfg, seeds)
+    bar.update()
+    bar.close()
     print(f"world: {cfg.n_agents} {cfg.vehicle} agents, {cfg.n_swarms} swarms, {cfg.n_targets} targets, duration "
           f"{cfg.duration}, timestep {cfg.timestep}, control_interval {cfg.control_interval}, {cfg.faults}; seeds "
           f"{seeds}, no early end; {parts['physics_steps']} physics steps; {os.cpu_count()} CPUs")

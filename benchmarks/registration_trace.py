@@ -49,6 +49,7 @@ from swarmsim.config import PRESET_NAMES, SimConfig, apply_preset  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
 from swarmsim.sweeps.tables import CASES, ROW_LABELS, table_config, table_seed  # noqa: E402
 from swarmsim.schema import OneLineParser  # noqa: E402
+from swarmsim.sweeps.runner import progress_bar  # noqa: E402
 
 #: A phase that starts this soon after its swarm's previous registration is a re-trigger.
 RETRIGGER_WINDOW = 0.2
@@ -173,8 +174,11 @@ def main(argv=None) -> dict:
     if args.trials < 1 or args.workers < 1:
         p.error("--trials and --workers must be integers >= 1")
     jobs = [(args.preset, c, label, k) for c, label in rows for k in range(args.trials)]
-    with ProcessPoolExecutor(args.workers) as pool:
-        results = list(pool.map(_job, jobs))
+    results = []
+    with ProcessPoolExecutor(args.workers) as pool, progress_bar(len(jobs), "registration_trace") as bar:
+        for result in pool.map(_job, jobs):
+            results.append(result)
+            bar.update()
     report = {}
     for c, label in rows:
         traced = [trace for key, trace in results if key == (c, label)]

@@ -52,6 +52,7 @@ from swarmsim.loop.batch import run_batch
 from swarmsim.loop.simulation import Simulation, run_trial
 from swarmsim.loop.stepper import _mj_step
 from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, spec_of
+from swarmsim.sweeps.runner import progress_bar
 from swarmsim.ui.run import _fail_spec, _noise_spec
 from swarmsim.world.assembly import Vehicle, VehicleError
 
@@ -180,13 +181,15 @@ def loop_us(cfg: SimConfig, seed: int, rounds: int, stepped: bool = False) -> tu
     return statistics.median(out), statistics.median(cpu), steps
 
 
-def trials_per_minute(cfg: SimConfig, seeds: list[int]) -> tuple[float, float]:
+def trials_per_minute(cfg: SimConfig, seeds: list[int], bar=None) -> tuple[float, float]:
     """(trials per minute on one core, mean seconds per trial) from timed trials, build included."""
     walls = []
     for seed in seeds:
         t0 = time.perf_counter()
         run_trial(cfg, seed)
         walls.append(time.perf_counter() - t0)
+        if bar is not None:
+            bar.update()
     mean = statistics.fmean(walls)
     return 60.0 / mean, mean
 
@@ -264,7 +267,7 @@ def numba_compile_times() -> dict:
             "numba_first_call_cached_s": round(warm["first_run_s"] - warm["second_run_s"], 2)}
 
 
-def interleaved(cfg: SimConfig, seeds: list[int], rounds: int) -> dict:
+def interleaved(cfg: SimConfig, seeds: list[int], rounds: int, bar=None) -> dict:
     """Loop, floor, replay and stepped loop of every seed's world, measured back to back in each of
     ``rounds`` rounds.
 
@@ -274,7 +277,8 @@ def interleaved(cfg: SimConfig, seeds: list[int], rounds: int) -> dict:
     A round's figures are over all the seeds together (total time over total physics steps):
     one trial's cost depends on how often its swarms locate, which the seed decides (one seed's
     ratio was 1.26 and another's 1.43 for the same hovercraft world), so one seed is not the
-    world's cost. ``ratio_by_seed`` is each seed's own median ratio, to show that spread."""
+    world's cost. ``ratio_by_seed`` is each seed's own median ratio, to show that spread.
+    ``bar``: a progress bar advanced once per seed of a round, between the timed parts."""
     _fresh(cfg, seeds[0]).run(early_end=False)  # kernels loaded, caches hot
     keys = ("loop", "loop_cpu", "floor", "floor_cpu", "replay", "replay_cpu", "step")
     per = {k: [] for k in keys}
@@ -294,6 +298,8 @@ def interleaved(cfg: SimConfig, seeds: list[int], rounds: int) -> dict:
                 total[k] += v * steps  # µs of this seed's whole run
             by_seed[seed].append(loop_r / floor_r)
             n_steps += steps
+            if bar is not None:
+                bar.update()
         for k in keys:
             per[k].append(total[k] / n_steps)
         ratios.append(total["loop"] / total["floor"])
@@ -308,12 +314,13 @@ def interleaved(cfg: SimConfig, seeds: list[int], rounds: int) -> dict:
 
 
 def measure(cfg: SimConfig, seeds: list[int], rounds: int, trials: int) -> dict:
-    m = interleaved(cfg, seeds, rounds)
+    with progress_bar(rounds * len(seeds) + 2 * trials, "step_cost", unit="run") as bar:
+        m = interleaved(cfg, seeds, rounds, bar)
+        trial_seeds = list(range(100, 100 + trials))
+        tpm1, s1 = trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), trial_seeds, bar)
+        tpm2, s2 = trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), trial_seeds, bar)
     loop, loop_cpu, floor, floor_cpu = m["loop"], m["loop_cpu"], m["floor"], m["floor_cpu"]
     replay, replay_cpu, step_loop, n_steps = m["replay"], m["replay_cpu"], m["step"], m["physics_steps"]
-    trial_seeds = list(range(100, 100 + trials))
-    tpm1, s1 = trials_per_minute(dataclasses.replace(cfg, duration=50.0, n_targets=20), trial_seeds)
-    tpm2, s2 = trials_per_minute(dataclasses.replace(cfg, duration=200.0, n_targets=5), trial_seeds)
     return {
         "floor_us": round(floor, 2), "loop_us": round(loop, 2), "ratio": round(m["ratio"], 3),
         "floor_cpu_us": round(floor_cpu, 2), "loop_cpu_us": round(loop_cpu, 2),

@@ -28,7 +28,8 @@ from swarmsim.schema import OneLineParser, count_arg  # noqa: E402
 
 
 def timed_sweep(out: Path, trials: int, workers: int | None, rows: str | None = None, cases: str | None = None) -> float:
-    cmd = [sys.executable, "-m", "swarmsim.experiments", "tables", "--trials", str(trials), "--out", str(out), "--quiet"]
+    # Not --quiet: the sweep's own progress bar shows (on a terminal), as README's command does.
+    cmd = [sys.executable, "-m", "swarmsim.experiments", "tables", "--trials", str(trials), "--out", str(out)]
     if workers is not None:
         cmd += ["--workers", str(workers)]
     if rows:

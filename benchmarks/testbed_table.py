@@ -45,6 +45,7 @@ from swarmsim.scenarios import SCENARIOS
 from swarmsim.sweeps.stats import mean_ci
 from swarmsim.testbed.link import LocalClient, TestbedLink
 from swarmsim.testbed.remote import NodeProcess, RemoteClient, free_port
+from swarmsim.sweeps.runner import progress_bar
 from swarmsim.ui.run import summary_dict
 from swarmsim.schema import OneLineParser
 
@@ -221,6 +222,7 @@ def main(argv=None) -> str:
     node_start = time.perf_counter() - t0
     rows, records, identical, tick_times = {}, [], {}, []
     per_step_wall, reference = [], {}
+    bar = progress_bar(len(CONDITIONS) * len(seeds), "testbed_table", unit="run")
     try:
         for label, overrides, remote, compare_to in CONDITIONS:
             rows[label] = []
@@ -233,6 +235,7 @@ def main(argv=None) -> str:
                           "true_found": m.true_found, "registered": m.registered, "wall_s": wall}
                 rows[label].append(values)
                 records.append({"condition": label, "seed": seed, **values})
+                bar.update()
                 if not remote:
                     reference[(label, seed)] = comparable(result, cfg)
                 if compare_to is not None:
@@ -243,8 +246,9 @@ def main(argv=None) -> str:
                     else:
                         ref = reference[(compare_to, seed)]
                     identical.setdefault(label, []).append(comparable(result, cfg) == ref)
-            print(f"{label}: done ({time.perf_counter() - started:.0f} s)", file=sys.stderr)
+            bar.write(f"{label}: done ({time.perf_counter() - started:.0f} s)", file=sys.stderr)
     finally:
+        bar.close()
         node.stop()
     station = station_step_cost(base, 0)
     raw = raw_transport()

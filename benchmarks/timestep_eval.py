@@ -33,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout
 from swarmsim.config import SimConfig  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
 from swarmsim.schema import OneLineParser, arg_type, spec_of  # noqa: E402
+from swarmsim.sweeps.runner import progress_bar  # noqa: E402
 
 CONFIGS = [(0.01, 5), (0.02, 2), (0.02, 3), (0.025, 2), (0.05, 1), (0.01, 10), (0.02, 5)]
 
@@ -78,8 +79,11 @@ def main(argv=None) -> dict:
 
     Simulation(dataclasses.replace(SimConfig(), duration=1.0), 0).run()  # kernels loaded before the workers fork
     jobs = [(dt, ci, s, args.duration) for dt, ci in CONFIGS for s in range(args.seeds)]
-    with ProcessPoolExecutor(args.workers) as ex:
-        rows = list(ex.map(one, jobs))
+    rows = []
+    with ProcessPoolExecutor(args.workers) as ex, progress_bar(len(jobs), "timestep_eval") as bar:
+        for row in ex.map(one, jobs):
+            rows.append(row)
+            bar.update()
     if args.out:
         with open(args.out, "w") as f:
             json.dump(rows, f)

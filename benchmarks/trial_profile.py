@@ -27,6 +27,7 @@ from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import run_trial
 from swarmsim.world.assembly import Vehicle, _compile_world
 from swarmsim.schema import OneLineParser
+from swarmsim.sweeps.runner import progress_bar
 
 #: (label, file suffix, function name) of the parts reported; cumulative time of each.
 PARTS = [("the loop (Simulation._advance: compiled run_steps, refills)", "simulation.py", "_advance"),
@@ -72,8 +73,11 @@ def main(argv=None) -> dict:
     if args.trials < 1 or args.rounds < 1:
         p.error("--trials and --rounds must be integers >= 1")
     cfg = SimConfig()
-    prof = profile_trials(cfg, args.trials)
-    compile_s, copy_s = compile_vs_copy(cfg, args.rounds)
+    with progress_bar(2, "trial_profile", unit="part") as bar:  # the profiled trials, the compile timing
+        prof = profile_trials(cfg, args.trials)
+        bar.update()
+        compile_s, copy_s = compile_vs_copy(cfg, args.rounds)
+        bar.update()
     print(f"{args.trials} case-1 trials of the default world, one process: {prof['total_s']:.2f} s profiled")
     for label, share in prof["shares"].items():
         print(f"  {label:<48} {100 * share:5.1f}%")

@@ -42,19 +42,20 @@ import step_cost as step_cost_module  # noqa: E402  (the floor, loop and replay 
 from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import run_trial
 from swarmsim.sweeps import mean_ci
-from swarmsim.world.assembly import builtin_vehicles
+from swarmsim.world.assembly import Vehicle, VehicleError, builtin_vehicles
 from swarmsim.schema import OneLineParser
+from swarmsim.sweeps.runner import progress_bar
 
 METRICS = ("avg_time", "avg_error", "false_register_pct")
 
 
-def step_cost(cfg: SimConfig, seeds: list[int], rounds: int) -> dict:
+def step_cost(cfg: SimConfig, seeds: list[int], rounds: int, bar=None) -> dict:
     """benchmarks/step_cost.py's interleaved measurement for this vehicle: the loop
     (``Simulation.run``, the compiled loop every vehicle uses, whole duration, no early end), the
     floor (bare mj_step, zero controls, same world and start, as many steps) and the loop's own
     trajectory replayed through bare mj_step (its physics without the algorithm), back to back in
     each round; the ratios are medians of the rounds' ratios."""
-    m = step_cost_module.interleaved(cfg, seeds, rounds)
+    m = step_cost_module.interleaved(cfg, seeds, rounds, bar)
     return {"floor_us_per_step": m["floor_cpu"], "loop_us_per_step": m["loop_cpu"],
             "replay_us_per_step": m["replay_cpu"], "step_cost_ratio": m["ratio_cpu"],
             "replay_ratio": m["replay_ratio_cpu"], "floor_wall_us": m["floor"], "loop_wall_us": m["loop"],
@@ -73,15 +74,23 @@ def main(argv=None) -> dict:
     if args.seeds < 0 or args.workers < 1 or args.rounds < 1 or args.timing_seeds < 1:
         p.error("--seeds must be >= 0, and --workers, --rounds and --timing-seeds >= 1")
     vehicles = args.vehicles or list(builtin_vehicles())
+    for v in vehicles:  # a bad name fails here, not in a worker
+        try:
+            Vehicle.load(v)
+        except VehicleError as e:
+            p.error(f"argument --vehicles: {' '.join(str(e).split())}")
     base = SimConfig()
     configs = {v: dataclasses.replace(base, vehicle=v) for v in vehicles}
     seeds = list(range(args.seeds))
 
+    bar = progress_bar(len(vehicles) * (len(seeds) + args.rounds * args.timing_seeds), "vehicle_cost", unit="run")
     t0 = time.perf_counter()
     trials = {}
     if seeds:
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
             futures = {(v, s): pool.submit(run_trial, configs[v], s) for v in vehicles for s in seeds}
+            for f in futures.values():
+                f.add_done_callback(lambda _: bar.update())
             trials = {key: f.result() for key, f in futures.items()}
     sweep_seconds = time.perf_counter() - t0
 
@@ -94,8 +103,9 @@ def main(argv=None) -> dict:
             entry[metric] = {"mean": mean, "ci95": half, "n": n}
         entry["true_found_mean"] = statistics.fmean(r["true_found"] for r in rows) if rows else float("nan")
         entry["false_registers_total"] = sum(r["false_registers"] for r in rows)
-        entry.update(step_cost(configs[v], list(range(args.timing_seeds)), args.rounds))
+        entry.update(step_cost(configs[v], list(range(args.timing_seeds)), args.rounds, bar))
         report[v] = entry
+    bar.close()
 
     which = f"seeds 0-{args.seeds - 1}" if args.seeds else "timing only"
     print(f"case 1 (arena {base.arena_size:g}, {base.n_swarms} x {base.agents_per_swarm}, {base.search.policy}, "

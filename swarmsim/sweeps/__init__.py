@@ -43,7 +43,7 @@ from swarmsim.sweeps.engines import (
                                      make_engine,
 )
 from swarmsim.sweeps.files import atomic_savefig, atomic_write_csv, atomic_write_text
-from swarmsim.sweeps.runner import run_sweep
+from swarmsim.sweeps.runner import progress_bar, run_sweep
 from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci, summarize
 from swarmsim.sweeps.tasks import (
@@ -73,6 +73,7 @@ __all__ = [
     "derive_seed",
     "resolve_trial_fn",
     "trial_columns",
+    "progress_bar",
     "run_sweep",
     "read_trials",
     "final_records",

@@ -29,14 +29,19 @@ from swarmsim.sweeps.triallog import (
 )
 
 
+def progress_bar(total: int, desc: str, unit: str = "trial", initial: int = 0, **kwargs):
+    """A tqdm bar on stderr, hidden when stderr is not a TTY (a log file, a test, a pipe): the
+    sweeps' bar, and the benchmarks' (their rounds, worlds or trials)."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit=unit, file=sys.stderr,
+                disable=not sys.stderr.isatty(), dynamic_ncols=True, smoothing=0.05, **kwargs)
+
+
 def _progress_bar(progress, total: int, initial: int, desc: str):
     """A tqdm bar on stderr (off when stderr is not a TTY), a callable, or None."""
     if progress is True:
-        from tqdm.auto import tqdm
-
-        return tqdm(total=total, initial=initial, desc=desc, unit="trial", file=sys.stderr,
-                    disable=not sys.stderr.isatty(), dynamic_ncols=True, smoothing=0.05,
-                    postfix={"failed": 0})
+        return progress_bar(total, desc, initial=initial, postfix={"failed": 0})
     return None
 
 
