@@ -41,13 +41,13 @@ def timed_sweep(out: Path, trials: int, workers: int | None, rows: str | None = 
     return time.perf_counter() - start
 
 
-def main() -> int:
+def main(argv=None) -> int:
     p = OneLineParser(description=__doc__.splitlines()[0])
     p.add_argument("--trials", type=count_arg(), default=100)
     p.add_argument("--workers", type=count_arg(), default=None, help="default: every CPU")
     p.add_argument("--out", type=Path, default=None, help="keep the outputs here (default: a temporary folder)")
     p.add_argument("--efficiency", action="store_true", help="also measure the parallel efficiency (1 vs 2 workers)")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     result: dict = {"trials_per_row": args.trials, "trials": 18 * args.trials, "cpus": len(os.sched_getaffinity(0)),
                     "machine": platform.machine()}
     with tempfile.TemporaryDirectory() as tmp:

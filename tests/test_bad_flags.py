@@ -64,9 +64,7 @@ def _refused(call, capsys) -> str:
 def test_every_benchmark_refuses_an_unknown_flag_in_one_line(name, tmp_path, monkeypatch, capsys):
     module = _benchmark(name)
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", [f"{name}.py", "--no-such-flag"])
-    main = module.main
-    line = _refused(lambda: main(["--no-such-flag"]) if main.__code__.co_argcount else main(), capsys)
+    line = _refused(lambda: module.main(["--no-such-flag"]), capsys)
     assert "--no-such-flag" in line or "arguments are required" in line  # compare_tables' two folders come first
     assert list(tmp_path.iterdir()) == []
 
@@ -75,9 +73,7 @@ def test_every_benchmark_refuses_an_unknown_flag_in_one_line(name, tmp_path, mon
 def test_a_bad_value_is_refused_in_one_line_before_any_work(name, flags, named, tmp_path, monkeypatch, capsys):
     module = _benchmark(name)
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", [f"{name}.py", *flags])
-    main = module.main
-    line = _refused(lambda: main(flags) if main.__code__.co_argcount else main(), capsys)
+    line = _refused(lambda: module.main(flags), capsys)
     assert named in line and ("allowed" in line or "must be" in line), line
     assert list(tmp_path.iterdir()) == []
 

@@ -153,17 +153,12 @@ def main(argv=None) -> int:
     if args.workers is not None and args.workers < 1:
         p.error("--workers must be an integer >= 1")
     search = dict(GRID)
-    try:
-        search["window"] = parse_values(args.windows, "locating.window")
-    except ValueError as e:
-        p.error(f"argument --windows: {e}")
-    try:
-        search["tolerance"] = parse_values(args.tolerances, "locating.tolerance")
-    except ValueError as e:
-        p.error(f"argument --tolerances: {e}")
-    for flag, key in (("--entry-thresholds", "U_llr"), ("--exit-thresholds", "L_llr")):
+    for flag, key, spec in (("--windows", "window", "locating.window"),
+                            ("--tolerances", "tolerance", "locating.tolerance"),
+                            ("--entry-thresholds", "U_llr", THRESHOLD_UNITS),
+                            ("--exit-thresholds", "L_llr", THRESHOLD_UNITS)):
         try:
-            search[key] = parse_values(getattr(args, flag[2:].replace("-", "_")), THRESHOLD_UNITS)
+            search[key] = parse_values(getattr(args, flag[2:].replace("-", "_")), spec)
         except ValueError as e:
             p.error(f"argument {flag}: {e}")
     paper = next(r for r in paper_rows() if r["case"] == 1 and r["row"] == "4*")
