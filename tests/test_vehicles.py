@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -359,6 +360,28 @@ def test_user_vehicle_missing_an_element_is_refused(tmp_path, name, element, pat
     lines = cli.stderr.strip().splitlines()
     assert len(lines) == 1 and "argument --vehicle" in lines[0] and element in lines[0] and str(path) in lines[0]
     assert cli.stdout == ""
+
+
+@pytest.mark.parametrize("old, new, says", [
+    ('damping="0"', 'damping="nan"', "MuJoCo warns: XML contains a 'NaN'"),   # parsed, only warned about
+    ('damping="0"', 'damping="inf"', "dof_damping is not finite"),            # parsed without a warning
+    ('<motor name="fy" joint="y" class="point_mass"/>',                        # attached, silently dropped
+     '<motor name="fy" joint="y" class="point_mass"/><motor name="spare" joint="nojoint"/>',
+     "unknown transmission target 'nojoint'"),
+])
+def test_a_vehicle_with_a_bad_value_is_refused_before_any_step(tmp_path, old, new, says):
+    text = (VEHICLES_DIR / "point_mass" / "point_mass.xml").read_text()
+    assert old in text
+    path = tmp_path / "bad.xml"
+    path.write_text(text.replace(old, new))
+    with pytest.raises(VehicleError, match=re.escape(says)):
+        Vehicle.load(str(path))
+    proc = subprocess.run([sys.executable, "-m", "swarmsim.run", "--vehicle", str(path), "--no-rrd"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "argument --vehicle" in lines[0] and says in lines[0]
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["bad.xml"]  # no MUJOCO_LOG.TXT, no results/
 
 
 def test_a_car_its_adapter_cannot_drive_fails_at_load_with_one_line(tmp_path):

@@ -9,6 +9,7 @@ step loop reads state and writes controls without model look-ups.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import threading
@@ -129,6 +130,30 @@ class VehicleError(ValueError):
     """A vehicle file that does not meet the vehicle contract."""
 
 
+def _one_line(exc: Exception | str) -> str:
+    """MuJoCo's messages span lines: the whole of one, on one line."""
+    text = "; ".join(" ".join(line.split()) for line in str(exc).splitlines() if line.strip())
+    return text.replace(":;", ":") or type(exc).__name__
+
+
+#: MuJoCo's warning handler is one global: a vehicle is parsed under it by one thread at a time.
+_WARNING_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _mujoco_warnings():
+    """MuJoCo's warnings while the block runs, collected instead of printed (its default handler
+    also appends them to MUJOCO_LOG.TXT in the working folder)."""
+    caught: list[str] = []
+    with _WARNING_LOCK:
+        previous = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(caught.append)
+        try:
+            yield caught
+        finally:
+            mujoco.set_mju_user_warning(previous)
+
+
 def builtin_vehicles() -> dict[str, Path]:
     """Built-in vehicles: every models/vehicles/<name>/<name>.xml."""
     return {p.name: p / f"{p.name}.xml" for p in sorted(VEHICLES_DIR.iterdir()) if (p / f"{p.name}.xml").is_file()}
@@ -174,13 +199,14 @@ class Vehicle:
 
     @classmethod
     def _load(cls, path: Path) -> "Vehicle":
-        try:
-            spec = mujoco.MjSpec.from_file(str(path))
-        except Exception as exc:  # MuJoCo's parser errors are multi-line: keep them whole, on one line
-            text = "; ".join(" ".join(line.split()) for line in str(exc).splitlines() if line.strip())
-            text = text.replace(":;", ":") or type(exc).__name__
-            raise VehicleError(f"vehicle file {path} cannot be parsed as MJCF ({text}); allowed: a MuJoCo XML "
-                               "vehicle file meeting models/vehicles/README.md") from None
+        allowed = "allowed: a MuJoCo XML vehicle file meeting models/vehicles/README.md"
+        with _mujoco_warnings() as warnings:
+            try:
+                spec = mujoco.MjSpec.from_file(str(path))
+            except Exception as exc:  # MuJoCo's parser errors are multi-line: keep them whole, on one line
+                raise VehicleError(f"vehicle file {path} cannot be parsed as MJCF ({_one_line(exc)}); {allowed}") from None
+        if warnings:  # e.g. a NaN in an attribute, which MuJoCo parses and only warns about
+            raise VehicleError(f"vehicle file {path}: MuJoCo warns: {_one_line(warnings[0])}; {allowed}")
         missing = []
         if spec.body(CONTRACT_BODY) is None:
             missing.append(f"body '{CONTRACT_BODY}'")
@@ -209,6 +235,10 @@ class Vehicle:
                 missing.append("hinge joint 'yaw'")
         if missing:
             raise VehicleError(f"vehicle file {path} does not meet the vehicle contract: missing {', '.join(missing)}")
+        try:  # alone, as its own scene would: a copy, or an attached one, drops an actuator on a missing joint
+            spec.compile()
+        except Exception as exc:
+            raise VehicleError(f"vehicle file {path} does not compile ({_one_line(exc)}); {allowed}") from None
         yaw = spec.joint("yaw")
         description = next((t.data for t in spec.texts if t.name == DESCRIPTION_TEXT), spec.modelname)
         vehicle = cls(path=path, adapter=adapter, actuators=ADAPTER_ACTUATORS[adapter],
@@ -227,9 +257,13 @@ class Vehicle:
             world = build_world(4.0, 1, self)
             ADAPTERS[self.adapter](1, world.adapter_params())
         except Exception as exc:  # MuJoCo's compiler errors and the adapters' ValueErrors alike
-            first = "; ".join(" ".join(line.split()) for line in str(exc).splitlines() if line.strip())
-            first = first.replace(":;", ":") or type(exc).__name__
-            raise VehicleError(f"vehicle file {self.path}: {first}") from None
+            raise VehicleError(f"vehicle file {self.path}: {_one_line(exc)}") from None
+        model = world.model
+        for name in sorted(dir(model)):
+            value = getattr(model, name, None) if not name.startswith("_") else None
+            if isinstance(value, np.ndarray) and value.dtype.kind == "f" and not np.isfinite(value).all():
+                raise VehicleError(f"vehicle file {self.path}: the compiled model's {name} is not finite; "
+                                   "allowed: finite numbers in every attribute")
 
     def spec(self) -> mujoco.MjSpec:
         """A fresh spec of the vehicle: a copy of the file parsed once (20x cheaper than parsing)."""
