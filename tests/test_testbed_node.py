@@ -237,7 +237,7 @@ def test_a_state_file_that_is_not_one_is_refused_on_one_line(tmp_path):
     bad.write_text("hello")
     proc = subprocess.run([sys.executable, "-m", "controllers.node", "--listen", f"tcp/127.0.0.1:{free_port()}",
                            "--state", str(bad)], capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert proc.returncode == 1 and len(proc.stderr.splitlines()) == 1 and "not a controller node state" in proc.stderr
+    assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1 and "not a controller node state" in proc.stderr
 
 
 # -- bad messages change nothing --------------------------------------------------------------------------

@@ -74,8 +74,12 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    if args.state is not None and args.state.is_dir():
-        parser().error(f"argument --state: {args.state} is a directory; allowed: a file path")
+    if args.state is not None:
+        from controllers.node.state import STATE_ALLOWED, state_path_problem
+
+        problem = state_path_problem(args.state)
+        if problem is not None:  # refused now, not at the first checkpoint, mid-run
+            parser().error(f"argument --state: {problem}; allowed: {STATE_ALLOWED}")
     from controllers.node.server import main as serve
 
     return serve(args)

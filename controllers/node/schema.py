@@ -311,6 +311,9 @@ def decode_json(data: bytes, what: str) -> dict:
         message = json.loads(bytes(data).decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise SchemaError(f"{what} is not UTF-8 JSON ({str(exc).splitlines()[0]}); allowed: a JSON object") from None
+    except RecursionError:  # json's decoder recurses once per nesting level
+        raise SchemaError(f"{what} is nested too deeply for JSON's decoder; allowed: a JSON object of this "
+                          f"schema (a few levels deep)") from None
     if not isinstance(message, dict):
         raise SchemaError(f"{what} is not a JSON object; allowed: a JSON object")
     if message.get("schema") != CONFIG_SCHEMA:

@@ -127,9 +127,9 @@ class Node:
         try:
             self.config, self.station = state["config"], state["station"]
             self.last_tick, self.last_reply = int(state["last_tick"]), bytes(state["last_reply"])
+            self.run, self.mode, self.digest = int(self.config["run"]), self.config["mode"], config_digest(self.config)
         except (KeyError, TypeError, ValueError):
             raise StateError(f"state file {self.state_path} is damaged (missing parts)") from None
-        self.run, self.mode, self.digest = int(self.config["run"]), self.config["mode"], config_digest(self.config)
         return True
 
     def open(self) -> None:
@@ -274,6 +274,10 @@ class Node:
             except schema.SchemaError as exc:
                 self.log(f"configure message: {exc}")
                 reply = {"ok": False, "error": str(exc)}
+            except Exception as exc:  # noqa: BLE001 - nothing a message holds may stop the node
+                problem = f"could not be handled ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+                self.log(f"configure message: {problem}")
+                reply = {"ok": False, "error": problem}
             query.reply(self.keys["configure"], schema.encode_json({"schema": schema.CONFIG_SCHEMA, **reply}))
 
 
@@ -281,9 +285,9 @@ def main(args) -> int:
     node = Node(args.listen, args.fleet, args.state, args.checkpoint_every, args.exit_with_parent, fault=args.fault)
     try:
         resumed = node.resume_from_state()
-    except StateError as exc:
-        sys.stderr.write(f"{PROG}: error: {exc}\n")
-        return 1
+    except StateError as exc:  # bad input, like a bad flag: refused before the node serves
+        sys.stderr.write(f"{PROG}: error: argument --state: {exc}\n")
+        return 2
     warm_up()
 
     def stop(signum, frame):  # noqa: ARG001

@@ -20,6 +20,7 @@ import math
 import sys
 from pathlib import Path
 
+from controllers.node.state import STATE_ALLOWED, state_path_problem
 from controllers.node.transport import ENDPOINT_ALLOWED, check_endpoint
 from swarmsim.testbed.link import TestbedError  # noqa: F401  (run.py catches it)
 from swarmsim.testbed.profiles import PROFILES, TestbedConfigError
@@ -78,8 +79,10 @@ def check_flags(args: argparse.Namespace, parser: argparse.ArgumentParser) -> No
     if args.node_state is not None and args.node is not None:
         parser.error("argument --node-state: a node given by --node keeps its own state (its --state); allowed: "
                      "--node-state for a node this run starts")
-    if args.node_state is not None and args.node_state.is_dir():
-        parser.error(f"argument --node-state: {args.node_state} is a directory; allowed: a file path")
+    if args.node_state is not None:
+        problem = state_path_problem(args.node_state)
+        if problem is not None:  # else the node this run starts fails at its first checkpoint
+            parser.error(f"argument --node-state: {problem}; allowed: {STATE_ALLOWED}")
 
 
 def apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser, cfg):
@@ -89,8 +92,10 @@ def apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser, cfg)
         testbed = dataclasses.replace(testbed, profile=args.testbed)
     try:
         profile = testbed.resolved()
-    except TestbedConfigError as exc:
-        parser.error(f"argument {'--testbed' if args.testbed is not None else '--config'}: {exc}")
+    except TestbedConfigError as exc:  # --testbed's choices are argparse's: a bad value is the table's
+        if args.config is not None:
+            parser.error(f"argument --config: {args.config}: {exc}")
+        parser.error(f"argument --scenario: {getattr(args, 'scenario', None) or 'case1'}: {exc}")
     cfg = dataclasses.replace(cfg, testbed=testbed)
     if args.testbed is not None and args.vehicle is None and profile.vehicle:
         cfg = dataclasses.replace(cfg, vehicle=profile.vehicle)

@@ -220,8 +220,9 @@ class RemoteClient:
                     continue
                 if answer.get("ok") is True and answer.get("run") == self.run:
                     return
+                why = str(answer.get("error", answer)).strip()
                 raise TestbedError(f"the controller node at {self.endpoint} refused the run: "
-                                   f"{answer.get('error', answer)}")
+                                   f"{why.splitlines()[0][:300] if why else 'no reason given'}")
             if self.process is not None and self.process.exited is not None:
                 break
             time.sleep(0.05)  # the node's queryable may not be known to this session yet
