@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import os
 import shutil
+import stat
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -14,14 +16,28 @@ from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import RunResult, Simulation
 
 
+def written_in_place(path: Path) -> bool:
+    """True for an existing output that is neither a regular file nor a folder (a device such as
+    /dev/null, a FIFO, a terminal): renaming a finished file over it would replace the device with
+    a file, so it is written to directly, as a shell's ``>`` would."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
 def partial_path(rrd: Path) -> Path:
-    """The temporary name ``rrd`` is recorded under until the run completes (then renamed)."""
-    return rrd.with_name(f".{rrd.stem}.partial{os.getpid()}.rrd")
+    """The temporary name ``rrd`` is recorded under until the run completes (then renamed, or
+    copied into a device or FIFO, whose folder, /dev say, need not take new files)."""
+    name = f".{rrd.stem}.partial{os.getpid()}.rrd"
+    return Path(tempfile.gettempdir()) / name if written_in_place(rrd) else rrd.with_name(name)
 
 
 def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool = False, progress: bool = False,
                        controller=None) -> RunResult:
-    """Run one simulation, logging to ``rrd`` (written to a temporary name, renamed when complete).
+    """Run one simulation, logging to ``rrd`` (written to a temporary name, renamed when complete;
+    a device or FIFO gets the complete recording written into it).
 
     If the run raises (e.g. :class:`swarmsim.loop.guards.NumericalError`), the partial recording is
     removed and the exception propagates: ``rrd`` is only ever a whole recording.
@@ -82,7 +98,14 @@ def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool 
         if not finished and tmp is not None:  # a failed run (e.g. NumericalError) leaves no partial recording
             tmp.unlink(missing_ok=True)
     if tmp is not None:
-        os.replace(tmp, rrd)
+        if written_in_place(rrd):
+            try:
+                with open(tmp, "rb") as recording, open(rrd, "wb") as device:
+                    shutil.copyfileobj(recording, device)
+            finally:
+                tmp.unlink(missing_ok=True)
+        else:
+            os.replace(tmp, rrd)
         if spawn:
             viewer = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
             subprocess.Popen([viewer, str(rrd)])

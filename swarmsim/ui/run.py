@@ -6,7 +6,8 @@ results/run_seed<SEED>.rrd) and, with ``--summary``, a JSON summary. Bad input (
 config value: every range comes from the declarations in swarmsim/config.py; an output path
 that cannot be written, or --summary and --rrd on one path) gets a one-line error and exit
 status 2 before anything is created; outputs are written to temporary files and renamed into
-place only when complete. Ctrl-C exits 130, SIGTERM 143, in one line, leaving no partial file.
+place only when complete (an existing device or FIFO, /dev/null say, is written in place, once
+complete, and never replaced by a file). Ctrl-C exits 130, SIGTERM 143, in one line, leaving no partial file.
 
 Faults (issue 8): ``--fail-agents K@T``, ``--sensor-dropout P``, ``--noise FAMILY`` (see
 ``swarmsim.config.FaultParams``). A run whose numbers go bad (non-finite state or control,
@@ -24,13 +25,14 @@ import dataclasses
 import json
 import math
 import os
+import stat
 import sys
 import tomllib
 from pathlib import Path
 
 
 from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, field_value, with_overrides
-from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, check_value, spec_of
+from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, check_value, iter_specs, spec_of
 from swarmsim.testbed import cli as testbed_cli
 from swarmsim.world.assembly import VehicleError, Vehicle, builtin_vehicles
 
@@ -222,9 +224,21 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
     try:
         Vehicle.load(cfg.vehicle)
     except VehicleError as exc:
-        from_toml = "vehicle" in toml_keys and "vehicle" not in flags
-        parser.error(f"{f'argument --config: {args.config}' if from_toml else 'argument --vehicle'}: {exc}")
+        parser.error(f"{_vehicle_source(cfg, flags, toml_keys, args)}: {exc}")
     return cfg
+
+
+def _vehicle_source(cfg: SimConfig, flags: dict, toml_keys: set[str], args: argparse.Namespace) -> str:
+    """What chose ``cfg.vehicle``, in the order :func:`config_from_args` applies them."""
+    if "vehicle" in flags:
+        return "argument --vehicle"
+    if args.testbed is not None and cfg.testbed.resolved().vehicle:  # --testbed took its profile's vehicle
+        if "testbed.vehicle" in toml_keys:
+            return f"argument --config: {args.config}: testbed.vehicle"
+        return "argument --testbed"
+    if "vehicle" in toml_keys:
+        return f"argument --config: {args.config}: vehicle"
+    return f"argument --scenario: {args.scenario or 'case1'}"
 
 
 def _source(exc: ConfigError, flags: dict, toml_keys: set[str], args: argparse.Namespace) -> str:
@@ -268,6 +282,9 @@ def replay_from_summary(args: argparse.Namespace, parser: argparse.ArgumentParse
                      "configuration and seed from the summary (allowed with it: --summary, --rrd, --no-rrd, "
                      "--spawn, --quiet)")
     path = args.replay
+    if args.summary is not None and _same_file(args.summary, path):
+        parser.error(f"argument --summary: {args.summary} is the summary --replay checks, which the replay would "
+                     "overwrite; allowed: another path")
     fail = lambda why: parser.error(f"argument --replay: {path} {why}")  # noqa: E731
     try:
         text = path.read_text(encoding="utf-8")
@@ -279,6 +296,8 @@ def replay_from_summary(args: argparse.Namespace, parser: argparse.ArgumentParse
         recorded = json.loads(text)
     except json.JSONDecodeError as exc:
         fail(f"is not valid JSON ({exc})")
+    except RecursionError:  # json's decoder recurses once per nesting level
+        fail("is nested too deeply to be a run summary (a JSON object written by --summary)")
     if not isinstance(recorded, dict):
         fail("is not a run summary (a JSON object written by --summary)")
     missing = [k for k in REPLAY_KEYS if k not in recorded]
@@ -292,8 +311,8 @@ def replay_from_summary(args: argparse.Namespace, parser: argparse.ArgumentParse
         fail(f"was written with MuJoCo {recorded['mujoco_version']!r}, this is MuJoCo {here['mujoco_version']}; "
              f"allowed: a summary written with MuJoCo {_minor(here['mujoco_version'])}.x")
     seed = recorded["seed"]
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        fail(f"has a bad seed {seed!r}; allowed: an integer >= 0")
+    if check_value(SEED_SPEC, seed) is not None:
+        fail(f"has a bad seed {seed!r}; allowed: {SEED_SPEC.allowed()} (as --seed)")
     if not isinstance(recorded["config"], dict):
         fail("has a bad config (not a JSON object)")
     try:
@@ -302,7 +321,28 @@ def replay_from_summary(args: argparse.Namespace, parser: argparse.ArgumentParse
         Vehicle.load(cfg.vehicle)
     except (ConfigError, VehicleError, TypeError, ValueError) as exc:
         fail(f"has a config that cannot be run: {exc}")
+    # A missing key would silently take today's default: the run would not be the one recorded.
+    missing = [spec.key for spec in iter_specs(SimConfig) if not _has_key(recorded["config"], spec.key)]
+    if missing:
+        fail(f"has a config that cannot be run: it lacks {', '.join(missing)}; allowed: a config naming every "
+             "field, as --summary writes it")
     return cfg, seed, recorded
+
+
+def _has_key(table: dict, dotted: str) -> bool:
+    for part in dotted.split("."):
+        if not isinstance(table, dict) or part not in table:
+            return False
+        table = table[part]
+    return True
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """True if ``a`` and ``b`` name one file (through links, hard links and relative paths)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # either does not exist (yet): not the same file, unless both paths resolve alike
+        return os.path.realpath(a) == os.path.realpath(b)
 
 
 def _comparable(summary: dict) -> dict:
@@ -341,7 +381,13 @@ def _json_number(x: float):
 
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to a temporary name beside ``path`` and rename it into place; no temporary
-    file is left behind if writing fails or is interrupted."""
+    file is left behind if writing fails or is interrupted. A device or FIFO is written in place."""
+    from swarmsim.ui.live import written_in_place
+
+    if written_in_place(path):
+        with open(path, "w") as f:
+            f.write(text)
+        return
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
@@ -367,9 +413,17 @@ class Outputs:
     def check(self, flag: str, path: Path) -> None:
         """Make ``path``'s folder if needed and prove a file can be created in it (a probe file, so
         the answer is the file system's own: read-only mounts, permissions, a root user)."""
-        allowed = "allowed: a file path in a writable folder"
+        from swarmsim.ui.live import written_in_place
+
+        allowed = "allowed: a file path in a writable folder, or a device or FIFO (written in place)"
         if path.is_dir():
             self._fail(f"argument {flag}: {path} is a directory; {allowed}")
+        if written_in_place(path):  # nothing is created beside it: the file itself must take writes
+            if stat.S_ISSOCK(os.stat(path).st_mode):
+                self._fail(f"argument {flag}: {path} is a socket; {allowed}")
+            if not os.access(path, os.W_OK):
+                self._fail(f"argument {flag}: cannot write to {path} (permission denied); {allowed}")
+            return
         missing = []
         folder = path.parent
         while not folder.exists() and folder != folder.parent:
@@ -468,7 +522,7 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
 
     from swarmsim.loop.guards import NumericalError
     from swarmsim.ui import signals
-    from swarmsim.ui.live import partial_path, run_with_recording
+    from swarmsim.ui.live import partial_path, run_with_recording, written_in_place
 
     started = time.perf_counter()
     controller = None
@@ -497,7 +551,8 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
         try:
             write_atomic(args.summary, json.dumps(summary, indent=1))
         except BaseException as exc:
-            if rrd is not None:  # a recording without the summary asked for is not the run's output
+            # A recording without the summary asked for is not the run's output; a device keeps what it took.
+            if rrd is not None and not written_in_place(rrd):
                 rrd.unlink(missing_ok=True)
             if not isinstance(exc, OSError):
                 raise
