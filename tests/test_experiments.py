@@ -392,7 +392,7 @@ BAD_CONFIGS = {
 @pytest.mark.parametrize(
     "argv, needle",
     [
-        (["--trials", "0"], "--trials: '0' is not allowed; allowed: an integer >= 1"),
+        (["--trials", "0"], "--trials: '0' is not allowed; allowed: an integer in [1, 100000]"),
         (["--trials", "many"], "--trials: 'many' is not an integer"),
         (["--cases", "3"], "--cases: '3' is not allowed; allowed: comma-separated case numbers from 1,2"),
         (["--cases", "1,3"], "--cases"),

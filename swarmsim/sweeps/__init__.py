@@ -42,12 +42,15 @@ from swarmsim.sweeps.engines import (
                                      default_workers,
                                      make_engine,
 )
-from swarmsim.sweeps.files import atomic_savefig, atomic_write_csv, atomic_write_text
+from swarmsim.sweeps.files import atomic_savefig, atomic_write_csv, atomic_write_text, folder_problem, output_problem
 from swarmsim.sweeps.runner import progress_bar, run_sweep
 from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci, summarize
 from swarmsim.sweeps.tasks import (
                                      DEFAULT_TRIAL_FN,
+                                     MAX_SWEEP_TRIALS,
+                                     MAX_TRIALS,
+                                     MAX_WORKERS,
                                      RESULT_COLUMNS,
                                      SUMMARY_METRICS,
                                      SweepError,
@@ -64,6 +67,9 @@ __all__ = [
     "default_workers",
     "format_error",
     "DEFAULT_TRIAL_FN",
+    "MAX_SWEEP_TRIALS",
+    "MAX_TRIALS",
+    "MAX_WORKERS",
     "RESULT_COLUMNS",
     "SUMMARY_METRICS",
     "Task",
@@ -87,4 +93,6 @@ __all__ = [
     "atomic_write_text",
     "atomic_write_csv",
     "atomic_savefig",
+    "folder_problem",
+    "output_problem",
 ]

@@ -21,9 +21,14 @@ all three together, on the same seeds for every candidate. ``--windows`` and ``-
 stabilisation rule's part of the grid, ``--entry-thresholds`` and ``--exit-thresholds`` (Ū and |L̄|, in
 log-likelihood units) the thresholds' part; Q's and the start's stay. The ``--top`` best are run again
 on ``--confirm`` fresh seeds and the best of those is the answer, printed as the preset's
-values. Trials go through the sweep runner (``trials.csv`` in ``--out``, resumable: rerun the
-same command after a kill). Nothing here is checked against any other row: that is the
-tables sweep's job (``python -m swarmsim.experiments tables --preset paper``).
+values. Trials go through the sweep runner (``trials.csv`` and ``confirm.csv`` in ``--out``,
+resumable: rerun the same command after a kill). Nothing here is checked against any other row:
+that is the tables sweep's job (``python -m swarmsim.experiments tables --preset paper``).
+
+Bounds: at most 10000 candidates in the grid and 100000 trials per candidate (``--trials``,
+``--confirm``), at most 2000000 trials in either stage. Exit status: 0 done, 1 the sweep could
+not go on (every first attempt failed, an unusable trials.csv), 2 bad input (one line, nothing
+written), 130 Ctrl-C, 143 SIGTERM (the trials recorded so far are kept; rerun to resume).
 """
 
 from __future__ import annotations
@@ -37,14 +42,17 @@ from pathlib import Path
 
 from swarmsim.config import SimConfig, with_overrides
 from swarmsim.presets import PAPER_RULES, _merge
-from swarmsim.schema import SEED_SPEC, Bounds, OneLineParser, Spec, arg_type, spec_of
+from swarmsim.schema import SEED_SPEC, Bounds, OneLineParser, Spec, arg_type, count_arg, spec_of
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
-from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text
+from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text, folder_problem, output_problem
 from swarmsim.sweeps.runner import run_sweep
 from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci
 from swarmsim.sweeps.tables import paper_rows, table_config
-from swarmsim.sweeps.tasks import Task
+from swarmsim.sweeps.tasks import (MAX_SWEEP_TRIALS, MAX_TRIALS, MAX_WORKERS, RESULT_COLUMNS, SweepError,
+                                   SweepInterrupted, Task)
+from swarmsim.sweeps.triallog import read_trials, trial_columns
+from swarmsim.ui import signals
 
 PROG = "python -m swarmsim.sweeps.calibration"
 SIGMA = 10.0 ** (-10.5 / 20.0)
@@ -62,6 +70,13 @@ GRID = {
 #: ``--exit-thresholds`` take it: no config field holds it in these units.
 THRESHOLD_UNITS = Spec("threshold", "float", False, Bounds(gt=0.0, le=1e4, unit="log-likelihood units"))
 METRICS = ("time_per_registration", "avg_error", "false_register_pct")
+#: The most candidates a grid may have (the default grid has 720): each is a config built before
+#: the first trial.
+MAX_CANDIDATES = 10_000
+#: The logs in --out (appended, resumable) and the files written from them at the end.
+LOGS = {"grid": "trials.csv", "confirm": "confirm.csv"}
+OUTPUTS = ("calibration.csv", "calibration.json")
+TASK_META = ("stage", "candidate", "trial")
 PAPER_KEYS = {"time_per_registration": "avg_time", "avg_error": "avg_error", "false_register_pct": "false_register_pct"}
 
 
@@ -127,13 +142,78 @@ def score(records: list[dict], paper: dict) -> dict[str, dict]:
     return out
 
 
+class _Stopped(Exception):
+    """An input refused before any work: the one line is ``args[0]``."""
+
+
+def _check_out(out: Path) -> None:
+    problem = folder_problem(out)
+    if problem:
+        raise _Stopped(f"argument --out: {problem}; allowed: a folder path where files can be written")
+    names = [*LOGS.values(), *OUTPUTS]
+    for name in names:
+        problem = output_problem(out / name, log=name in LOGS.values())
+        if problem:
+            raise _Stopped(f"argument --out: {problem}; allowed: a folder in which {', '.join(names)} "
+                           "are regular files or absent")
+    for name in LOGS.values():
+        try:
+            read_trials(out / name, trial_columns(TASK_META, RESULT_COLUMNS))
+        except SweepError as e:
+            raise _Stopped(f"argument --out: {e}") from None
+
+
+def _check_size(search: dict, args) -> None:
+    n = math.prod(len(search[k]) for k in GRID)
+    if n > MAX_CANDIDATES:
+        sizes = " x ".join(f"{len(search[k])} {k}" for k in GRID)
+        raise _Stopped(f"argument --windows/--tolerances/--entry-thresholds/--exit-thresholds: the grid has "
+                       f"{sizes} = {n} candidates; allowed: at most {MAX_CANDIDATES}")
+    for flag, count, trials in (("--trials", n, args.trials), ("--top/--confirm", min(args.top, n), args.confirm)):
+        if count * trials > MAX_SWEEP_TRIALS:
+            raise _Stopped(f"argument {flag}: {count} candidates x {trials} trials is {count * trials} trials; "
+                           f"allowed: at most {MAX_SWEEP_TRIALS} trials in a stage")
+
+
+def _sweep(tasks: list[Task], path: Path, engine, args, desc: str):
+    """run_sweep, leaving neither an empty new log nor a new folder behind when it stops before
+    recording a trial (a Ctrl-C at once writes nothing, as the tables command)."""
+    created, fresh = not path.parent.exists(), not path.exists()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return run_sweep(tasks, path, executor=engine, progress=not args.quiet, desc=desc)
+    except BaseException:
+        try:
+            if fresh and path.exists() and not read_trials(path):
+                path.unlink()
+        except (OSError, SweepError):
+            pass
+        if created:
+            try:
+                path.parent.rmdir()
+            except OSError:
+                pass
+        raise
+
+
 def main(argv=None) -> int:
+    """Entry point; returns the exit status (0 done, 1 the sweep could not go on, 2 bad input,
+    130 Ctrl-C, 143 SIGTERM)."""
+    with signals.handled():
+        return _main(argv)
+
+
+def _main(argv) -> int:
     p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0])
-    p.add_argument("--trials", type=int, default=40, help="trials per candidate in the grid (default 40)")
-    p.add_argument("--top", type=int, default=5, help="candidates confirmed on fresh seeds (default 5)")
-    p.add_argument("--confirm", type=int, default=100, help="trials per confirmed candidate (default 100)")
+    p.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=40,
+                   help=f"trials per candidate in the grid, at most {MAX_TRIALS} (default 40)")
+    p.add_argument("--top", type=count_arg(1, MAX_CANDIDATES), default=5,
+                   help="candidates confirmed on fresh seeds (default 5)")
+    p.add_argument("--confirm", type=count_arg(1, MAX_TRIALS), default=100,
+                   help=f"trials per confirmed candidate, at most {MAX_TRIALS} (default 100)")
     p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0, help="base seed (default 0)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: the CPUs available)")
+    p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=None,
+                   help=f"worker processes, at most {MAX_WORKERS} (default: the CPUs available)")
     p.add_argument("--out", default="results/calibration", help="output folder (default results/calibration)")
     p.add_argument("--windows", default=",".join(map(str, GRID["window"])),
                    help="the stabilisation windows of the grid, comma-separated (default %(default)s)")
@@ -147,11 +227,6 @@ def main(argv=None) -> int:
                         "(default %(default)s)")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
-    for name in ("trials", "top", "confirm"):
-        if getattr(args, name) < 1:
-            p.error(f"--{name} must be an integer >= 1")
-    if args.workers is not None and args.workers < 1:
-        p.error("--workers must be an integer >= 1")
     search = dict(GRID)
     for flag, key, spec in (("--windows", "window", "locating.window"),
                             ("--tolerances", "tolerance", "locating.tolerance"),
@@ -161,30 +236,68 @@ def main(argv=None) -> int:
             search[key] = parse_values(getattr(args, flag[2:].replace("-", "_")), spec)
         except ValueError as e:
             p.error(f"argument {flag}: {e}")
-    paper = next(r for r in paper_rows() if r["case"] == 1 and r["row"] == "4*")
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        _check_size(search, args)
+        _check_out(out)
+    except _Stopped as e:
+        p.error(str(e))
+    paper = next(r for r in paper_rows() if r["case"] == 1 and r["row"] == "4*")
     cands = candidates(search)
-    with ProcessPoolEngine(args.workers or default_workers()) as engine:
-        grid = run_sweep(tasks_for(cands, args.trials, args.seed, "grid"), out / "trials.csv", executor=engine,
-                         progress=not args.quiet, desc="calibration: grid")
-        scores = score(grid.records, paper)
-        best = sorted(scores, key=lambda k: scores[k]["loss"])[:args.top]
-        chosen = [c for c in cands if _label(c) in best]
-        confirm = run_sweep(tasks_for(chosen, args.confirm, args.seed, "confirm"), out / "confirm.csv",
-                            executor=engine, progress=not args.quiet, desc="calibration: confirm")
-    confirmed = score(confirm.records, paper)
-    winner = min(confirmed, key=lambda k: confirmed[k]["loss"])
-    rows = [{"stage": "grid", "candidate": k, **v} for k, v in sorted(scores.items(), key=lambda kv: kv[1]["loss"])]
-    rows += [{"stage": "confirm", "candidate": k, **v} for k, v in sorted(confirmed.items(), key=lambda kv: kv[1]["loss"])]
-    atomic_write_csv(out / "calibration.csv", ["stage", "candidate", *METRICS, "loss", "n"], rows)
-    c = next(c for c in cands if _label(c) == winner)
-    result = {"paper_row": {k: paper[PAPER_KEYS[k]] for k in METRICS}, "chosen": c,
-              "confirmed": confirmed[winner], "preset_values": candidate_overrides(c)}
-    atomic_write_text(out / "calibration.json", json.dumps(result, indent=1, default=float))
+    recorded: list[Path] = []
+    try:
+        with ProcessPoolEngine(args.workers or default_workers()) as engine:
+            grid = _sweep(tasks_for(cands, args.trials, args.seed, "grid"), out / LOGS["grid"], engine, args,
+                          "calibration: grid")
+            recorded.append(grid.path)
+            scores = score(grid.records, paper)
+            best = sorted(scores, key=lambda k: scores[k]["loss"])[:args.top]
+            chosen = [c for c in cands if _label(c) in best]
+            confirm = _sweep(tasks_for(chosen, args.confirm, args.seed, "confirm"), out / LOGS["confirm"], engine,
+                             args, "calibration: confirm")
+            recorded.append(confirm.path)
+        confirmed = score(confirm.records, paper)
+        winner = min(confirmed, key=lambda k: confirmed[k]["loss"])
+        rows = [{"stage": "grid", "candidate": k, **v} for k, v in sorted(scores.items(), key=lambda kv: kv[1]["loss"])]
+        rows += [{"stage": "confirm", "candidate": k, **v}
+                 for k, v in sorted(confirmed.items(), key=lambda kv: kv[1]["loss"])]
+        atomic_write_csv(out / OUTPUTS[0], ["stage", "candidate", *METRICS, "loss", "n"], rows)
+        c = next(c for c in cands if _label(c) == winner)
+        result = {"paper_row": {k: paper[PAPER_KEYS[k]] for k in METRICS}, "chosen": c,
+                  "confirmed": confirmed[winner], "preset_values": candidate_overrides(c)}
+        atomic_write_text(out / OUTPUTS[1], json.dumps(result, indent=1, default=float))
+    except SweepInterrupted as e:
+        status = signals.exit_status(e.cause or e)
+        what = signals.describe(status)
+        if e.path.exists():
+            tail = " ".join(str(e).split()).removeprefix("interrupted ")
+            print(f"{PROG}: {what} {tail}; rerun the same command to resume", file=sys.stderr)
+        elif recorded:
+            print(f"{PROG}: {what} before a trial of {e.path} was recorded; the trials in "
+                  f"{', '.join(map(str, recorded))} are kept; rerun the same command to resume", file=sys.stderr)
+        else:
+            print(f"{PROG}: {what} before any trial was recorded; nothing was written", file=sys.stderr)
+        return status
+    except SweepError as e:
+        print(f"{PROG}: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 1
+    except (KeyboardInterrupt, Exception) as e:
+        # An extension may turn a KeyboardInterrupt into another error (pybind11's ImportError).
+        if not isinstance(e, KeyboardInterrupt) and signals.interrupted() is None:
+            raise
+        status = signals.exit_status(e)
+        if recorded:
+            print(f"{PROG}: {signals.describe(status)} while writing the outputs; every trial run is recorded in "
+                  f"{', '.join(map(str, recorded))}; rerun the same command to finish", file=sys.stderr)
+        else:
+            print(f"{PROG}: {signals.describe(status)} before the sweep started; nothing was written",
+                  file=sys.stderr)
+        return status
     print(json.dumps(result, default=float))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # The entry of python -m swarmsim.experiments: a signal during start-up is one line too, and
+    # the exit status survives an interruption handled inside an extension's code.
+    raise SystemExit(signals.entry(PROG, lambda: main))

@@ -1,8 +1,10 @@
-"""Outputs written atomically: a temporary file beside the target, fsync'ed, then renamed."""
+"""Outputs written atomically: a temporary file beside the target, fsync'ed, then renamed; and
+the checks, made before a command starts its work, that its outputs can be written."""
 
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
@@ -12,6 +14,19 @@ from swarmsim.sweeps.triallog import _cell, _csv_line
 
 def _atomic_replace(path: Path, write: Callable[[Path], None]) -> None:
     path = Path(path)
+    try:
+        mode = path.stat().st_mode
+    except OSError:  # absent (or a dangling link): the rename below creates it
+        mode = None
+    if mode is not None and stat.S_ISDIR(mode):
+        # os.replace would fail only after the whole output was written (or, on an empty folder
+        # on some systems, swap the folder away); the commands check this before any work.
+        raise IsADirectoryError(21, "Is a directory", str(path))
+    if mode is not None and not stat.S_ISREG(mode):
+        # A FIFO, a device, a socket: renaming over it would replace the node itself (as root,
+        # /dev/null with a regular file), so the output goes through it, as open() would.
+        write(path)
+        return
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
@@ -36,7 +51,8 @@ def _umask() -> int:
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, then rename it into place."""
+    """Write ``text`` to a temporary file beside ``path``, then rename it into place (through
+    ``path`` itself where it is a FIFO or a device; IsADirectoryError where it is a folder)."""
     _atomic_replace(Path(path), lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
@@ -51,3 +67,56 @@ def atomic_savefig(fig, path: str | os.PathLike, **kwargs) -> None:
     """``fig.savefig`` (format from the suffix) to a temporary file, then rename into place."""
     fmt = Path(path).suffix.lstrip(".") or "png"
     _atomic_replace(Path(path), lambda tmp: fig.savefig(tmp, format=fmt, **kwargs))
+
+
+def folder_problem(folder: str | os.PathLike) -> str | None:
+    """Why files cannot be created in ``folder`` (None if they can). Folders that do not exist
+    yet are made and removed again, and a probe file is created in it, so the answer is the
+    file system's own (read-only mounts, permissions, a root user, /proc)."""
+    out = Path(folder)
+    if out.exists() and not out.is_dir():
+        return f"{str(out)!r} exists and is not a folder"
+    missing, parent = [], out
+    while not parent.exists() and parent != parent.parent:
+        missing.append(parent)
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{str(out)!r}: {str(parent)!r} is not a folder"
+    made = []
+    try:
+        for new in reversed(missing):
+            new.mkdir()
+            made.append(new)
+        probe = out / f".probe{os.getpid()}"
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+        probe.unlink()
+    except OSError as e:
+        return f"cannot write in {str(out)!r} ({e.strerror or type(e).__name__})"
+    finally:
+        for new in reversed(made):
+            try:
+                new.rmdir()
+            except OSError:
+                pass
+    return None
+
+
+def output_problem(path: str | os.PathLike, *, log: bool = False) -> str | None:
+    """Why the output file ``path`` (in a folder :func:`folder_problem` accepts) cannot be
+    written, or None if it can: a folder in its place never; a FIFO or a device only when
+    written whole (:func:`atomic_write_text` writes through it); and a ``log`` (trials.csv,
+    appended to and read back) must be a regular file this process may read and write."""
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        return f"cannot use {str(path)!r} ({e.strerror or type(e).__name__})"
+    if stat.S_ISDIR(mode):
+        return f"{str(path)!r} is a folder"
+    if log and not stat.S_ISREG(mode):
+        return f"{str(path)!r} exists and is not a regular file"
+    if log and not os.access(path, os.R_OK | os.W_OK):
+        return f"cannot write {str(path)!r} (permission denied)"
+    return None

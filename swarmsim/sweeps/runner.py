@@ -20,6 +20,7 @@ from swarmsim.sweeps.tasks import (
     Task,
     _execute,
     format_error,
+    task_digests,
 )
 from swarmsim.sweeps.triallog import (
     _TrialLog,
@@ -82,7 +83,7 @@ def run_sweep(tasks: Sequence[Task], out_csv: str | os.PathLike,
         if list(t.meta) != meta_keys:
             raise ValueError(f"every task needs the same meta keys {meta_keys} (got {list(t.meta)})")
     columns = trial_columns(meta_keys, result_columns)
-    keys = [(t.config.digest(), int(t.seed)) for t in tasks]
+    keys = [(digest, int(t.seed)) for digest, t in zip(task_digests(tasks), tasks)]
     if len(set(keys)) != len(keys):
         raise ValueError("two tasks share a (config digest, seed): each trial must be unique")
     if max_attempts < 1:

@@ -39,7 +39,10 @@ same swarm with no target and no warm-up for --calibration-time time units (defa
 average D over their second half (``diameters.csv``, ``D_calibration`` in summary.json).
 
 Trials (--trials N): N detection trials *per grid point* (the paper: "averaging was
-carried out over 200 simulated trials" per plotted point). A trial that does not detect
+carried out over 200 simulated trials" per plotted point). Bounds, since the task lists are
+built in memory before the first trial: --trials and --calibration-trials at most 100000,
+--points at most 100, and the grid's points x (--trials + --calibration-trials) at most
+2000000 (the full grid has --points squared points). A trial that does not detect
 within --cap time units (default 300) of its search is recorded with ``detection_time`` NaN
 and ``detected`` 0: it is counted (``undetected``) and left out of the mean T, which is the
 mean over detecting trials; ``T_capped_mean`` (undetected trials counted as the cap, a lower
@@ -93,6 +96,7 @@ __all__ = [
     "simulated_optimum",
     "scaling_summary",
     "write_scaling_outputs",
+    "SCALING_OUTPUTS",
 ]
 
 DETECTION_TRIAL_FN = "swarmsim.sweeps.scaling:detection_trial"
@@ -103,6 +107,8 @@ C_R_RANGE = (2.0, 12.0)
 L_R_RANGE = (0.2, 0.7)
 GRIDS = ("diagonal", "full")
 DEFAULT_POINTS = {"diagonal": 11, "full": 6}
+#: The most points on the diagonal, or per side of the full grid (100 x 100 = 10000 points).
+MAX_POINTS = 100
 DEFAULT_CAP = 300.0
 DEFAULT_CALIBRATION_TIME = 60.0
 DEFAULT_CALIBRATION_TRIALS = 4
@@ -575,10 +581,14 @@ def figure10(summary: Mapping):
     return fig
 
 
+#: The files :func:`write_scaling_outputs` writes, in its order (the CLI checks each before the sweeps).
+SCALING_OUTPUTS = ("summary.json", "figure7.png", "figure10.png")
+
+
 def write_scaling_outputs(out_dir, summary: Mapping) -> list[Path]:
     """Write summary.json, figure7.png and figure10.png (atomically)."""
     out_dir = Path(out_dir)
-    paths = [out_dir / "summary.json", out_dir / "figure7.png", out_dir / "figure10.png"]
+    paths = [out_dir / name for name in SCALING_OUTPUTS]
     atomic_write_text(paths[0], json.dumps(summary, indent=1) + "\n")
     atomic_savefig(figure7(summary), paths[1], dpi=120)
     atomic_savefig(figure10(summary), paths[2], dpi=120)

@@ -3,7 +3,8 @@
 ``tables`` reproduces Section 5 (Tables 1-2, Figures 4-5): case 1 (20 targets, time limit
 50) and case 2 (5 targets, time limit 200) in a 20 x 20 arena with r_s = 1 and 32 agents,
 for 1, 2, 4, 8 and 16 swarms, ``roam`` for all and ``divide`` (the paper's asterisk) for
-2-16 swarms: the 9 rows of each table, N trials each. Into ``--out`` it writes
+2-16 swarms: the 9 rows of each table, N trials each (``--trials``, at most 100000: the task
+list is built in memory before the first trial). Into ``--out`` it writes
 
 * ``trials.csv``   one line per trial attempt, appended and fsync'ed as each finishes;
 * ``summary.csv``  per row: mean, 95% CI half-width and n of each metric, trials, failed;
@@ -30,8 +31,9 @@ and resumed sweep gives the same summary as an uninterrupted one. The summaries 
 trials this command asks for; trials.csv keeps any others (e.g. from other --rows).
 
 Exit status: 0 done (failed trials are recorded and counted, see the summary), 2 bad
-input (one line on stderr, nothing written), 130 Ctrl-C (143 SIGTERM): pending trials are
-cancelled, trials.csv stays complete; rerun to resume.
+input (one line on stderr, nothing written; an output name above that is a folder is bad input
+too, found before the sweep), 130 Ctrl-C (143 SIGTERM): pending trials are cancelled,
+trials.csv stays complete; rerun to resume.
 
 ``run_sweep`` (in :mod:`swarmsim.sweeps`) is the reusable engine; another experiment builds
 its ``Task`` list, calls :func:`run_cli_sweep` with the shared flags of
@@ -68,6 +70,7 @@ __all__ = [
     "row_label",
     "table_config",
     "table_seed",
+    "table_outputs",
     "table_tasks",
     "within_band",
     "write_table_outputs",
@@ -413,6 +416,12 @@ def _figure(summary: list[dict], paper: list[dict], case: int):
     return fig
 
 
+def table_outputs(cases: Sequence[int]) -> list[str]:
+    """The files :func:`write_table_outputs` writes for ``cases``, in its order (the CLI checks
+    each before the sweep starts)."""
+    return ["summary.csv", "tables.md", *(FIGURES[case] for case in cases)]
+
+
 def write_table_outputs(out_dir: str | os.PathLike, records: Sequence[dict | None], cases: Sequence[int],
                         trials: int, base_seed: int = 0, overrides: dict | None = None) -> list[Path]:
     """Write summary.csv, tables.md and figure4/5.png (atomically) from the sweep's records."""
@@ -425,11 +434,9 @@ def write_table_outputs(out_dir: str | os.PathLike, records: Sequence[dict | Non
         for metric in METRIC_FORMATS:
             row[f"paper_{metric}"] = ref.get(metric, float("nan"))
     columns = list(summary[0]) if summary else list(TABLE_GROUP)
-    written = [out_dir / "summary.csv", out_dir / "tables.md"]
+    written = [out_dir / name for name in table_outputs(cases)]
     atomic_write_csv(written[0], columns, summary)
     atomic_write_text(written[1], _tables_markdown(summary, cases, trials, base_seed, overrides))
-    for case in cases:
-        path = out_dir / FIGURES[case]
+    for case, path in zip(cases, written[2:]):
         atomic_savefig(_figure(summary, paper, case), path, dpi=120)
-        written.append(path)
     return written

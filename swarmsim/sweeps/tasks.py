@@ -46,6 +46,15 @@ SUMMARY_METRICS = ("avg_time", "avg_error", "false_register_pct", "registered", 
 ID_COLUMNS = ("digest", "seed", "attempt")
 STATUS_COLUMNS = ("status", "error")
 MAX_ATTEMPTS = 2
+#: The largest counts the sweep commands' flags take. A sweep's task list is built in memory
+#: before its first trial (about 0.6 kB and 15 us a trial), so an unbounded count would grow
+#: memory until the process is killed, with no bar shown. 100000 trials per row, grid point or
+#: candidate is 1000 times the paper's 100; the full tables at that count, 1.8 million trials,
+#: build in about 30 s and 1 GB, and no command may ask for more than MAX_SWEEP_TRIALS in all.
+MAX_TRIALS = 100_000
+MAX_SWEEP_TRIALS = 2_000_000
+#: Worker processes: a pool starts one per trial in flight, up to this many.
+MAX_WORKERS = 1024
 _ERROR_MAX_CHARS = 500
 
 
@@ -81,6 +90,20 @@ class SweepResult:
     failed: int  # tasks whose final status is failed
     path: Path
     foreign: int = 0  # trials in trials.csv that are not among these tasks
+
+
+def task_digests(tasks) -> list[str]:
+    """``task.config.digest()`` of each task. The tasks of a sweep share a few config objects
+    (one per row or grid point) and a digest hashes the whole config, so each object is hashed
+    once: a list of a million tasks is keyed in a second, not in minutes."""
+    memo: dict[int, str] = {}
+    out = []
+    for task in tasks:
+        digest = memo.get(id(task.config))
+        if digest is None:
+            digest = memo[id(task.config)] = task.config.digest()
+        out.append(digest)
+    return out
 
 
 _RESOLVED: dict[str, Callable] = {}

@@ -18,6 +18,7 @@ from swarmsim.sweeps.tasks import (
     STATUS_COLUMNS,
     SweepError,
     Task,
+    task_digests,
 )
 
 
@@ -169,8 +170,8 @@ def final_records(tasks: Sequence[Task], rows: Iterable[Mapping[str, str]],
             continue
         by_key.setdefault(key, []).append(row)
     out = []
-    for task in tasks:
-        key = (task.config.digest(), int(task.seed))
+    for task, digest in zip(tasks, task_digests(tasks)):
+        key = (digest, int(task.seed))
         found = by_key.get(key)
         if not found:
             out.append(None)

@@ -12,7 +12,6 @@ trials.csv, a lost cluster, or ``--fail-fast N``: the first N attempts all faile
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import sys
 import time
@@ -25,6 +24,9 @@ from swarmsim.schema import OneLineParser, arg_type, spec_of
 from swarmsim.ui import signals
 from swarmsim.sweeps import (
     DEFAULT_TRIAL_FN,
+    MAX_SWEEP_TRIALS,
+    MAX_TRIALS,
+    MAX_WORKERS,
     RESULT_COLUMNS,
     DaskEngine,
     ProcessPoolEngine,
@@ -35,6 +37,8 @@ from swarmsim.sweeps import (
     Task,
     check_cluster_address,
     default_workers,
+    folder_problem,
+    output_problem,
     read_trials,
     resolve_trial_fn,
     run_sweep,
@@ -44,11 +48,12 @@ from swarmsim.sweeps import scaling as scaling_experiment
 from swarmsim.sweeps import tables as tables_experiment
 from swarmsim.sweeps.scaling import (DEFAULT_TARGET_MARGIN, DETECTION_COLUMNS, DETECTION_META, DETECTION_TRIAL_FN,
                                      DIAMETER_COLUMNS, DIAMETER_META, DIAMETER_TRIAL_FN, GRIDS,
-                                     DEFAULT_CALIBRATION_TIME, DEFAULT_CALIBRATION_TRIALS, DEFAULT_CAP, DEFAULT_WARMUP,
-                                     RESERVED_KEYS,
+                                     DEFAULT_CALIBRATION_TIME, DEFAULT_CALIBRATION_TRIALS, DEFAULT_CAP, DEFAULT_POINTS,
+                                     DEFAULT_WARMUP, MAX_POINTS, RESERVED_KEYS, SCALING_OUTPUTS,
                                      calibration_tasks, detection_tasks, grid_points, scaling_base, scaling_summary,
                                      write_scaling_outputs)
-from swarmsim.sweeps.tables import PAPER_SETUP, ROW_KEYS, ROW_LABELS, parse_rows, table_tasks, write_table_outputs
+from swarmsim.sweeps.tables import (PAPER_SETUP, ROW_KEYS, ROW_LABELS, parse_rows, table_outputs, table_tasks,
+                                    write_table_outputs)
 
 PROG = "python -m swarmsim.experiments"
 COMMANDS = ("tables", "scaling")  # subcommands of build_parser
@@ -76,16 +81,20 @@ class _OneLineParser(OneLineParser):
         return message
 
 
-def _int_arg(minimum: int, allowed: str) -> Callable[[str], int]:
+def _int_arg(minimum: int, allowed: str, maximum: int | None = None) -> Callable[[str], int]:
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not an integer; allowed: {allowed}") from None
-        if value < minimum:
+        if value < minimum or (maximum is not None and value > maximum):
             raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {allowed}")
         return value
     return parse
+
+
+def _count_arg(minimum: int, maximum: int, note: str = "") -> Callable[[str], int]:
+    return _int_arg(minimum, f"an integer in [{minimum}, {maximum}]{note}", maximum)
 
 
 def _cases_arg(text: str) -> list[int]:
@@ -122,9 +131,9 @@ def add_sweep_arguments(p: argparse.ArgumentParser, default_out: str = "results"
     p.add_argument("--config", metavar="FILE",
                    help="TOML file overriding model parameters for the whole sweep "
                         "(top-level keys and [swarm], [search], [sensor], [filters], [locating] tables)")
-    p.add_argument("--workers", type=_int_arg(0, "an integer >= 0 (0: run trials in this process)"),
-                   metavar="N", help=f"worker processes (default: the CPUs available, here {default_workers()}; "
-                                     "0: run in this process, for debugging)")
+    p.add_argument("--workers", type=_count_arg(0, MAX_WORKERS, " (0: run trials in this process)"),
+                   metavar="N", help=f"worker processes, at most {MAX_WORKERS} (default: the CPUs available, here "
+                                     f"{default_workers()}; 0: run in this process, for debugging)")
     p.add_argument("--cluster", type=_cluster_arg, metavar="tcp://HOST:PORT",
                    help="run the trials on this Dask scheduler instead of local processes "
                         "(its workers need swarmsim installed)")
@@ -150,8 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("tables", allow_abbrev=False, formatter_class=argparse.RawDescriptionHelpFormatter,
                        help="Tables 1-2 and Figures 4-5 (Section 5)",
                        description=tables_experiment.__doc__)
-    t.add_argument("--trials", type=_int_arg(1, "an integer >= 1"), default=100, metavar="N",
-                   help="trials per row (default: %(default)s, as in the paper)")
+    t.add_argument("--trials", type=_count_arg(1, MAX_TRIALS), default=100, metavar="N",
+                   help=f"trials per row, at most {MAX_TRIALS} (default: %(default)s, as in the paper)")
     t.add_argument("--cases", type=_cases_arg, default=[1, 2], metavar="1,2",
                    help="cases to run: 1 (20 targets, time limit 50), 2 (5 targets, time limit 200); default both")
     t.add_argument("--rows", type=_rows_arg, default=list(ROW_LABELS), metavar="LABELS",
@@ -211,7 +220,9 @@ def base_config(overrides: dict, reserved: Sequence[str] = ()) -> SimConfig:
     return cfg
 
 
-def _validate(tasks: Sequence[Task]) -> None:
+def _validate(tasks: Sequence[Task], flags: Mapping[str, str] | None = None) -> None:
+    """UsageError for the first task config off its declarations, naming the flag that set the
+    value (``flags``: dotted config key -> flag) or else --config."""
     seen = set()
     for task in tasks:
         if id(task.config) in seen:
@@ -220,7 +231,9 @@ def _validate(tasks: Sequence[Task]) -> None:
         try:
             task.config.validate()
         except ConfigError as e:
-            raise UsageError(f"--config: {e}") from None
+            keys = [k for k in (e.key, *e.related) if k]
+            source = next((flags[k] for k in keys if flags and k in flags), "--config")
+            raise UsageError(f"{source}: {e}") from None
 
 
 def _check_trial_fn(spec: str) -> None:
@@ -251,46 +264,38 @@ def _make_engine(args):
 def check_out_writable(out: Path) -> None:
     """UsageError unless files can be created in the folder ``out`` (made, then removed again,
     if it does not exist yet): a probe file, so the answer is the file system's own."""
-    allowed = "allowed: a folder path where files can be written"
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {str(out)!r} exists and is not a folder; {allowed}")
-    missing, folder = [], out
-    while not folder.exists() and folder != folder.parent:
-        missing.append(folder)
-        folder = folder.parent
-    if not folder.is_dir():
-        raise UsageError(f"--out: {str(out)!r}: {str(folder)!r} is not a folder; {allowed}")
-    made = []
-    try:
-        for new in reversed(missing):
-            new.mkdir()
-            made.append(new)
-        probe = out / f".probe{os.getpid()}"
-        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
-        probe.unlink()
-    except OSError as e:
-        raise UsageError(f"--out: cannot write in {str(out)!r} ({e.strerror or type(e).__name__}); {allowed}") from None
-    finally:
-        for new in reversed(made):
-            try:
-                new.rmdir()
-            except OSError:
-                pass
+    problem = folder_problem(out)
+    if problem:
+        raise UsageError(f"--out: {problem}; allowed: a folder path where files can be written")
+
+
+def check_outputs(out: Path, logs: Sequence[str], outputs: Sequence[str] = ()) -> None:
+    """UsageError if a file the command will write in ``out`` cannot be: a folder in its place
+    (found before the sweep, not after it), or a log (trials.csv) that is not a regular file."""
+    names = [*logs, *outputs]
+    for name in names:
+        problem = output_problem(out / name, log=name in logs)
+        if problem:
+            raise UsageError(f"--out: {problem}; allowed: a folder in which {', '.join(names)} "
+                             "are regular files or absent")
 
 
 def run_cli_sweep(args, tasks: Sequence[Task], desc: str, *, trial_fn: str | None = None,
-                  result_columns: dict[str, type] = RESULT_COLUMNS, csv_name: str = "trials.csv") -> SweepResult:
+                  result_columns: dict[str, type] = RESULT_COLUMNS, csv_name: str = "trials.csv",
+                  outputs: Sequence[str] = ()) -> SweepResult:
     """Run ``tasks`` for a CLI command: checks, engine, progress bar, signals; raises UsageError.
 
     Everything that can be wrong with the input is checked before ``args.out`` is created.
     ``trial_fn`` (default ``args.trial_fn``), ``result_columns`` and ``csv_name`` (the log in
-    ``args.out``) let one command run several sweeps (e.g. ``scaling``: diameters.csv, trials.csv).
+    ``args.out``) let one command run several sweeps (e.g. ``scaling``: diameters.csv, trials.csv);
+    ``outputs`` names the files the command writes in ``args.out`` from the records afterwards.
     """
     trial_fn = trial_fn or args.trial_fn
     _validate(tasks)
     _check_trial_fn(trial_fn)
     out = Path(args.out)
     check_out_writable(out)
+    check_outputs(out, [csv_name], outputs)
     trials_csv = out / csv_name
     try:
         read_trials(trials_csv, trial_columns(list(tasks[0].meta), result_columns))
@@ -327,7 +332,7 @@ def _tables_command(args) -> int:
     overrides = resolve_preset_and_out(args, load_overrides(args.config))
     base = base_config(overrides, reserved=ROW_KEYS)
     tasks = table_tasks(base, args.cases, args.rows, args.trials, args.seed)
-    result = run_cli_sweep(args, tasks, desc="tables")
+    result = run_cli_sweep(args, tasks, desc="tables", outputs=table_outputs(args.cases))
     written = write_table_outputs(args.out, result.records, args.cases, args.trials, args.seed, overrides)
     if not args.quiet:
         ran = f"{result.total - result.skipped} run now, {result.skipped} already done"
@@ -422,14 +427,16 @@ def add_scaling_parser(sub) -> argparse.ArgumentParser:
                    help="target sensing radius r_s, sensor.rs's range (default: %(default)s, as in Figure 7)")
     s.add_argument("--agents", type=field("n_agents", tighten={"ge": 2}), default=16, metavar="N",
                    help="agents in the swarm, n_agents's range but >= 2 (default: %(default)s, as in Figure 7)")
-    s.add_argument("--trials", type=_int_arg(1, "an integer >= 1"), default=200, metavar="N",
-                   help="detection trials per grid point (default: %(default)s)")
+    s.add_argument("--trials", type=_count_arg(1, MAX_TRIALS), default=200, metavar="N",
+                   help=f"detection trials per grid point, at most {MAX_TRIALS} (default: %(default)s)")
     s.add_argument("--consensus", type=field("locating.consensus", scale=100.0, unit="%"),
                    default=0.25, metavar="PCT", help="percent of the swarm at b = 1 that switches (default: 25)")
     s.add_argument("--grid", choices=GRIDS, default="diagonal",
                    help="diagonal: C_r and l_r together along 2-12 x 0.2-0.7; full: their product (default: diagonal)")
-    s.add_argument("--points", type=_int_arg(2, "an integer >= 2"), metavar="K",
-                   help="points on the diagonal (default 11), or per side of the full grid (default 6)")
+    s.add_argument("--points", type=_count_arg(2, MAX_POINTS), metavar="K",
+                   help=f"points on the diagonal (default 11), or per side of the full grid (default 6); at most "
+                        f"{MAX_POINTS}, and the grid's points x (--trials + --calibration-trials) at most "
+                        f"{MAX_SWEEP_TRIALS}")
     s.add_argument("--cap", type=field("duration"), default=DEFAULT_CAP,
                    metavar="T", help="time cap of a detection trial, duration's range (default: %(default)s)")
     s.add_argument("--warmup", type=field("start.warmup"), default=DEFAULT_WARMUP,
@@ -441,9 +448,9 @@ def add_scaling_parser(sub) -> argparse.ArgumentParser:
                    default=DEFAULT_TARGET_MARGIN, metavar="M",
                    help="targets keep this distance from the walls; A_field = (L - 2M)^2 "
                         "(default: %(default)s, A_field = 256)")
-    s.add_argument("--calibration-trials", type=_int_arg(1, "an integer >= 1"),
+    s.add_argument("--calibration-trials", type=_count_arg(1, MAX_TRIALS),
                    default=DEFAULT_CALIBRATION_TRIALS, metavar="N",
-                   help="target-free runs per grid point measuring D (default: %(default)s)")
+                   help=f"target-free runs per grid point measuring D, at most {MAX_TRIALS} (default: %(default)s)")
     s.add_argument("--calibration-time", type=field("duration"),
                    default=DEFAULT_CALIBRATION_TIME, metavar="T",
                    help="length of a calibration run; D is averaged over its second half (default: %(default)s)")
@@ -463,23 +470,47 @@ def _precheck(out: Path, name: str, meta: Sequence[str], columns: Mapping[str, t
         raise UsageError(f"--out: {e}") from None
 
 
+#: The config keys the scaling flags set (a value off its range names the flag, not --config).
+SCALING_FLAGS = {"sensor.rs": "--rs", "n_agents": "--agents", "locating.consensus": "--consensus",
+                 "arena_size": "--arena", "sensor.target_margin": "--target-margin"}
+DETECTION_FLAGS = {**SCALING_FLAGS, "duration": "--warmup/--cap", "start.warmup": "--warmup"}
+CALIBRATION_FLAGS = {**SCALING_FLAGS, "duration": "--calibration-time"}
+
+
+def _check_sweep_size(args) -> None:
+    """UsageError when the two sweeps together would ask for more than MAX_SWEEP_TRIALS trials,
+    before the grid or a task is built."""
+    side = DEFAULT_POINTS[args.grid] if args.points is None else args.points
+    points = side * side if args.grid == "full" else side
+    each = args.trials + args.calibration_trials
+    if points * each > MAX_SWEEP_TRIALS:
+        grid = f"{side} x {side} = {points}" if args.grid == "full" else str(points)
+        raise UsageError(f"--points/--trials/--calibration-trials: {grid} grid points x ({args.trials} + "
+                         f"{args.calibration_trials}) trials is {points * each} trials; allowed: at most "
+                         f"{MAX_SWEEP_TRIALS} trials in all")
+
+
 def _scaling_command(args) -> int:
     started = time.perf_counter()
+    _check_sweep_size(args)
     overrides = resolve_preset_and_out(args, load_overrides(args.config))
     base = scaling_base(base_config(overrides, reserved=RESERVED_KEYS), args.rs, args.agents,
                         args.consensus, args.cap, args.arena, args.target_margin, args.warmup)
     points = grid_points(args.grid, args.points)
     det = detection_tasks(base, points, args.trials, args.seed)
     cal = calibration_tasks(base, points, args.calibration_trials, args.calibration_time, args.seed)
-    _validate(det + cal)
+    _validate(det, DETECTION_FLAGS)
+    _validate(cal, CALIBRATION_FLAGS)
     _check_trial_fn(args.trial_fn)
     out = Path(args.out)
     check_out_writable(out)
+    check_outputs(out, ["diameters.csv", "trials.csv"], SCALING_OUTPUTS)
     _precheck(out, "diameters.csv", DIAMETER_META, DIAMETER_COLUMNS)
     _precheck(out, "trials.csv", DETECTION_META, DETECTION_COLUMNS)
     cal_result = run_cli_sweep(args, cal, desc="scaling: diameters", trial_fn=DIAMETER_TRIAL_FN,
-                               result_columns=DIAMETER_COLUMNS, csv_name="diameters.csv")
-    det_result = run_cli_sweep(args, det, desc="scaling: detection", result_columns=DETECTION_COLUMNS)
+                               result_columns=DIAMETER_COLUMNS, csv_name="diameters.csv", outputs=SCALING_OUTPUTS)
+    det_result = run_cli_sweep(args, det, desc="scaling: detection", result_columns=DETECTION_COLUMNS,
+                               outputs=SCALING_OUTPUTS)
     summary = scaling_summary(cal_result.records, det_result.records, points, rs=args.rs,
                               p=args.consensus, arena=args.arena, cap=args.cap, agents=args.agents,
                               trials=args.trials, calibration_trials=args.calibration_trials,
