@@ -21,12 +21,12 @@ from pathlib import Path
 
 from swarmsim.config import SimConfig, apply_preset, with_overrides
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
-from swarmsim.sweeps.files import atomic_write_text
+from swarmsim.sweeps.files import atomic_write_text, folder_problem, output_problem
 from swarmsim.sweeps.runner import run_sweep
 from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci
 from swarmsim.sweeps.tables import table_config
-from swarmsim.sweeps.tasks import Task
+from swarmsim.sweeps.tasks import MAX_TRIALS, MAX_WORKERS, Task
 from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, count_arg
 
 #: Every part off: the default preset as it was before these improvements.
@@ -86,11 +86,16 @@ def trial(cfg: SimConfig, seed: int) -> dict:
 
 def main(argv=None) -> int:
     p = OneLineParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--trials", type=count_arg(), default=100)
+    # Bounded as the sweep commands' counts are: the task list is built in memory before any trial.
+    p.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=100)
     p.add_argument("--out", default="results/ablation")
     p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0)
-    p.add_argument("--workers", type=count_arg(), default=None)
+    p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=None)
     args = p.parse_args(argv)
+    out = Path(args.out)
+    problem = folder_problem(out) or output_problem(out / "trials.csv", log=True) or output_problem(out / "ablation.md")
+    if problem is not None:  # found now, not in a traceback after the sweep
+        p.error(f"argument --out: {problem}; allowed: a folder where files can be created")
     from swarmsim.sweeps.tasks import RESULT_COLUMNS
 
     columns = {**RESULT_COLUMNS, "all_found": float}
@@ -101,7 +106,6 @@ def main(argv=None) -> int:
             for k in range(args.trials):
                 tasks.append(Task(row, derive_seed(args.seed, case, "4*", k), {"case": case, "condition": name,
                                                                                 "trial": k}))
-    out = Path(args.out)
     with ProcessPoolEngine(args.workers or default_workers()) as engine:
         result = run_sweep(tasks, out / "trials.csv", trial_fn=trial, executor=engine,
                            progress=True, desc="ablation", result_columns=columns)

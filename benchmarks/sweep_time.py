@@ -25,6 +25,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages first
 
 from swarmsim.schema import OneLineParser, count_arg  # noqa: E402
+from swarmsim.sweeps.files import folder_problem, output_problem  # noqa: E402
+from swarmsim.sweeps.tasks import MAX_TRIALS, MAX_WORKERS  # noqa: E402
+from swarmsim.sweeps.tables import table_outputs  # noqa: E402
 
 
 def timed_sweep(out: Path, trials: int, workers: int | None, rows: str | None = None, cases: str | None = None) -> float:
@@ -37,17 +40,26 @@ def timed_sweep(out: Path, trials: int, workers: int | None, rows: str | None = 
     if cases:
         cmd += ["--cases", cases]
     start = time.perf_counter()
-    subprocess.run(cmd, check=True)
+    proc = subprocess.run(cmd)
+    if proc.returncode:  # the sweep's own one line says why
+        raise SystemExit(proc.returncode)
     return time.perf_counter() - start
 
 
 def main(argv=None) -> int:
     p = OneLineParser(description=__doc__.splitlines()[0])
-    p.add_argument("--trials", type=count_arg(), default=100)
-    p.add_argument("--workers", type=count_arg(), default=None, help="default: every CPU")
+    p.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=100)
+    p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=None, help="default: every CPU")
     p.add_argument("--out", type=Path, default=None, help="keep the outputs here (default: a temporary folder)")
     p.add_argument("--efficiency", action="store_true", help="also measure the parallel efficiency (1 vs 2 workers)")
     args = p.parse_args(argv)
+    if args.out is not None:  # the sweep would refuse it too, but after this script has started
+        names = ["trials.csv", *table_outputs([1, 2])]
+        problem = folder_problem(args.out) or next(
+            filter(None, (output_problem(args.out / name, log=name == "trials.csv") for name in names)), None)
+        if problem:
+            p.error(f"argument --out: {problem}; allowed: a folder where the sweep's {', '.join(names)} "
+                    "can be written")
     result: dict = {"trials_per_row": args.trials, "trials": 18 * args.trials, "cpus": len(os.sched_getaffinity(0)),
                     "machine": platform.machine()}
     with tempfile.TemporaryDirectory() as tmp:

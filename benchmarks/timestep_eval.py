@@ -32,8 +32,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout
 
 from swarmsim.config import SimConfig  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
-from swarmsim.schema import OneLineParser, arg_type, spec_of  # noqa: E402
+from swarmsim.schema import OneLineParser, arg_type, count_arg, spec_of  # noqa: E402
+from swarmsim.sweeps.files import atomic_write_text, folder_problem, output_problem  # noqa: E402
 from swarmsim.sweeps.runner import progress_bar  # noqa: E402
+from swarmsim.sweeps.tasks import MAX_TRIALS, MAX_WORKERS  # noqa: E402
 
 CONFIGS = [(0.01, 5), (0.02, 2), (0.02, 3), (0.025, 2), (0.05, 1), (0.01, 10), (0.02, 5)]
 
@@ -64,13 +66,17 @@ def _mean(v) -> float | None:
 
 def main(argv=None) -> dict:
     p = OneLineParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", type=int, default=10, metavar="N", help="seeds 0..N-1 per configuration")
+    p.add_argument("--seeds", type=count_arg(1, MAX_TRIALS), default=10, metavar="N",
+                   help="seeds 0..N-1 per configuration")
     p.add_argument("--out", default=None, metavar="FILE", help="write every trial's row as JSON to FILE")
     p.add_argument("--duration", type=arg_type(spec_of(SimConfig, "duration")), default=None, help="override SimConfig.duration (default 50)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=2, help="worker processes")
     args = p.parse_args(argv)
-    if args.seeds < 1 or args.workers < 1:
-        p.error("--seeds and --workers must be >= 1")
+    if args.out is not None:  # found now, not after every trial has run
+        out = Path(args.out)
+        problem = folder_problem(out.parent) or output_problem(out)
+        if problem:
+            p.error(f"argument --out: {problem}; allowed: a file path in a folder where files can be written")
     for dt, ci in CONFIGS:  # a bad override fails here, not in a worker
         cfg = dataclasses.replace(SimConfig(), timestep=dt, control_interval=ci)
         if args.duration is not None:
@@ -85,8 +91,7 @@ def main(argv=None) -> dict:
             rows.append(row)
             bar.update()
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump(rows, f)
+        atomic_write_text(args.out, json.dumps(rows))
 
     duration = args.duration if args.duration is not None else SimConfig().duration
     print(f"SimConfig() case 1, duration {duration}, seeds 0..{args.seeds - 1}, {args.workers} workers, "

@@ -46,6 +46,13 @@ BAD_VALUES = [
     ("step_cost", ["--fail-agents", "9@1"], "fail_agents"),
     ("sweep_time", ["--trials", "0"], "--trials"), ("sweep_time", ["--workers", "0"], "--workers"),
     ("timestep_eval", ["--duration", "-1"], "--duration"),
+    # an output that cannot be written, found before the run, not in a traceback after it
+    ("timestep_eval", ["--seeds", "1", "--duration", "1", "--out", "/proc/x.json"], "--out"),
+    ("sweep_time", ["--trials", "1", "--out", "/proc/x"], "--out"),
+    ("ablation", ["--trials", "100001"], "--trials"), ("ablation", ["--workers", "1025"], "--workers"),
+    ("ablation", ["--trials", "1", "--out", "/proc/x"], "--out"),
+    # a count whose job list would not fit in memory (the bad --duration after it stops a regression)
+    ("timestep_eval", ["--seeds", "10000000000", "--duration", "-1"], "--seeds"),
 ]
 
 
