@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -291,7 +292,11 @@ class OneLineParser(argparse.ArgumentParser):
     """
 
     def one_line(self, message: str) -> str:
-        return " ".join(message.split())
+        message = " ".join(message.split())
+        flag = re.match(r"argument (--[\w-]+)(?:/\S+)?: expected one argument$", message)
+        if flag:  # argparse takes a value that starts with '-' (a negative number, say) for a flag
+            message += f"; allowed: a value after it, one that starts with '-' as {flag.group(1)}=VALUE"
+        return message
 
     def error(self, message: str):  # noqa: D401 - argparse API
         self.exit(2, f"{self.prog}: error: {self.one_line(message)}\n")

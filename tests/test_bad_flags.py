@@ -115,3 +115,14 @@ def test_the_config_listing_refuses_arguments(tmp_path):
                           timeout=120, cwd=tmp_path)
     assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
         "python -m swarmsim.config: error: unrecognized arguments: --bogus"]
+
+
+def test_a_value_that_starts_with_a_dash_is_told_how_to_write_it(capsys):
+    """argparse reads ``--fail-agents -1@1`` as a flag without its value; the line says how to give it."""
+    from swarmsim.ui.run import build_parser
+
+    with pytest.raises(SystemExit) as exit_:
+        build_parser().parse_args(["--fail-agents", "-1@1"])
+    assert exit_.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "expected one argument" in lines[0] and "--fail-agents=VALUE" in lines[0]
