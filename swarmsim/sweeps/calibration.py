@@ -45,7 +45,7 @@ from swarmsim.presets import PAPER_RULES, _merge
 from swarmsim.schema import SEED_SPEC, Bounds, OneLineParser, Spec, arg_type, count_arg, spec_of
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
 from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text, folder_problem, output_problem
-from swarmsim.sweeps.runner import run_sweep
+from swarmsim.sweeps.runner import report_stopped_sweep, run_sweep
 from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci
 from swarmsim.sweeps.tables import paper_rows, table_config
@@ -267,17 +267,7 @@ def _main(argv) -> int:
                   "confirmed": confirmed[winner], "preset_values": candidate_overrides(c)}
         atomic_write_text(out / OUTPUTS[1], json.dumps(result, indent=1, default=float))
     except SweepInterrupted as e:
-        status = signals.exit_status(e.cause or e)
-        what = signals.describe(status)
-        if e.path.exists():
-            tail = " ".join(str(e).split()).removeprefix("interrupted ")
-            print(f"{PROG}: {what} {tail}; rerun the same command to resume", file=sys.stderr)
-        elif recorded:
-            print(f"{PROG}: {what} before a trial of {e.path} was recorded; the trials in "
-                  f"{', '.join(map(str, recorded))} are kept; rerun the same command to resume", file=sys.stderr)
-        else:
-            print(f"{PROG}: {what} before any trial was recorded; nothing was written", file=sys.stderr)
-        return status
+        return report_stopped_sweep(PROG, e, recorded)
     except SweepError as e:
         print(f"{PROG}: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
@@ -285,14 +275,7 @@ def _main(argv) -> int:
         # An extension may turn a KeyboardInterrupt into another error (pybind11's ImportError).
         if not isinstance(e, KeyboardInterrupt) and signals.interrupted() is None:
             raise
-        status = signals.exit_status(e)
-        if recorded:
-            print(f"{PROG}: {signals.describe(status)} while writing the outputs; every trial run is recorded in "
-                  f"{', '.join(map(str, recorded))}; rerun the same command to finish", file=sys.stderr)
-        else:
-            print(f"{PROG}: {signals.describe(status)} before the sweep started; nothing was written",
-                  file=sys.stderr)
-        return status
+        return report_stopped_sweep(PROG, e, recorded)
     print(json.dumps(result, default=float))
     return 0
 

@@ -28,6 +28,7 @@ from swarmsim.sweeps.triallog import (
     read_trials,
     trial_columns,
 )
+from swarmsim.ui import signals
 
 
 def progress_bar(total: int, desc: str, unit: str = "trial", initial: int = 0, **kwargs):
@@ -205,3 +206,27 @@ def run_sweep(tasks: Sequence[Task], out_csv: str | os.PathLike,
                        ok=n_ok, failed=n_failed, path=out_csv, foreign=foreign)
 
 
+
+
+def report_stopped_sweep(prefix: str, exc: BaseException, recorded: Sequence[os.PathLike | str]) -> int:
+    """The one stderr line of a sweep command that Ctrl-C or SIGTERM stopped, and its exit
+    status (130 / 143). ``exc`` is the sweep's :class:`SweepInterrupted`, or the interruption
+    that came between sweeps or while the outputs were written; ``recorded`` are the trial
+    logs of the command's sweeps that ran to their end (kept for the rerun that resumes)."""
+    sweep = exc if isinstance(exc, SweepInterrupted) else None
+    status = signals.exit_status(sweep.cause or sweep if sweep else exc)
+    what = signals.describe(status)
+    earlier = ", ".join(map(str, recorded))
+    if sweep is not None and sweep.path.exists():
+        line = f"{what} {' '.join(str(sweep).split()).removeprefix('interrupted ')}; rerun the same command to resume"
+    elif sweep is not None and earlier:
+        line = (f"{what} before a trial of {sweep.path} was recorded; the trials in {earlier} are kept; "
+                "rerun the same command to resume")
+    elif sweep is not None:
+        line = f"{what} before any trial was recorded; nothing was written"
+    elif earlier:
+        line = f"{what} while writing the outputs; every trial run is recorded in {earlier}; rerun the same command to finish"
+    else:
+        line = f"{what} before the sweep started; nothing was written"
+    print(f"{prefix}: {line}", file=sys.stderr)
+    return status

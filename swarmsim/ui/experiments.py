@@ -45,6 +45,7 @@ from swarmsim.sweeps import (
     trial_columns,
 )
 from swarmsim.sweeps import scaling as scaling_experiment
+from swarmsim.sweeps.runner import report_stopped_sweep
 from swarmsim.sweeps import tables as tables_experiment
 from swarmsim.sweeps.scaling import (DEFAULT_TARGET_MARGIN, DETECTION_COLUMNS, DETECTION_META, DETECTION_TRIAL_FN,
                                      DIAMETER_COLUMNS, DIAMETER_META, DIAMETER_TRIAL_FN, GRIDS,
@@ -377,18 +378,7 @@ def _main(argv: Sequence[str] | None) -> int:
         print(f"{PROG} {command}: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except SweepInterrupted as e:
-        status = signals.exit_status(e.cause or e)
-        what = signals.describe(status)
-        earlier = [str(r.path) for r in getattr(args, "recorded", [])]
-        if e.path.exists():
-            print(f"{PROG} {command}: {what} {_one_line(e).removeprefix('interrupted ')}; "
-                  "rerun the same command to resume", file=sys.stderr)
-        elif earlier:
-            print(f"{PROG} {command}: {what} before a trial of {e.path} was recorded; the trials in "
-                  f"{', '.join(earlier)} are kept; rerun the same command to resume", file=sys.stderr)
-        else:
-            print(f"{PROG} {command}: {what} before any trial was recorded; nothing was written", file=sys.stderr)
-        return status
+        return report_stopped_sweep(f"{PROG} {command}", e, [r.path for r in getattr(args, "recorded", [])])
     except SweepError as e:
         print(f"{PROG} {command}: error: {_one_line(e)}", file=sys.stderr)
         return 1
@@ -396,16 +386,8 @@ def _main(argv: Sequence[str] | None) -> int:
         # An extension may turn a KeyboardInterrupt into another error (pybind11's ImportError).
         if not isinstance(e, KeyboardInterrupt) and signals.interrupted() is None:
             raise
-        status = signals.exit_status(e)
-        what = signals.describe(status)
         recorded = getattr(args, "recorded", []) if command != "?" else []
-        if recorded:
-            where = ", ".join(str(r.path) for r in recorded)
-            print(f"{PROG} {command}: {what} while writing the outputs; every trial run is recorded in {where}; "
-                  "rerun the same command to finish", file=sys.stderr)
-        else:
-            print(f"{PROG} {command}: {what} before the sweep started; nothing was written", file=sys.stderr)
-        return status
+        return report_stopped_sweep(f"{PROG} {command}", e, [r.path for r in recorded])
 
 
 def _one_line(exc: BaseException) -> str:
