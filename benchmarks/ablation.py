@@ -21,7 +21,7 @@ from pathlib import Path
 
 from swarmsim.config import SimConfig, apply_preset, with_overrides
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
-from swarmsim.sweeps.files import atomic_write_text, folder_problem, output_problem
+from swarmsim.sweeps.files import atomic_write_text, sweep_outputs_problem
 from swarmsim.sweeps.runner import run_sweep
 from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci
@@ -93,9 +93,9 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=None)
     args = p.parse_args(argv)
     out = Path(args.out)
-    problem = folder_problem(out) or output_problem(out / "trials.csv", log=True) or output_problem(out / "ablation.md")
+    problem = sweep_outputs_problem(out, {"trials.csv": None}, ["ablation.md"])
     if problem is not None:  # found now, not in a traceback after the sweep
-        p.error(f"argument --out: {problem}; allowed: a folder where files can be created")
+        p.error(f"argument --out: {problem}")
     from swarmsim.sweeps.tasks import RESULT_COLUMNS
 
     columns = {**RESULT_COLUMNS, "all_found": float}

@@ -25,7 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages first
 
 from swarmsim.schema import OneLineParser, count_arg  # noqa: E402
-from swarmsim.sweeps.files import folder_problem, output_problem  # noqa: E402
+from swarmsim.sweeps.files import sweep_outputs_problem  # noqa: E402
 from swarmsim.sweeps.tasks import MAX_TRIALS, MAX_WORKERS  # noqa: E402
 from swarmsim.sweeps.tables import table_outputs  # noqa: E402
 
@@ -54,12 +54,9 @@ def main(argv=None) -> int:
     p.add_argument("--efficiency", action="store_true", help="also measure the parallel efficiency (1 vs 2 workers)")
     args = p.parse_args(argv)
     if args.out is not None:  # the sweep would refuse it too, but after this script has started
-        names = ["trials.csv", *table_outputs([1, 2])]
-        problem = folder_problem(args.out) or next(
-            filter(None, (output_problem(args.out / name, log=name == "trials.csv") for name in names)), None)
+        problem = sweep_outputs_problem(args.out, {"trials.csv": None}, table_outputs([1, 2]))
         if problem:
-            p.error(f"argument --out: {problem}; allowed: a folder where the sweep's {', '.join(names)} "
-                    "can be written")
+            p.error(f"argument --out: {problem}")
     result: dict = {"trials_per_row": args.trials, "trials": 18 * args.trials, "cpus": len(os.sched_getaffinity(0)),
                     "machine": platform.machine()}
     with tempfile.TemporaryDirectory() as tmp:

@@ -44,14 +44,14 @@ from swarmsim.config import SimConfig, with_overrides
 from swarmsim.presets import PAPER_RULES, _merge
 from swarmsim.schema import SEED_SPEC, Bounds, OneLineParser, Spec, arg_type, count_arg, spec_of
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
-from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text, folder_problem, output_problem
-from swarmsim.sweeps.runner import report_stopped_sweep, run_sweep
+from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text, sweep_outputs_problem
+from swarmsim.sweeps.runner import nothing_left_if_stopped, report_stopped_sweep, run_sweep
 from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci
 from swarmsim.sweeps.tables import paper_rows, table_config
 from swarmsim.sweeps.tasks import (MAX_SWEEP_TRIALS, MAX_TRIALS, MAX_WORKERS, RESULT_COLUMNS, SweepError,
                                    SweepInterrupted, Task)
-from swarmsim.sweeps.triallog import read_trials, trial_columns
+from swarmsim.sweeps.triallog import trial_columns
 from swarmsim.ui import signals
 
 PROG = "python -m swarmsim.sweeps.calibration"
@@ -142,58 +142,23 @@ def score(records: list[dict], paper: dict) -> dict[str, dict]:
     return out
 
 
-class _Stopped(Exception):
-    """An input refused before any work: the one line is ``args[0]``."""
-
-
-def _check_out(out: Path) -> None:
-    problem = folder_problem(out)
-    if problem:
-        raise _Stopped(f"argument --out: {problem}; allowed: a folder path where files can be written")
-    names = [*LOGS.values(), *OUTPUTS]
-    for name in names:
-        problem = output_problem(out / name, log=name in LOGS.values())
-        if problem:
-            raise _Stopped(f"argument --out: {problem}; allowed: a folder in which {', '.join(names)} "
-                           "are regular files or absent")
-    for name in LOGS.values():
-        try:
-            read_trials(out / name, trial_columns(TASK_META, RESULT_COLUMNS))
-        except SweepError as e:
-            raise _Stopped(f"argument --out: {e}") from None
-
-
-def _check_size(search: dict, args) -> None:
+def _size_problem(search: dict, args) -> str | None:
+    """Why the grid or a stage is too large to build its task list (one line), or None."""
     n = math.prod(len(search[k]) for k in GRID)
     if n > MAX_CANDIDATES:
         sizes = " x ".join(f"{len(search[k])} {k}" for k in GRID)
-        raise _Stopped(f"argument --windows/--tolerances/--entry-thresholds/--exit-thresholds: the grid has "
-                       f"{sizes} = {n} candidates; allowed: at most {MAX_CANDIDATES}")
+        return (f"argument --windows/--tolerances/--entry-thresholds/--exit-thresholds: the grid has "
+                f"{sizes} = {n} candidates; allowed: at most {MAX_CANDIDATES}")
     for flag, count, trials in (("--trials", n, args.trials), ("--top/--confirm", min(args.top, n), args.confirm)):
         if count * trials > MAX_SWEEP_TRIALS:
-            raise _Stopped(f"argument {flag}: {count} candidates x {trials} trials is {count * trials} trials; "
-                           f"allowed: at most {MAX_SWEEP_TRIALS} trials in a stage")
+            return (f"argument {flag}: {count} candidates x {trials} trials is {count * trials} trials; "
+                    f"allowed: at most {MAX_SWEEP_TRIALS} trials in a stage")
+    return None
 
 
 def _sweep(tasks: list[Task], path: Path, engine, args, desc: str):
-    """run_sweep, leaving neither an empty new log nor a new folder behind when it stops before
-    recording a trial (a Ctrl-C at once writes nothing, as the tables command)."""
-    created, fresh = not path.parent.exists(), not path.exists()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+    with nothing_left_if_stopped(path):  # a Ctrl-C at once writes nothing, as in the tables command
         return run_sweep(tasks, path, executor=engine, progress=not args.quiet, desc=desc)
-    except BaseException:
-        try:
-            if fresh and path.exists() and not read_trials(path):
-                path.unlink()
-        except (OSError, SweepError):
-            pass
-        if created:
-            try:
-                path.parent.rmdir()
-            except OSError:
-                pass
-        raise
 
 
 def main(argv=None) -> int:
@@ -236,12 +201,14 @@ def _main(argv) -> int:
             search[key] = parse_values(getattr(args, flag[2:].replace("-", "_")), spec)
         except ValueError as e:
             p.error(f"argument {flag}: {e}")
+    problem = _size_problem(search, args)
+    if problem:
+        p.error(problem)
     out = Path(args.out)
-    try:
-        _check_size(search, args)
-        _check_out(out)
-    except _Stopped as e:
-        p.error(str(e))
+    problem = sweep_outputs_problem(out, {name: trial_columns(TASK_META, RESULT_COLUMNS) for name in LOGS.values()},
+                                    OUTPUTS)
+    if problem:
+        p.error(f"argument --out: {problem}")
     paper = next(r for r in paper_rows() if r["case"] == 1 and r["row"] == "4*")
     cands = candidates(search)
     recorded: list[Path] = []

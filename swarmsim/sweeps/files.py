@@ -9,7 +9,8 @@ import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
-from swarmsim.sweeps.triallog import _cell, _csv_line
+from swarmsim.sweeps.tasks import SweepError
+from swarmsim.sweeps.triallog import _cell, _csv_line, read_trials
 
 
 def _atomic_replace(path: Path, write: Callable[[Path], None]) -> None:
@@ -119,4 +120,28 @@ def output_problem(path: str | os.PathLike, *, log: bool = False) -> str | None:
         return f"{str(path)!r} exists and is not a regular file"
     if log and not os.access(path, os.R_OK | os.W_OK):
         return f"cannot write {str(path)!r} (permission denied)"
+    return None
+
+
+def sweep_outputs_problem(out: str | os.PathLike, logs: Mapping[str, Sequence[str] | None],
+                          outputs: Sequence[str] = ()) -> str | None:
+    """Why a sweep command could not write its files in the folder ``out`` (one line, with what is
+    allowed), or None. The folder must take new files (:func:`folder_problem`); each of ``logs``
+    (trials.csv and the like: name -> its columns, None for any) and ``outputs`` (written from
+    the records at the end) must be absent or writable (:func:`output_problem`); and a log that
+    exists must be one the sweep can resume (its header, as :func:`read_trials` checks it)."""
+    out = Path(out)
+    problem = folder_problem(out)
+    if problem:
+        return f"{problem}; allowed: a folder path where files can be written"
+    names = [*logs, *outputs]
+    for name in names:
+        problem = output_problem(out / name, log=name in logs)
+        if problem:
+            return f"{problem}; allowed: a folder in which {', '.join(names)} are regular files or absent"
+    for name, columns in logs.items():
+        try:
+            read_trials(out / name, columns)
+        except SweepError as e:
+            return str(e)
     return None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -230,3 +231,27 @@ def report_stopped_sweep(prefix: str, exc: BaseException, recorded: Sequence[os.
         line = f"{what} before the sweep started; nothing was written"
     print(f"{prefix}: {line}", file=sys.stderr)
     return status
+
+
+@contextlib.contextmanager
+def nothing_left_if_stopped(log: Path, columns: Sequence[str] | None = None):
+    """Around a sweep into ``log``: makes its folder, and if the sweep stops (Ctrl-C, an error)
+    before it records a trial, removes the log it created and the folder it made, so that an
+    interrupted command that ran nothing writes nothing."""
+    log = Path(log)
+    created, fresh = not log.parent.exists(), not log.exists()
+    try:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        yield
+    except BaseException:
+        try:
+            if fresh and log.exists() and not read_trials(log, columns):
+                log.unlink()
+        except (OSError, SweepError):
+            pass
+        if created:
+            try:
+                log.parent.rmdir()
+            except OSError:
+                pass
+        raise

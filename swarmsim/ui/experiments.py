@@ -37,15 +37,13 @@ from swarmsim.sweeps import (
     Task,
     check_cluster_address,
     default_workers,
-    folder_problem,
-    output_problem,
-    read_trials,
     resolve_trial_fn,
     run_sweep,
     trial_columns,
 )
 from swarmsim.sweeps import scaling as scaling_experiment
-from swarmsim.sweeps.runner import report_stopped_sweep
+from swarmsim.sweeps.files import sweep_outputs_problem
+from swarmsim.sweeps.runner import nothing_left_if_stopped, report_stopped_sweep
 from swarmsim.sweeps import tables as tables_experiment
 from swarmsim.sweeps.scaling import (DEFAULT_TARGET_MARGIN, DETECTION_COLUMNS, DETECTION_META, DETECTION_TRIAL_FN,
                                      DIAMETER_COLUMNS, DIAMETER_META, DIAMETER_TRIAL_FN, GRIDS,
@@ -262,23 +260,12 @@ def _make_engine(args):
     return ProcessPoolEngine(args.workers or default_workers(), preload=preload)
 
 
-def check_out_writable(out: Path) -> None:
-    """UsageError unless files can be created in the folder ``out`` (made, then removed again,
-    if it does not exist yet): a probe file, so the answer is the file system's own."""
-    problem = folder_problem(out)
+def check_outputs(out: Path, logs: Mapping[str, Sequence[str] | None], outputs: Sequence[str] = ()) -> None:
+    """UsageError unless the command can write its files in ``out`` (see
+    :func:`swarmsim.sweeps.files.sweep_outputs_problem`): found before the sweep, not after it."""
+    problem = sweep_outputs_problem(out, logs, outputs)
     if problem:
-        raise UsageError(f"--out: {problem}; allowed: a folder path where files can be written")
-
-
-def check_outputs(out: Path, logs: Sequence[str], outputs: Sequence[str] = ()) -> None:
-    """UsageError if a file the command will write in ``out`` cannot be: a folder in its place
-    (found before the sweep, not after it), or a log (trials.csv) that is not a regular file."""
-    names = [*logs, *outputs]
-    for name in names:
-        problem = output_problem(out / name, log=name in logs)
-        if problem:
-            raise UsageError(f"--out: {problem}; allowed: a folder in which {', '.join(names)} "
-                             "are regular files or absent")
+        raise UsageError(f"--out: {problem}")
 
 
 def run_cli_sweep(args, tasks: Sequence[Task], desc: str, *, trial_fn: str | None = None,
@@ -295,36 +282,14 @@ def run_cli_sweep(args, tasks: Sequence[Task], desc: str, *, trial_fn: str | Non
     _validate(tasks)
     _check_trial_fn(trial_fn)
     out = Path(args.out)
-    check_out_writable(out)
-    check_outputs(out, [csv_name], outputs)
     trials_csv = out / csv_name
-    try:
-        read_trials(trials_csv, trial_columns(list(tasks[0].meta), result_columns))
-    except SweepError as e:
-        raise UsageError(f"--out: {e}") from None
-    engine = _make_engine(args)
-    created, fresh = not out.exists(), not trials_csv.exists()
     columns = trial_columns(list(tasks[0].meta), result_columns)
-    try:
-        with engine:
-            out.mkdir(parents=True, exist_ok=True)
-            result = run_sweep(tasks, trials_csv, trial_fn=trial_fn, executor=engine,
-                               progress=not args.quiet, retry_failed=args.retry_failed, desc=desc,
-                               result_columns=result_columns, fail_fast=args.fail_fast,
-                               fail_fast_flag="--fail-fast")
-    except BaseException:
-        # A sweep stopped before it recorded a trial leaves neither its empty log nor the folder.
-        try:
-            if fresh and trials_csv.exists() and not read_trials(trials_csv, columns):
-                trials_csv.unlink()
-        except (OSError, SweepError):
-            pass
-        if created:
-            try:
-                out.rmdir()
-            except OSError:
-                pass
-        raise
+    check_outputs(out, {csv_name: columns}, outputs)
+    with _make_engine(args) as engine, nothing_left_if_stopped(trials_csv, columns):
+        result = run_sweep(tasks, trials_csv, trial_fn=trial_fn, executor=engine,
+                           progress=not args.quiet, retry_failed=args.retry_failed, desc=desc,
+                           result_columns=result_columns, fail_fast=args.fail_fast,
+                           fail_fast_flag="--fail-fast")
     args.recorded = [*getattr(args, "recorded", []), result]
     return result
 
@@ -443,15 +408,6 @@ def add_scaling_parser(sub) -> argparse.ArgumentParser:
     return s
 
 
-def _precheck(out: Path, name: str, meta: Sequence[str], columns: Mapping[str, type]) -> None:
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {str(out)!r} exists and is not a folder; allowed: a folder path")
-    try:
-        read_trials(out / name, trial_columns(list(meta), columns))
-    except SweepError as e:
-        raise UsageError(f"--out: {e}") from None
-
-
 #: The config keys the scaling flags set (a value off its range names the flag, not --config).
 SCALING_FLAGS = {"sensor.rs": "--rs", "n_agents": "--agents", "locating.consensus": "--consensus",
                  "arena_size": "--arena", "sensor.target_margin": "--target-margin"}
@@ -485,10 +441,9 @@ def _scaling_command(args) -> int:
     _validate(cal, CALIBRATION_FLAGS)
     _check_trial_fn(args.trial_fn)
     out = Path(args.out)
-    check_out_writable(out)
-    check_outputs(out, ["diameters.csv", "trials.csv"], SCALING_OUTPUTS)
-    _precheck(out, "diameters.csv", DIAMETER_META, DIAMETER_COLUMNS)
-    _precheck(out, "trials.csv", DETECTION_META, DETECTION_COLUMNS)
+    check_outputs(out, {"diameters.csv": trial_columns(list(DIAMETER_META), DIAMETER_COLUMNS),
+                                   "trials.csv": trial_columns(list(DETECTION_META), DETECTION_COLUMNS)},
+                  SCALING_OUTPUTS)
     cal_result = run_cli_sweep(args, cal, desc="scaling: diameters", trial_fn=DIAMETER_TRIAL_FN,
                                result_columns=DIAMETER_COLUMNS, csv_name="diameters.csv", outputs=SCALING_OUTPUTS)
     det_result = run_cli_sweep(args, det, desc="scaling: detection", result_columns=DETECTION_COLUMNS,
