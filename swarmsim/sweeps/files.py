@@ -13,19 +13,24 @@ from swarmsim.sweeps.tasks import SweepError
 from swarmsim.sweeps.triallog import _cell, _csv_line, read_trials
 
 
+def written_in_place(path: str | os.PathLike) -> bool:
+    """True for an existing output that is neither a regular file nor a folder (a device such as
+    /dev/null, a FIFO, a terminal): renaming a finished file over it would replace the node itself
+    (as root, /dev/null with a regular file), so it is written through, as a shell's ``>`` would."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:  # absent (or a dangling link): the rename creates it
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
 def _atomic_replace(path: Path, write: Callable[[Path], None]) -> None:
     path = Path(path)
-    try:
-        mode = path.stat().st_mode
-    except OSError:  # absent (or a dangling link): the rename below creates it
-        mode = None
-    if mode is not None and stat.S_ISDIR(mode):
+    if path.is_dir():
         # os.replace would fail only after the whole output was written (or, on an empty folder
         # on some systems, swap the folder away); the commands check this before any work.
         raise IsADirectoryError(21, "Is a directory", str(path))
-    if mode is not None and not stat.S_ISREG(mode):
-        # A FIFO, a device, a socket: renaming over it would replace the node itself (as root,
-        # /dev/null with a regular file), so the output goes through it, as open() would.
+    if written_in_place(path):
         write(path)
         return
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import stat
 import subprocess
 import sys
 import tempfile
@@ -14,17 +13,7 @@ import numpy as np
 
 from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import RunResult, Simulation
-
-
-def written_in_place(path: Path) -> bool:
-    """True for an existing output that is neither a regular file nor a folder (a device such as
-    /dev/null, a FIFO, a terminal): renaming a finished file over it would replace the device with
-    a file, so it is written to directly, as a shell's ``>`` would."""
-    try:
-        mode = os.stat(path).st_mode
-    except OSError:
-        return False
-    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+from swarmsim.sweeps.files import written_in_place
 
 
 def partial_path(rrd: Path) -> Path:

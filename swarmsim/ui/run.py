@@ -379,25 +379,6 @@ def _json_number(x: float):
     return None if x is None or not math.isfinite(x) else x
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary name beside ``path`` and rename it into place; no temporary
-    file is left behind if writing fails or is interrupted. A device or FIFO is written in place."""
-    from swarmsim.ui.live import written_in_place
-
-    if written_in_place(path):
-        with open(path, "w") as f:
-            f.write(text)
-        return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 class Outputs:
     """The run's output files, checked before it starts: each may be written, they differ, and
     the folders created for them are removed again when the run leaves nothing in them."""
@@ -413,7 +394,7 @@ class Outputs:
     def check(self, flag: str, path: Path) -> None:
         """Make ``path``'s folder if needed and prove a file can be created in it (a probe file, so
         the answer is the file system's own: read-only mounts, permissions, a root user)."""
-        from swarmsim.ui.live import written_in_place
+        from swarmsim.sweeps.files import written_in_place
 
         allowed = "allowed: a file path in a writable folder, or a device or FIFO (written in place)"
         if path.is_dir():
@@ -522,7 +503,8 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
 
     from swarmsim.loop.guards import NumericalError
     from swarmsim.ui import signals
-    from swarmsim.ui.live import partial_path, run_with_recording, written_in_place
+    from swarmsim.sweeps.files import atomic_write_text, written_in_place
+    from swarmsim.ui.live import partial_path, run_with_recording
 
     started = time.perf_counter()
     controller = None
@@ -536,7 +518,7 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
     except (NumericalError, testbed_cli.TestbedError) as exc:
         summary = failure_summary(cfg, seed, exc, time.perf_counter() - started)
         if args.summary is not None:
-            write_atomic(args.summary, json.dumps(summary, indent=1))
+            atomic_write_text(args.summary, json.dumps(summary, indent=1))
         differs = ""
         if recorded is not None and _comparable(summary) != _comparable(recorded):
             differs = f" (and the replay differs from {args.replay}, status {recorded.get('status', 'ok')!r})"
@@ -549,7 +531,7 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
     summary = summary_dict(result, cfg)
     if args.summary is not None:
         try:
-            write_atomic(args.summary, json.dumps(summary, indent=1))
+            atomic_write_text(args.summary, json.dumps(summary, indent=1))
         except BaseException as exc:
             # A recording without the summary asked for is not the run's output; a device keeps what it took.
             if rrd is not None and not written_in_place(rrd):
