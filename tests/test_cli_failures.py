@@ -26,29 +26,9 @@ import pytest
 TESTS_DIR = Path(__file__).resolve().parent
 if str(TESTS_DIR) not in sys.path:
     sys.path.insert(0, str(TESTS_DIR))
-ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
-
+from cli_checks import ENV, cli, one_line, tree, wait_for  # noqa: E402
 from swarmsim.config import SimConfig  # noqa: E402
 from swarmsim.ui.experiments import main as experiments_main  # noqa: E402
-
-
-def _cli(module: str, args: list[str], cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout, env=ENV)
-
-
-def _tree(folder: Path) -> list[str]:
-    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
-
-
-def _one_line(proc_or_err, *needles: str) -> str:
-    err = proc_or_err if isinstance(proc_or_err, str) else proc_or_err.stderr
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert "Traceback" not in err and "Warning" not in err, err
-    for needle in needles:
-        assert needle in lines[0], (needle, lines[0])
-    return lines[0]
 
 
 def _writes_fail_in(folder: Path) -> bool:
@@ -151,10 +131,10 @@ def run_errors(tmp_path_factory) -> dict:
 
     def one(job):
         name, folder, args = job
-        before = _tree(folder)
+        before = tree(folder)
         extra = [] if "--replay" in args else ["--duration", "1"]
-        proc = _cli("swarmsim.run", [*args, *extra, "--quiet"], cwd=folder)
-        return name, (proc, before, _tree(folder))
+        proc = cli("swarmsim.run", [*args, *extra, "--quiet"], cwd=folder)
+        return name, (proc, before, tree(folder))
 
     with ThreadPoolExecutor(max_workers=2) as pool:
         return dict(pool.map(one, jobs))
@@ -165,7 +145,7 @@ def test_config_values_that_used_to_crash_are_refused(run_errors, name, text, ke
     for how, flag in (("toml", "--config"), ("replay", "--replay")):
         proc, before, after = run_errors[f"{how}-{name}"]
         assert proc.returncode == 2, (how, proc.stderr)
-        line = _one_line(proc, flag, f"{key} must be ")
+        line = one_line(proc, flag, f"{key} must be ")
         assert after == before and proc.stdout == ""
         if name == "centres-wrong-count":
             assert "n_swarms = 4" in line  # an error, not silently dropped
@@ -175,7 +155,7 @@ def test_config_values_that_used_to_crash_are_refused(run_errors, name, text, ke
 def test_bad_flags_and_output_paths_are_refused_before_the_run(run_errors, name, args, flag):
     proc, before, after = run_errors[f"flag-{name}"]
     assert proc.returncode == 2, proc.stderr
-    line = _one_line(proc, flag, "allowed")
+    line = one_line(proc, flag, "allowed")
     assert after == before and proc.stdout == ""  # no results/ folder, no partial file
     if name == "vehicle-not-xml":
         assert "XML_ERROR_PARSING_TEXT" in line  # MuJoCo's whole message, not "XML parse error 8:"
@@ -188,10 +168,10 @@ def test_an_output_in_a_read_only_folder_is_refused_before_the_run(tmp_path, rea
     work = tmp_path / "work"
     work.mkdir()
     started = time.monotonic()
-    proc = _cli("swarmsim.run", [flag, str(read_only / name), "--duration", "50", "--quiet"], cwd=work)
+    proc = cli("swarmsim.run", [flag, str(read_only / name), "--duration", "50", "--quiet"], cwd=work)
     assert proc.returncode == 2, proc.stderr
-    _one_line(proc, flag, "cannot", "allowed")
-    assert _tree(work) == [] and not (read_only / name).exists()
+    one_line(proc, flag, "cannot", "allowed")
+    assert tree(work) == [] and not (read_only / name).exists()
     assert time.monotonic() - started < 60  # refused up front, not after a 50-time-unit run
 
 
@@ -201,15 +181,15 @@ def test_experiments_out_in_a_read_only_folder_is_refused(tmp_path, read_only, c
         code = experiments_main(["tables", "--out", str(out), "--trials", "1", "--rows", "4", "--cases", "1",
                                  "--workers", "0", "--trial-fn", "sweep_fakes:fake_trial"])
         assert code == 2
-        _one_line(capsys.readouterr().err, "--out", "allowed")
+        one_line(capsys.readouterr().err, "--out", "allowed")
         assert not out.exists()
 
 
 def test_scaling_cli_refuses_a_huge_radius(tmp_path):
-    proc = _cli("swarmsim.scaling", ["--rs", "1e300"], cwd=tmp_path)
+    proc = cli("swarmsim.scaling", ["--rs", "1e300"], cwd=tmp_path)
     assert proc.returncode == 2 and proc.stdout == ""
-    _one_line(proc, "--rs", "allowed")
-    assert _tree(tmp_path) == []
+    one_line(proc, "--rs", "allowed")
+    assert tree(tmp_path) == []
 
 
 def test_sweep_config_values_that_used_to_crash_are_refused(tmp_path, capsys):
@@ -221,18 +201,11 @@ def test_sweep_config_values_that_used_to_crash_are_refused(tmp_path, capsys):
             code = experiments_main([*command, "--out", str(out), "--config", str(cfg), "--trials", "1",
                                      "--workers", "0"])
             assert code == 2
-            _one_line(capsys.readouterr().err, "--config", key)
+            one_line(capsys.readouterr().err, "--config", key)
             assert not out.exists()
 
 
 # -- Ctrl-C and SIGTERM --------------------------------------------------------------------------
-def _wait_for(predicate, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, "the command did not start in time"
-        time.sleep(0.05)
-
-
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["ctrl-c", "sigterm"])
 @pytest.mark.parametrize("rrd", [None, "out/run.rrd"], ids=["default-rrd", "rrd-in-new-folder"])
 def test_run_interrupted_leaves_nothing(tmp_path, sig, status, rrd):
@@ -241,15 +214,15 @@ def test_run_interrupted_leaves_nothing(tmp_path, sig, status, rrd):
     proc = subprocess.Popen([sys.executable, "-m", "swarmsim.run", *args], cwd=tmp_path, env=ENV,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        _wait_for(lambda: any(".partial" in p for p in _tree(tmp_path)))
+        wait_for(lambda: any(".partial" in p for p in tree(tmp_path)))
         time.sleep(0.3)
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
     assert proc.returncode == status, err
-    _one_line(err, "python -m swarmsim.run", "interrupted (Ctrl-C)" if status == 130 else "terminated (SIGTERM)")
-    assert _tree(tmp_path) == []  # no partial recording, no results/ or out/ folder
+    one_line(err, "python -m swarmsim.run", "interrupted (Ctrl-C)" if status == 130 else "terminated (SIGTERM)")
+    assert tree(tmp_path) == []  # no partial recording, no results/ or out/ folder
 
 
 @pytest.mark.parametrize("delay", [0.5, 0.9, 1.3])
@@ -267,13 +240,13 @@ def test_sweep_interrupted_in_its_first_second_is_one_line(tmp_path, delay):
     if proc.returncode == 0:
         pytest.skip("the sweep finished before the signal")  # a very fast machine
     assert proc.returncode == 130, err
-    line = _one_line(err, "interrupted (Ctrl-C)")
+    line = one_line(err, "interrupted (Ctrl-C)")
     assert "ImportError" not in line and "--trial-fn" not in line
     trials = tmp_path / "res" / "trials.csv"
     if trials.exists():  # a trial was recorded: the log is kept, to resume
         assert "rerun the same command" in line and len(list(csv.DictReader(trials.open()))) >= 1
     else:
-        assert _tree(tmp_path) == []
+        assert tree(tmp_path) == []
 
 
 def test_sweep_sigterm_exits_143_with_one_line(tmp_path):
@@ -283,13 +256,13 @@ def test_sweep_sigterm_exits_143_with_one_line(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     trials = tmp_path / "res" / "trials.csv"
     try:
-        _wait_for(lambda: trials.exists() and trials.read_text().count("\n") >= 2)
+        wait_for(lambda: trials.exists() and trials.read_text().count("\n") >= 2)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
     assert proc.returncode == 143, err
-    _one_line(err, "terminated (SIGTERM)", "rerun the same command")
+    one_line(err, "terminated (SIGTERM)", "rerun the same command")
     assert sorted(p.name for p in (tmp_path / "res").iterdir()) == ["trials.csv"]
 
 
@@ -316,7 +289,7 @@ def test_with_fail_fast_0_a_mostly_failing_sweep_runs_to_the_end(tmp_path, capsy
 def test_the_default_guard_stops_a_sweep_whose_first_attempts_all_fail(tmp_path, capsys):
     out = tmp_path / "res"
     assert _tables(out, "--trials", "8", "--trial-fn", "sweep_fakes:bad_result_trial", "--fail-fast", "3") == 1
-    line = _one_line(capsys.readouterr().err, "--fail-fast 3", "the first 3 trial attempts all failed",
+    line = one_line(capsys.readouterr().err, "--fail-fast 3", "the first 3 trial attempts all failed",
                      "--retry-failed")
     assert "--fail-fast 0" in line
     assert len(list(csv.DictReader((out / "trials.csv").open()))) == 3
@@ -324,7 +297,7 @@ def test_the_default_guard_stops_a_sweep_whose_first_attempts_all_fail(tmp_path,
 
 def test_fail_fast_must_be_a_count(tmp_path, capsys):
     assert _tables(tmp_path / "res", "--fail-fast", "-1", "--trial-fn", "sweep_fakes:fake_trial") == 2
-    _one_line(capsys.readouterr().err, "--fail-fast", "allowed")
+    one_line(capsys.readouterr().err, "--fail-fast", "allowed")
     assert not (tmp_path / "res").exists()
 
 

@@ -10,11 +10,9 @@ import csv
 import dataclasses
 import functools
 import math
-import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +24,7 @@ if str(TESTS_DIR) not in sys.path:  # workers (spawn / forkserver / Dask) inheri
     sys.path.insert(0, str(TESTS_DIR))
 
 import sweep_fakes  # noqa: E402
+from cli_checks import ENV, wait_for  # noqa: E402
 
 from swarmsim.config import SimConfig  # noqa: E402
 from swarmsim.sweeps.tables import CASES, ROW_LABELS, paper_rows, parse_rows, table_seed, table_tasks  # noqa: E402
@@ -392,7 +391,7 @@ BAD_CONFIGS = {
 @pytest.mark.parametrize(
     "argv, needle",
     [
-        (["--trials", "0"], "--trials: '0' is not allowed; allowed: an integer in [1, 100000]"),
+        (["--trials", "0"], "--trials: '0' is out of range; allowed: an integer in [1, 100000]"),
         (["--trials", "many"], "--trials: 'many' is not an integer"),
         (["--cases", "3"], "--cases: '3' is not allowed; allowed: comma-separated case numbers from 1,2"),
         (["--cases", "1,3"], "--cases"),
@@ -454,13 +453,15 @@ def test_ctrl_c_exits_130_keeps_trials_csv_and_resumes(tmp_path):
     out = tmp_path / "res"
     argv = ["tables", "--out", str(out), "--trial-fn", "sweep_fakes:slow_trial", "--trials", "10",
             "--rows", "4*,4", "--cases", "1", "--workers", "2"]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, "-m", "swarmsim.experiments", *argv], cwd=tmp_path, env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "swarmsim.experiments", *argv], cwd=tmp_path, env=ENV,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     trials = out / "trials.csv"
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and (not trials.exists() or trials.read_text().count("\n") < 4):
-        time.sleep(0.05)
+    try:
+        wait_for(lambda: trials.exists() and trials.read_text().count("\n") >= 4, timeout=30,
+                 what="the sweep wrote no trials", proc=proc)
+    except AssertionError:
+        proc.kill()
+        raise
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err

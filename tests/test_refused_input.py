@@ -30,6 +30,7 @@ from pathlib import Path
 
 import pytest
 
+from cli_checks import cli, one_line
 from controllers.node import schema
 from controllers.node.state import StateError, load_state, save_state
 from swarmsim.config import SimConfig
@@ -39,19 +40,6 @@ from swarmsim.ui.run import main as run_main
 REPO = Path(__file__).resolve().parent.parent
 #: The first line of a state file written before the checksum (spelled out: such files exist on disk).
 LEGACY_MAGIC = b"SWRM-NODE-STATE 1\n"
-
-
-def _cli(module: str, args: list[str], cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, "PYTHONPATH": str(REPO)})
-
-
-def _one_line(proc: subprocess.CompletedProcess, *needles: str) -> str:
-    lines = proc.stderr.splitlines()
-    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
-    for needle in needles:
-        assert needle in lines[0], (needle, lines[0])
-    return lines[0]
 
 
 def _refused_in_process(argv: list[str], capsys) -> str:
@@ -94,7 +82,7 @@ def test_a_fifo_output_is_written_in_place_not_replaced(tmp_path, flag):
     reader = threading.Thread(target=_drain, args=(fifo, received, time.monotonic() + 120), daemon=True)
     reader.start()
     extra = ["--no-rrd"] if flag == "--summary" else []
-    proc = _cli("swarmsim.run", ["--duration", "1", "--quiet", *extra, flag, str(fifo)], cwd=tmp_path)
+    proc = cli("swarmsim.run", ["--duration", "1", "--quiet", *extra, flag, str(fifo)], cwd=tmp_path)
     reader.join(30)
     assert proc.returncode == 0, proc.stderr
     assert stat.S_ISFIFO(os.stat(fifo).st_mode), "the FIFO was replaced by a regular file"
@@ -210,20 +198,20 @@ def _unwritable_folders(tmp_path: Path) -> list[Path]:
 def test_swarmsim_refuses_a_node_state_it_could_not_write_before_starting_the_node(tmp_path):
     for folder in _unwritable_folders(tmp_path):
         started = time.monotonic()
-        proc = _cli("swarmsim.run", ["--controller", "remote", "--node-state", str(folder / "x.state"),
+        proc = cli("swarmsim.run", ["--controller", "remote", "--node-state", str(folder / "x.state"),
                                      "--duration", "2", "--no-rrd", "--quiet"], cwd=tmp_path, timeout=60)
         assert proc.returncode == 2, proc.stderr
-        _one_line(proc, "argument --node-state", str(folder), "allowed")
+        one_line(proc, "argument --node-state", str(folder), "allowed")
         assert time.monotonic() - started < 20  # refused up front, before a node warms up
         assert not folder.exists() or folder == Path("/proc")
 
 
 def test_the_node_refuses_a_state_file_it_could_not_write_before_it_serves(tmp_path):
     for folder in _unwritable_folders(tmp_path):
-        proc = _cli("controllers.node", ["--listen", f"tcp/127.0.0.1:{free_port()}", "--state",
+        proc = cli("controllers.node", ["--listen", f"tcp/127.0.0.1:{free_port()}", "--state",
                                          str(folder / "x.state")], cwd=tmp_path, timeout=60)
         assert proc.returncode == 2 and proc.stdout == "", (proc.stdout, proc.stderr)
-        _one_line(proc, "argument --state", str(folder), "allowed")
+        one_line(proc, "argument --state", str(folder), "allowed")
 
 
 # -- --replay --------------------------------------------------------------------------------------------
@@ -334,7 +322,7 @@ def test_the_node_refuses_a_damaged_state_file_with_exit_2(tmp_path, damage):
     else:
         save_state(path, {"run": 5, "tick": 3, "digest": "x"}, STATE)
         _flipped(path)
-    proc = _cli("controllers.node", ["--listen", f"tcp/127.0.0.1:{free_port()}", "--state", str(path)],
+    proc = cli("controllers.node", ["--listen", f"tcp/127.0.0.1:{free_port()}", "--state", str(path)],
                 cwd=tmp_path, timeout=60)
     assert proc.returncode == 2 and proc.stdout == "", (proc.stdout, proc.stderr)
-    _one_line(proc, "argument --state", str(path))
+    one_line(proc, "argument --state", str(path))

@@ -17,7 +17,6 @@ import signal
 import stat
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -25,8 +24,7 @@ import pytest
 TESTS_DIR = Path(__file__).resolve().parent
 if str(TESTS_DIR) not in sys.path:
     sys.path.insert(0, str(TESTS_DIR))
-ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
-
+from cli_checks import ENV, one_line, tree, wait_for  # noqa: E402
 from swarmsim.sweeps import atomic_write_text, calibration  # noqa: E402
 from swarmsim.ui.experiments import main  # noqa: E402
 
@@ -36,22 +34,9 @@ SCALING = ["scaling", "--points", "2", "--trials", "1", "--cap", "5", "--calibra
            "--calibration-time", "4"]
 
 
-def _tree(folder: Path) -> list[str]:
-    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
-
-
-def _one_line(err: str, *needles: str) -> str:
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert "Traceback" not in err, err
-    for needle in needles:
-        assert needle in lines[0], (needle, lines[0])
-    return lines[0]
-
-
 # -- counts: an upper bound, refused before the task list is built -------------------------------
 @pytest.mark.parametrize("argv, needles", [
-    (["tables", "--trials", "100001"], ["--trials: '100001' is not allowed", "[1, 100000]"]),
+    (["tables", "--trials", "100001"], ["--trials: '100001' is out of range", "[1, 100000]"]),
     (["tables", "--trials", "99999999999"], ["--trials", "[1, 100000]"]),
     (["scaling", "--points", "2", "--trials", "100001"], ["--trials", "[1, 100000]"]),
     (["scaling", "--points", "2", "--calibration-trials", "100001"], ["--calibration-trials", "[1, 100000]"]),
@@ -67,7 +52,7 @@ def test_counts_have_an_upper_bound(tmp_path, capsys, argv, needles):
     out = tmp_path / "res"
     workers = [] if "--workers" in argv else ["--workers", "0"]
     assert main([*argv, "--out", str(out), *workers, "--trial-fn", "no_such_module:fn"]) == 2
-    _one_line(capsys.readouterr().err, *needles)
+    one_line(capsys.readouterr().err, *needles)
     assert not out.exists()
 
 
@@ -85,8 +70,8 @@ def test_calibration_counts_have_an_upper_bound(tmp_path, capsys, flags, needles
     with pytest.raises(SystemExit) as exit_:
         calibration.main([*flags, "--out", str(afile)])
     assert exit_.value.code == 2
-    _one_line(capsys.readouterr().err, *needles)
-    assert _tree(tmp_path) == ["afile"]
+    one_line(capsys.readouterr().err, *needles)
+    assert tree(tmp_path) == ["afile"]
 
 
 # -- output files that already exist as folders (or a trials.csv that is not a file) -------------
@@ -95,8 +80,8 @@ def test_tables_refuses_an_output_that_is_a_folder_before_the_sweep(tmp_path, ca
     out = tmp_path / "o"
     (out / name).mkdir(parents=True)
     assert main([*TABLES, "--out", str(out), *FAKE]) == 2
-    _one_line(capsys.readouterr().err, "--out:", f"{name}' is a folder", "allowed")
-    assert _tree(out) == [name]  # no trials.csv: refused before the sweep
+    one_line(capsys.readouterr().err, "--out:", f"{name}' is a folder", "allowed")
+    assert tree(out) == [name]  # no trials.csv: refused before the sweep
 
 
 def test_tables_refuses_a_trials_csv_that_is_not_a_regular_file(tmp_path, capsys):
@@ -104,8 +89,8 @@ def test_tables_refuses_a_trials_csv_that_is_not_a_regular_file(tmp_path, capsys
     out.mkdir()
     (out / "trials.csv").symlink_to(os.devnull)
     assert main([*TABLES, "--out", str(out), *FAKE]) == 2
-    _one_line(capsys.readouterr().err, "--out:", "trials.csv' exists and is not a regular file")
-    assert _tree(out) == ["trials.csv"]
+    one_line(capsys.readouterr().err, "--out:", "trials.csv' exists and is not a regular file")
+    assert tree(out) == ["trials.csv"]
 
 
 @pytest.mark.parametrize("name", ["diameters.csv", "summary.json", "figure10.png"])
@@ -113,14 +98,14 @@ def test_scaling_refuses_an_output_that_is_a_folder_before_the_sweeps(tmp_path, 
     out = tmp_path / "o"
     (out / name).mkdir(parents=True)
     assert main([*SCALING, "--out", str(out), *FAKE]) == 2
-    _one_line(capsys.readouterr().err, "--out:", f"{name}' is a folder")
-    assert _tree(out) == [name]
+    one_line(capsys.readouterr().err, "--out:", f"{name}' is a folder")
+    assert tree(out) == [name]
 
 
 def test_a_scaling_flag_off_its_config_range_is_named_not_config(tmp_path, capsys):
     out = tmp_path / "res"
     assert main(["scaling", "--target-margin", "100", "--out", str(out), *FAKE]) == 2
-    line = _one_line(capsys.readouterr().err, "--target-margin: sensor.target_margin must be")
+    line = one_line(capsys.readouterr().err, "--target-margin: sensor.target_margin must be")
     assert "--config" not in line
     assert not out.exists()
 
@@ -136,13 +121,13 @@ def test_calibration_refuses_an_unusable_out_in_one_line(tmp_path, capsys, kind)
     else:
         out = tmp_path / "cal"
         (out / "calibration.json").mkdir(parents=True)
-    before = _tree(tmp_path)
+    before = tree(tmp_path)
     with pytest.raises(SystemExit) as exit_:
         calibration.main(["--trials", "1", "--windows", "12", "--tolerances", "0.015", "--workers", "1",
                           "--out", str(out), "--quiet"])
     assert exit_.value.code == 2
-    _one_line(capsys.readouterr().err, "--out", "allowed")
-    assert _tree(tmp_path) == before
+    one_line(capsys.readouterr().err, "--out", "allowed")
+    assert tree(tmp_path) == before
 
 
 @pytest.mark.parametrize("sig, status, what", [(signal.SIGINT, 130, "interrupted (Ctrl-C)"),
@@ -155,16 +140,14 @@ def test_calibration_interrupted_keeps_its_trials_in_one_line(tmp_path, sig, sta
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     trials = tmp_path / "cal" / "trials.csv"
     try:
-        deadline = time.monotonic() + 120
-        while not (trials.exists() and trials.read_text().count("\n") >= 3):
-            assert time.monotonic() < deadline and proc.poll() is None, "the sweep did not start"
-            time.sleep(0.05)
+        wait_for(lambda: trials.exists() and trials.read_text().count("\n") >= 3, timeout=120,
+                 what="the sweep did not start", proc=proc)
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
     assert proc.returncode == status, err
-    _one_line(err, f"python -m swarmsim.sweeps.calibration: {what}", "trials recorded in cal/trials.csv",
+    one_line(err, f"python -m swarmsim.sweeps.calibration: {what}", "trials recorded in cal/trials.csv",
               "rerun the same command to resume")
     assert out == ""
     rows = list(csv.DictReader(trials.open()))
@@ -183,7 +166,7 @@ def test_an_atomic_write_to_a_fifo_goes_through_it(tmp_path):
     finally:
         os.close(reader)
     assert stat.S_ISFIFO(os.stat(fifo).st_mode)
-    assert _tree(tmp_path) == ["pipe"]  # no temporary file left beside it
+    assert tree(tmp_path) == ["pipe"]  # no temporary file left beside it
 
 
 def test_an_atomic_write_to_a_folder_is_refused_and_leaves_it(tmp_path):
@@ -191,4 +174,4 @@ def test_an_atomic_write_to_a_folder_is_refused_and_leaves_it(tmp_path):
     folder.mkdir()
     with pytest.raises(IsADirectoryError):
         atomic_write_text(folder, "x")
-    assert _tree(tmp_path) == ["summary.csv"]
+    assert tree(tmp_path) == ["summary.csv"]
