@@ -278,10 +278,14 @@ def arg_type(spec: Spec, *, scale: float = 1.0, unit: str | None = None,
 SEED_SPEC = Spec("seed", "int", False, Bounds(ge=0, le=2**63 - 1))
 
 
-def count_arg(minimum: int = 1, maximum: int = 10**9):
+def count_arg(minimum: int = 1, maximum: int | None = 10**9, note: str = ""):
     """An argparse ``type=`` for a count flag (trials, seeds, rounds, workers): an integer in
-    [minimum, maximum], refused in the same words as a config field's flag."""
-    return arg_type(Spec("count", "int", False, Bounds(ge=minimum, le=maximum)))
+    [minimum, maximum] (no upper bound for None), refused in the same words as a config field's
+    flag; ``note`` follows the allowed values in the message (what 0 means, say)."""
+    spec = Spec("count", "int", False, Bounds(ge=minimum, le=maximum))
+    if note:
+        spec = dataclasses.replace(spec, bounds=dataclasses.replace(spec.bounds, text=spec.allowed() + note))
+    return arg_type(spec)
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -16,11 +16,11 @@ import re
 import sys
 import time
 import tomllib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, with_overrides
-from swarmsim.schema import OneLineParser, arg_type, spec_of
+from swarmsim.schema import OneLineParser, arg_type, count_arg, spec_of
 from swarmsim.ui import signals
 from swarmsim.sweeps import (
     DEFAULT_TRIAL_FN,
@@ -80,22 +80,6 @@ class _OneLineParser(OneLineParser):
         return message
 
 
-def _int_arg(minimum: int, allowed: str, maximum: int | None = None) -> Callable[[str], int]:
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer; allowed: {allowed}") from None
-        if value < minimum or (maximum is not None and value > maximum):
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {allowed}")
-        return value
-    return parse
-
-
-def _count_arg(minimum: int, maximum: int, note: str = "") -> Callable[[str], int]:
-    return _int_arg(minimum, f"an integer in [{minimum}, {maximum}]{note}", maximum)
-
-
 def _cases_arg(text: str) -> list[int]:
     allowed = "comma-separated case numbers from 1,2"
     parts = [p.strip() for p in text.split(",")]
@@ -130,17 +114,17 @@ def add_sweep_arguments(p: argparse.ArgumentParser, default_out: str = "results"
     p.add_argument("--config", metavar="FILE",
                    help="TOML file overriding model parameters for the whole sweep "
                         "(top-level keys and [swarm], [search], [sensor], [filters], [locating] tables)")
-    p.add_argument("--workers", type=_count_arg(0, MAX_WORKERS, " (0: run trials in this process)"),
+    p.add_argument("--workers", type=count_arg(0, MAX_WORKERS, " (0: run trials in this process)"),
                    metavar="N", help=f"worker processes, at most {MAX_WORKERS} (default: the CPUs available, here "
                                      f"{default_workers()}; 0: run in this process, for debugging)")
     p.add_argument("--cluster", type=_cluster_arg, metavar="tcp://HOST:PORT",
                    help="run the trials on this Dask scheduler instead of local processes "
                         "(its workers need swarmsim installed)")
-    p.add_argument("--seed", type=_int_arg(0, "an integer >= 0"), default=0, metavar="BASE",
+    p.add_argument("--seed", type=count_arg(0, None), default=0, metavar="BASE",
                    help="base seed; trial k of a row always gets the same seed derived from it (default: 0)")
     p.add_argument("--retry-failed", action="store_true",
                    help="give trials recorded as failed two fresh attempts")
-    p.add_argument("--fail-fast", type=_int_arg(0, "an integer >= 0 (0: never stop)"), default=DEFAULT_FAIL_FAST,
+    p.add_argument("--fail-fast", type=count_arg(0, None, " (0: never stop)"), default=DEFAULT_FAIL_FAST,
                    metavar="N", help="stop (exit status 1) when the first N trial attempts of a sweep all fail, "
                                      "a sign of a broken install or trial function; 0: never stop, record every "
                                      "failure and go on (default: %(default)s)")
@@ -158,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("tables", allow_abbrev=False, formatter_class=argparse.RawDescriptionHelpFormatter,
                        help="Tables 1-2 and Figures 4-5 (Section 5)",
                        description=tables_experiment.__doc__)
-    t.add_argument("--trials", type=_count_arg(1, MAX_TRIALS), default=100, metavar="N",
+    t.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=100, metavar="N",
                    help=f"trials per row, at most {MAX_TRIALS} (default: %(default)s, as in the paper)")
     t.add_argument("--cases", type=_cases_arg, default=[1, 2], metavar="1,2",
                    help="cases to run: 1 (20 targets, time limit 50), 2 (5 targets, time limit 200); default both")
@@ -374,13 +358,13 @@ def add_scaling_parser(sub) -> argparse.ArgumentParser:
                    help="target sensing radius r_s, sensor.rs's range (default: %(default)s, as in Figure 7)")
     s.add_argument("--agents", type=field("n_agents", tighten={"ge": 2}), default=16, metavar="N",
                    help="agents in the swarm, n_agents's range but >= 2 (default: %(default)s, as in Figure 7)")
-    s.add_argument("--trials", type=_count_arg(1, MAX_TRIALS), default=200, metavar="N",
+    s.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=200, metavar="N",
                    help=f"detection trials per grid point, at most {MAX_TRIALS} (default: %(default)s)")
     s.add_argument("--consensus", type=field("locating.consensus", scale=100.0, unit="%"),
                    default=0.25, metavar="PCT", help="percent of the swarm at b = 1 that switches (default: 25)")
     s.add_argument("--grid", choices=GRIDS, default="diagonal",
                    help="diagonal: C_r and l_r together along 2-12 x 0.2-0.7; full: their product (default: diagonal)")
-    s.add_argument("--points", type=_count_arg(2, MAX_POINTS), metavar="K",
+    s.add_argument("--points", type=count_arg(2, MAX_POINTS), metavar="K",
                    help=f"points on the diagonal (default 11), or per side of the full grid (default 6); at most "
                         f"{MAX_POINTS}, and the grid's points x (--trials + --calibration-trials) at most "
                         f"{MAX_SWEEP_TRIALS}")
@@ -395,7 +379,7 @@ def add_scaling_parser(sub) -> argparse.ArgumentParser:
                    default=DEFAULT_TARGET_MARGIN, metavar="M",
                    help="targets keep this distance from the walls; A_field = (L - 2M)^2 "
                         "(default: %(default)s, A_field = 256)")
-    s.add_argument("--calibration-trials", type=_count_arg(1, MAX_TRIALS),
+    s.add_argument("--calibration-trials", type=count_arg(1, MAX_TRIALS),
                    default=DEFAULT_CALIBRATION_TRIALS, metavar="N",
                    help=f"target-free runs per grid point measuring D, at most {MAX_TRIALS} (default: %(default)s)")
     s.add_argument("--calibration-time", type=field("duration"),
