@@ -204,7 +204,7 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
     cell = max(float(opt("coverage_cell", 1.0)), side / MAX_COVERAGE_CELLS)
     grid = max(1, int(math.ceil(side / cell - 1e-9)))
     cells = region_cell_mask(regions, arena, cell, grid)
-    return ControlParams(
+    params = ControlParams(
         sig=make_signal(signal_peak, signal_width, sensing_radius, signal_profile),
         Q=float(filters.Q), R=float(filters.R), B=float(filters.B), U_bar=float(filters.U_bar),
         L_bar=float(filters.L_bar),
@@ -236,6 +236,8 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
         warm_start=bool(getattr(locating, "warm_start", False)),
         starts=starts, regions=regions, arena=arena, region_cells=cells,
         region_cell_count=cells.reshape(cells.shape[0], -1).sum(axis=1).astype(np.int64))
+    check_params(params)
+    return params
 
 
 def params_to_message(params: ControlParams) -> dict:
@@ -250,23 +252,162 @@ def params_to_message(params: ControlParams) -> dict:
     return out
 
 
+def _kind(hint) -> str:
+    """'float', 'int', 'bool', 'Signal' or 'np.ndarray': a field's annotation as written (NamedTuple
+    keeps it as a ForwardRef under ``from __future__ import annotations``)."""
+    return getattr(hint, "__forward_arg__", None) or getattr(hint, "__name__", str(hint))
+
+
+#: Each parameter's kind, as annotated.
+PARAM_KINDS = {name: _kind(hint) for name, hint in ControlParams.__annotations__.items()}
+
+
+def _scalar(name: str, value, kind: str):
+    """``value`` as the parameter's kind, refused if it is another JSON type (True is no number)."""
+    if kind == "bool":
+        ok = isinstance(value, bool)
+    elif kind == "int":
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not ok:
+        noun = {"bool": "true or false", "int": "an integer"}.get(kind, "a number")
+        raise ValueError(f"{name} is {value!r}; allowed: {noun}")
+    return bool(value) if kind == "bool" else int(value) if kind == "int" else float(value)
+
+
+def _array(name: str, value, dtype, kind: str) -> np.ndarray:
+    if not isinstance(value, list):
+        raise ValueError(f"{name} is {type(value).__name__}; allowed: a list of {kind}")
+    flat = np.asarray(value, dtype=object).ravel()
+    want = bool if dtype is bool else int if dtype is np.int64 else float
+    if not all(isinstance(x, want if want is not float else (int, float)) and (want is bool or not isinstance(x, bool))
+               for x in flat):
+        raise ValueError(f"{name} holds something other than {kind} (or rows of unequal length); allowed: {kind}")
+    return np.ascontiguousarray(value, dtype=dtype)
+
+
 def params_from_message(message: dict) -> ControlParams:
-    """Inverse of :func:`params_to_message` (raises KeyError/TypeError/ValueError on a bad message)."""
+    """Inverse of :func:`params_to_message`, checked by :func:`check_params` (ValueError naming
+    the first bad field and its allowed values; KeyError for a missing one)."""
+    if not isinstance(message, dict):
+        raise ValueError(f"the parameters are {type(message).__name__}; allowed: a table of the control step's parameters")
     fields = dict(message)
     sig = fields["sig"]
-    fields["sig"] = Signal(float(sig["peak"]), float(sig["width"]), float(sig["rs"]), int(sig["profile"]),
-                           float(sig["h"]), float(sig["rs_sq"]), float(sig["e_s"]), float(sig["scale"]))
-    fields["starts"] = np.asarray(fields["starts"], dtype=np.int64)
-    fields["regions"] = np.ascontiguousarray(fields["regions"], dtype=float).reshape(-1, 4)
-    fields["arena"] = np.asarray(fields["arena"], dtype=float).reshape(4)
-    fields["region_cells"] = np.asarray(fields["region_cells"], dtype=bool)
-    fields["region_cell_count"] = np.asarray(fields["region_cell_count"], dtype=np.int64)
+    if not isinstance(sig, dict):
+        raise ValueError(f"sig is {type(sig).__name__}; allowed: a table of {', '.join(Signal._fields)}")
+    fields["sig"] = Signal(*(_scalar(f"sig.{k}", sig[k], "int" if k == "profile" else "float") for k in Signal._fields))
+    fields["starts"] = _array("starts", fields["starts"], np.int64, "integers")
+    fields["regions"] = _array("regions", fields["regions"], float, "numbers")
+    fields["arena"] = _array("arena", fields["arena"], float, "numbers")
+    fields["region_cells"] = _array("region_cells", fields["region_cells"], bool, "true or false")
+    fields["region_cell_count"] = _array("region_cell_count", fields["region_cell_count"], np.int64, "integers")
     typed = {}
-    for name, hint in ControlParams.__annotations__.items():
+    for name, kind in PARAM_KINDS.items():
         value = fields[name]
-        typed[name] = int(value) if hint == "int" else float(value) if hint == "float" else \
-            bool(value) if hint == "bool" else value
-    return ControlParams(**typed)
+        typed[name] = _scalar(name, value, kind) if kind in ("int", "float", "bool") else value
+    params = ControlParams(**typed)
+    check_params(params)
+    return params
+
+
+#: Magnitude bound of every number in the parameters (the simulator's config allows at most 1e12).
+MAX_PARAMETER = 1e12
+#: ... and of every coordinate of the regions and the arena.
+MAX_COORDINATE = 1e6
+_POSITIVE = ("R", "alpha", "beta", "l_r", "l_a", "speed", "min_flight", "coverage_cell", "tolerance",
+             "estimate_interval", "lost_timeout", "max_duration")
+_NON_NEGATIVE = ("Q", "B", "U_bar", "C_r", "C_a", "C_o", "C_c", "heading_gain", "halt_gain", "halt_time",
+                 "wall_repulsion", "wall_reach", "wall_margin", "region_margin", "wall_clearance", "follow_gain",
+                 "covered_cut", "release_fraction", "home_pull", "duplicate_radius", "refine_radius", "min_separation",
+                 "beside_radius", "min_spread_fraction")
+_AT_LEAST_ONE = ("wall_leg_weight", "wall_leg_agents", "split_correlation")
+#: Integer parameters: their range (the upper bounds keep the state's arrays and each step's loops bounded).
+_COUNTS = {"min_samples": 1_000_000, "window": 10_000, "min_agents": 10_000, "coverage_candidates": 360}
+
+
+def _close(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-9 * max(abs(a), abs(b))
+
+
+def check_params(params: ControlParams) -> None:
+    """ValueError naming the first parameter the control step cannot run with, and what is allowed.
+
+    What :func:`make_params` builds from a valid configuration always passes; a parameter
+    table from another process (``params_from_message``) is held to the same: every number
+    finite and within :data:`MAX_PARAMETER`, divisors positive, counts at least 1, swarms of
+    contiguous agents from 0, regions of positive size, and every derived field (the arena,
+    the coverage cells, g's constants, the cruise speed) the one its primary fields give.
+    """
+    for name, kind in PARAM_KINDS.items():
+        value = getattr(params, name)
+        if kind == "float" and not (math.isfinite(value) and abs(value) <= MAX_PARAMETER):
+            raise ValueError(f"{name} is {value!r}; allowed: a finite number within ±{MAX_PARAMETER:g}")
+    for name in _POSITIVE:
+        if not getattr(params, name) > 0.0:
+            raise ValueError(f"{name} is {getattr(params, name)!r}; allowed: a number > 0")
+    for name in _NON_NEGATIVE:
+        if not getattr(params, name) >= 0.0:
+            raise ValueError(f"{name} is {getattr(params, name)!r}; allowed: a number >= 0")
+    for name in _AT_LEAST_ONE:
+        if not getattr(params, name) >= 1.0:
+            raise ValueError(f"{name} is {getattr(params, name)!r}; allowed: a number >= 1")
+    for name, most in _COUNTS.items():
+        if not 1 <= getattr(params, name) <= most:
+            raise ValueError(f"{name} is {getattr(params, name)!r}; allowed: an integer in [1, {most}]")
+    if not params.L_bar <= 0.0:
+        raise ValueError(f"L_bar is {params.L_bar!r}; allowed: a number <= 0")
+    if not 0.0 < params.consensus <= 1.0:
+        raise ValueError(f"consensus is {params.consensus!r}; allowed: a fraction in (0, 1]")
+    if not 1.0 < params.mu < 3.0:
+        raise ValueError(f"mu is {params.mu!r}; allowed: a number in (1, 3) (Eq. 13)")
+    if not _close(params.speed, math.sqrt(params.alpha / params.beta)):
+        raise ValueError(f"speed is {params.speed!r}; allowed: sqrt(alpha / beta) = {math.sqrt(params.alpha / params.beta)!r}")
+    sig = params.sig
+    for field in Signal._fields:
+        value = getattr(sig, field)
+        if not (math.isfinite(value) and abs(value) <= MAX_PARAMETER) or (field in ("peak", "width", "rs") and value <= 0):
+            more = " and > 0" if field in ("peak", "width", "rs") else ""
+            raise ValueError(f"sig.{field} is {value!r}; allowed: a finite number within ±{MAX_PARAMETER:g}{more}")
+    try:
+        model = make_signal(sig.peak, sig.width, sig.rs, sig.profile)
+    except ValueError as exc:
+        raise ValueError(f"sig.profile: {exc}") from None
+    for field in ("h", "rs_sq", "e_s", "scale"):
+        if not _close(getattr(sig, field), getattr(model, field)):
+            raise ValueError(f"sig.{field} is {getattr(sig, field)!r}; allowed: the value peak, width, rs and profile "
+                             f"give, {getattr(model, field)!r}")
+    starts = params.starts
+    if starts.ndim != 1 or len(starts) < 2 or starts[0] != 0 or np.any(np.diff(starts) < 1):
+        raise ValueError(f"starts is {starts.tolist()}; allowed: 0 first, then each swarm's end, increasing "
+                         f"(at least one agent a swarm)")
+    s = len(starts) - 1
+    regions, arena = params.regions, params.arena
+    if regions.shape != (s, 4) or arena.shape != (4,):
+        raise ValueError(f"regions of shape {regions.shape} and arena of shape {arena.shape} for {s} swarms; allowed: "
+                         f"({s}, 4) and (4,)")
+    if not (np.all(np.isfinite(regions)) and np.all(np.abs(regions) <= MAX_COORDINATE)) or \
+            np.any(regions[:, 2:] <= regions[:, :2]):
+        raise ValueError(f"regions {regions.tolist()}; allowed: [xmin, ymin, xmax, ymax] rows, finite within "
+                         f"±{MAX_COORDINATE:g}, of positive size")
+    union = np.concatenate([regions[:, :2].min(axis=0), regions[:, 2:].max(axis=0)])
+    if not np.array_equal(arena, union):
+        raise ValueError(f"arena is {arena.tolist()}; allowed: the regions' union {union.tolist()}")
+    side = float(max(arena[2] - arena[0], arena[3] - arena[1]))
+    if params.coverage_cell * (1 + 1e-9) < side / MAX_COVERAGE_CELLS:
+        raise ValueError(f"coverage_cell is {params.coverage_cell!r}; allowed: at least {side / MAX_COVERAGE_CELLS!r} "
+                         f"(at most {MAX_COVERAGE_CELLS} cells a side)")
+    grid = max(1, int(math.ceil(side / params.coverage_cell - 1e-9)))
+    cells = params.region_cells
+    if cells.shape != (s, grid, grid):
+        raise ValueError(f"region_cells of shape {cells.shape}; allowed: ({s}, {grid}, {grid}), the cells the regions "
+                         f"and coverage_cell give")
+    if not np.array_equal(cells, region_cell_mask(regions, arena, params.coverage_cell, grid)):
+        raise ValueError("region_cells differ from the cells whose centres lie in each region; allowed: those cells")
+    count = cells.reshape(s, -1).sum(axis=1)
+    if params.region_cell_count.shape != (s,) or not np.array_equal(params.region_cell_count, count):
+        raise ValueError(f"region_cell_count is {params.region_cell_count.tolist()}; allowed: each region's cells, "
+                         f"{count.tolist()}")
 
 
 def _consensus_counts(params: ControlParams, working: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -37,6 +37,10 @@ class PoseEstimator:
     """Per-car position, velocity, heading and heading rate from tracker frames."""
 
     def __init__(self, n: int, alpha: float, beta: float, extrapolate_max: float):
+        # The gains of a stable alpha-beta tracker, and a finite hold (what TestbedParams allows).
+        if not (0.0 < alpha <= 1.0 and 0.0 <= beta <= 2.0 and 0.0 <= extrapolate_max <= 1e3):
+            raise ValueError(f"tracker alpha {alpha!r}, beta {beta!r}, extrapolate_max {extrapolate_max!r}; allowed: "
+                             f"alpha in (0, 1], beta in [0, 2], extrapolate_max in [0, 1000]")
         self.n, self.alpha, self.beta, self.extrapolate_max = n, alpha, beta, extrapolate_max
         self.p = np.zeros((n, 2))
         self.v = np.zeros((n, 2))
@@ -160,8 +164,19 @@ class ControlStation:
         """Cars that have failed for good (the controller drops them; see ``SwarmController.fail_agents``)."""
         failed = np.asarray(failed, dtype=bool)
         if np.any(failed & ~self.failed):
+            self.controller.fail_agents(self.failed | failed)  # raises before any change if a swarm would be empty
             self.failed = self.failed | failed
-            self.controller.fail_agents(self.failed)
+
+    def failed_problem(self, failed: np.ndarray) -> str | None:
+        """Why ``failed`` cannot be applied (one line), or None: every swarm keeps a working car."""
+        starts = self.controller.params.starts
+        working = ~(self.failed | np.asarray(failed, dtype=bool))
+        counts = np.add.reduceat(working.astype(np.int64), starts[:-1])
+        empty = np.flatnonzero(counts < 1)
+        if len(empty):
+            return (f"it fails every car of swarm {int(empty[0])} (cars {int(starts[empty[0]])}-"
+                    f"{int(starts[empty[0] + 1]) - 1}); allowed: a mask that leaves each swarm a working car")
+        return None
 
     def tick(self, seq: int, t: float) -> None:
         """One control step at time ``t``: the command goes to ``forces`` (and ``steer``, ``throttle``)."""

@@ -18,11 +18,13 @@ the state of the controller's random generator, so the node draws the same numbe
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from controllers.adapters import DiscreteSteeringAdapter
 from controllers.controller import SwarmController
-from controllers.node.schema import CONFIG_SCHEMA, SchemaError
+from controllers.node.schema import CONFIG_SCHEMA, MAX_AGENTS, MAX_TIME, SchemaError
 from controllers.state import params_from_message
 from controllers.testbed import ControlStation, PoseEstimator
 
@@ -37,7 +39,7 @@ def _need(table: dict, key: str, kind, where: str):
     if kind is float:
         ok = isinstance(value, (int, float)) and not isinstance(value, bool)
     else:
-        ok = isinstance(value, kind)
+        ok = isinstance(value, kind) and not (kind is int and isinstance(value, bool))
     if not ok:
         raise SchemaError(f"configure message field {where}{key} is {type(value).__name__}; allowed: "
                           f"{getattr(kind, '__name__', kind)}")
@@ -52,8 +54,10 @@ def make_generator(state: dict) -> np.random.Generator:
     bit_generator = getattr(np.random, name)()
     try:
         bit_generator.state = state
-    except (TypeError, ValueError, KeyError) as exc:
-        raise SchemaError(f"configure message rng state is not a {name} state ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - numpy raises TypeError, ValueError, KeyError, IndexError, OverflowError
+        raise SchemaError(f"configure message controller.rng is not a {name} state ({type(exc).__name__}: "
+                          f"{str(exc).splitlines()[0] if str(exc) else ''}); allowed: numpy's "
+                          f"Generator.bit_generator.state of a {name}") from None
     return np.random.Generator(bit_generator)
 
 
@@ -70,7 +74,13 @@ def check_configure(message: dict) -> dict:
     _need(c, "params", dict, "controller.")
     _need(c, "rng", dict, "controller.")
     reset = _need(message, "reset", dict, "")
-    _need(reset, "t", float, "reset.")
+    t = _need(reset, "t", float, "reset.")
+    heading = reset.get("heading_angle")
+    if not (math.isfinite(t) and abs(t) <= MAX_TIME) or not (heading is None or (
+            isinstance(heading, (int, float)) and not isinstance(heading, bool) and math.isfinite(heading)
+            and abs(heading) <= MAX_TIME)):
+        raise SchemaError(f"configure message reset {reset!r}; allowed: t a finite time within ±{MAX_TIME:g}, "
+                          f"heading_angle a finite angle (radians) or null")
     station = _need(message, "station", dict, "")
     for key in ("track_alpha", "track_beta", "extrapolate_max"):
         _need(station, key, float, "station.")
@@ -87,9 +97,15 @@ def build_controller(message: dict) -> SwarmController:
     rng = make_generator(c["rng"])
     try:
         params = params_from_message(c["params"])
-        n_swarms = params.starts.shape[0] - 1
-        if n_swarms < 1 or params.regions.shape != (n_swarms, 4) or np.any(np.diff(params.starts) < 1):
-            raise ValueError(f"regions of shape {params.regions.shape} for {n_swarms} swarms")
+    except KeyError as exc:
+        raise SchemaError(f"configure message lacks controller.params.{exc.args[0]}; allowed: every field of "
+                          f"controllers.state.ControlParams") from None
+    except (TypeError, ValueError) as exc:
+        raise SchemaError(f"configure message controller.params.{str(exc).splitlines()[0]}") from None
+    if params.n_agents > MAX_AGENTS:
+        raise SchemaError(f"configure message for {params.n_agents} cars; allowed: 1-{MAX_AGENTS} (what a per-tick "
+                          f"message can carry)")
+    try:
         return SwarmController.from_params(params, rng)
     except (AttributeError, KeyError, TypeError, ValueError, IndexError) as exc:
         raise SchemaError(f"configure message cannot build a controller: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
@@ -101,7 +117,10 @@ def build_station(message: dict, controller: SwarmController | None = None) -> C
         controller = build_controller(message)
     st, vehicle = message["station"], message["vehicle"]
     n = controller.n_agents
-    estimator = PoseEstimator(n, float(st["track_alpha"]), float(st["track_beta"]), float(st["extrapolate_max"]))
+    try:
+        estimator = PoseEstimator(n, float(st["track_alpha"]), float(st["track_beta"]), float(st["extrapolate_max"]))
+    except ValueError as exc:
+        raise SchemaError(f"configure message station: {exc}") from None
     commander = None
     if vehicle["command"] == "discrete":
         try:

@@ -40,7 +40,8 @@ Bodies (arrays are row-major, ``f8`` = little-endian float64, ``u1`` = uint8, ``
               f8[n] kalman_f, u1[n] status_b
 
 Every decoder checks the magic, the version, the kind, the exact length, the agent count
-and that values are finite where they must be, and raises :class:`SchemaError` with one
+and that times and values are finite and bounded (:data:`MAX_TIME`, :data:`MAX_VALUE`) where they
+must be, and raises :class:`SchemaError` with one
 line naming the problem and what is allowed; callers log that line and drop the message.
 """
 
@@ -61,6 +62,11 @@ KIND_NAMES = {FRAME: "frame", READINGS: "readings", CLOCK: "clock", COMMAND: "co
 FORCE, DISCRETE = 1, 2
 HAS_HEADINGS, HAS_VELOCITIES = 1, 2
 MAX_AGENTS = 65536
+#: Bound of a time stamp's magnitude (about 30 years in seconds): a clock or frame beyond it is a bug.
+MAX_TIME = 1e9
+#: Bound of a position, velocity, heading or reading's magnitude: within it every force the
+#: controller computes stays finite (the drag term grows as |v|^3).
+MAX_VALUE = 1e6
 _REG = np.dtype([("time", "<f8"), ("swarm", "<u4"), ("x", "<f8"), ("y", "<f8")])
 #: The JSON schema tag of the configure message and its reply.
 CONFIG_SCHEMA = "swarmsim.testbed/1"
@@ -212,8 +218,9 @@ def peek_header(data: bytes) -> tuple[int, int, int, float, int]:
         raise SchemaError(f"message of schema version {version}; allowed: version {VERSION}")
     if kind not in KIND_NAMES:
         raise SchemaError(f"message kind {kind}; allowed: " + ", ".join(f"{k} ({v})" for k, v in KIND_NAMES.items()))
-    if not math.isfinite(t):
-        raise SchemaError(f"{KIND_NAMES[kind]} message has a non-finite time {t!r}; allowed: a finite time")
+    if not (math.isfinite(t) and abs(t) <= MAX_TIME):
+        raise SchemaError(f"{KIND_NAMES[kind]} message has the time {t!r}; allowed: a finite time within "
+                          f"±{MAX_TIME:g}")
     if not 1 <= n <= MAX_AGENTS:
         raise SchemaError(f"{KIND_NAMES[kind]} message for {n} cars; allowed: 1-{MAX_AGENTS}")
     return kind, run, seq, t, n
@@ -241,16 +248,17 @@ def decode(data: bytes, expect_kind: int, run: int | None = None, n_agents: int 
         r.done()
         for what, arr, rows in (("positions", positions, visible), ("headings", headings, visible),
                                 ("velocities", velocities, visible)):
-            if arr is not None and not np.all(np.isfinite(arr[rows])):
-                raise SchemaError(f"frame message has non-finite {what} of visible cars; allowed: finite numbers")
+            if arr is not None and not _bounded(arr[rows]):
+                raise SchemaError(f"frame message has non-finite or huge {what} of visible cars; allowed: finite "
+                                  f"numbers within ±{MAX_VALUE:g}")
         return Frame(seq, t, visible, positions, headings, velocities)
     if kind == READINGS:
         valid = _mask(r.take("u1", n), "readings valid")
         values = r.take("<f8", n)
         r.done()
-        if not np.all(np.isfinite(values[valid])):
-            raise SchemaError("readings message has non-finite valid readings; allowed: finite numbers (valid 0 "
-                              "for a missing one)")
+        if not _bounded(values[valid]):
+            raise SchemaError(f"readings message has non-finite or huge valid readings; allowed: finite numbers "
+                              f"within ±{MAX_VALUE:g} (valid 0 for a missing one)")
         return Readings(seq, t, valid, values)
     if kind == CLOCK:
         frame_seq, readings_seq, known = r.unpack("<III")
@@ -292,6 +300,10 @@ def decode(data: bytes, expect_kind: int, run: int | None = None, n_agents: int 
                    estimate, kalman_f, status_b)
 
 
+def _bounded(values: np.ndarray) -> bool:
+    return bool(np.all(np.abs(values) <= MAX_VALUE))  # False for NaN too
+
+
 def _mask(values: np.ndarray, what: str) -> np.ndarray:
     if np.any(values > 1):
         raise SchemaError(f"{what} has a byte other than 0 or 1; allowed: 0 or 1 per car")
@@ -305,11 +317,15 @@ def encode_json(message: dict) -> bytes:
     return json.dumps(message, allow_nan=False, separators=(",", ":")).encode()
 
 
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a JSON number (RFC 8259); finite numbers only")
+
+
 def decode_json(data: bytes, what: str) -> dict:
     """A JSON object of this schema (``schema`` = :data:`CONFIG_SCHEMA`); SchemaError otherwise."""
     try:
-        message = json.loads(bytes(data).decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        message = json.loads(bytes(data).decode("utf-8"), parse_constant=_no_constant)
+    except (UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError, NaN, or an integer of over 4300 digits
         raise SchemaError(f"{what} is not UTF-8 JSON ({str(exc).splitlines()[0]}); allowed: a JSON object") from None
     except RecursionError:  # json's decoder recurses once per nesting level
         raise SchemaError(f"{what} is nested too deeply for JSON's decoder; allowed: a JSON object of this "

@@ -40,6 +40,13 @@ PENDING_TIMEOUT = 5.0
 EXIT_LISTEN = 3
 #: Exit status of an injected crash (--fault crash@K).
 EXIT_CRASH = 70
+#: A frame, readings or clock counter may run at most this far ahead of the last one taken
+#: (a lost stretch of messages), so that one stray counter cannot make every later message
+#: look old.
+MAX_SEQ_GAP = 1000
+#: A frame or readings message may be stamped at most this far (time units) after the newest
+#: clock tick (or the run's start), so that one wrong stamp cannot make later frames look old.
+MAX_LEAD = 10.0
 
 
 class RejectLog:
@@ -110,10 +117,12 @@ class Node:
         self.station = None
         self.mode = "lockstep"
         self.last_tick = -1
+        self.last_tick_t = 0.0  # the last answered tick's time (the run's start before its first)
         self.last_reply = b""
         self.pending: schema.Clock | None = None
         self.pending_since = 0.0
         self.since_save = 0
+        self.stopped = ""  # why the run's controller stopped (an error in a tick), or "" while it serves
 
     # -- set-up --------------------------------------------------------------------------------
     def resume_from_state(self) -> bool:
@@ -128,7 +137,9 @@ class Node:
             self.config, self.station = state["config"], state["station"]
             self.last_tick, self.last_reply = int(state["last_tick"]), bytes(state["last_reply"])
             self.run, self.mode, self.digest = int(self.config["run"]), self.config["mode"], config_digest(self.config)
-        except (KeyError, TypeError, ValueError):
+            self.last_tick_t = schema.peek_header(self.last_reply)[3] if self.last_reply else \
+                float(self.config["reset"]["t"])
+        except (KeyError, TypeError, ValueError):  # schema.SchemaError is a ValueError
             raise StateError(f"state file {self.state_path} is damaged (missing parts)") from None
         return True
 
@@ -182,18 +193,24 @@ class Node:
             if self.station is None:
                 raise schema.SchemaError(f"{kind} message before any configure message; allowed: a configure query "
                                          f"on {self.keys['configure']} first")
-            n = self.station.n
+            if self.stopped:
+                raise schema.SchemaError(f"{kind} message for run {self.run:#x}, whose controller stopped: "
+                                         f"{self.stopped}; allowed: a new configure message")
+            st = self.station
             if kind == "frame":
-                m = schema.decode(payload, schema.FRAME, self.run, n)
-                self.station.on_frame(m.seq, m.t, m.visible, m.positions, m.headings, m.velocities)
+                m = schema.decode(payload, schema.FRAME, self.run, st.n)
+                self._check_input(m, st.last_frame_seq, "frame")
+                st.on_frame(m.seq, m.t, m.visible, m.positions, m.headings, m.velocities)
             elif kind == "readings":
-                m = schema.decode(payload, schema.READINGS, self.run, n)
-                self.station.on_readings(m.seq, m.t, m.valid, m.values)
+                m = schema.decode(payload, schema.READINGS, self.run, st.n)
+                self._check_input(m, st.last_readings_seq, "readings")
+                st.on_readings(m.seq, m.t, m.valid, m.values)
             else:
-                m = schema.decode(payload, schema.CLOCK, self.run, n)
+                m = schema.decode(payload, schema.CLOCK, self.run, st.n)
                 if m.seq == self.last_tick and self.last_reply:
                     self.publisher.put(self.last_reply)  # asked again: the same answer
-                elif m.seq > self.last_tick:
+                else:
+                    self._check_clock(m)
                     self.pending, self.pending_since = m, time.monotonic()
         except schema.SchemaError as exc:
             self.log(f"{kind} message: {exc}")
@@ -201,7 +218,40 @@ class Node:
         except Exception as exc:  # noqa: BLE001 - nothing a message holds may stop the node
             self.log(f"{kind} message: could not be handled ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})")
             return
-        self._answer_pending()
+        try:
+            self._answer_pending()
+        except Exception as exc:  # noqa: BLE001 - a tick the controller cannot take ends its run, not the node
+            self.pending = None
+            self.stopped = (f"tick {self.last_tick + 1} raised {type(exc).__name__}"
+                            f"{': ' + str(exc).splitlines()[0] if str(exc) else ''}")
+            self.log(f"clock message: the controller stopped: {self.stopped}; every later message of run "
+                     f"{self.run:#x} is refused until a new configure message")
+
+    def _clock_time(self) -> float:
+        """The newest tick's time taken (or the run's start)."""
+        return self.pending.t if self.pending is not None else self.last_tick_t
+
+    def _check_input(self, m, last_seq: int, what: str) -> None:
+        if m.seq > last_seq + MAX_SEQ_GAP:
+            raise schema.SchemaError(f"{what} {m.seq} is {m.seq - last_seq} after {what} {last_seq}, the last taken; "
+                                     f"allowed: at most {MAX_SEQ_GAP} ahead")
+        if m.t > self._clock_time() + MAX_LEAD:
+            raise schema.SchemaError(f"{what} {m.seq} is stamped t={m.t!r}, {m.t - self._clock_time():g} after the "
+                                     f"newest tick; allowed: at most {MAX_LEAD:g} after it")
+
+    def _check_clock(self, c: schema.Clock) -> None:
+        newest = self.pending.seq if self.pending is not None else self.last_tick
+        if c.seq < newest:
+            raise schema.SchemaError(f"tick {c.seq} is older than tick {newest}, already taken; dropped")
+        if c.seq > max(newest, 0) + MAX_SEQ_GAP:
+            raise schema.SchemaError(f"tick {c.seq} is {c.seq - newest} after tick {newest}; allowed: at most "
+                                     f"{MAX_SEQ_GAP} ahead")
+        if c.seq > newest and c.t < self._clock_time():
+            raise schema.SchemaError(f"tick {c.seq} at t={c.t!r} is before tick {newest}'s t={self._clock_time()!r}; "
+                                     f"allowed: times that never go back")
+        problem = self.station.failed_problem(c.failed)
+        if problem:
+            raise schema.SchemaError(f"tick {c.seq}'s failed mask: {problem}")
 
     def _answer_pending(self) -> None:
         c = self.pending
@@ -240,8 +290,10 @@ class Node:
                              registrations_total=len(regs), first=first, registrations=regs[first:],
                              phase=ctl.phase, heading=ctl.heading, centre=ctl.centre, estimate=ctl.estimate,
                              kalman_f=ctl.kalman_f, status_b=ctl.status_b)
+        if st.kind == schema.FORCE and not np.all(np.isfinite(st.forces)):
+            raise ValueError("the controller's forces are not finite")
         data = schema.encode_command(self.run, cmd)
-        self.last_tick, self.last_reply = c.seq, data
+        self.last_tick, self.last_tick_t, self.last_reply = c.seq, c.t, data
         self.since_save += 1
         if self.state_path is not None and (len(regs) > before or self.since_save >= self.checkpoint_every):
             self.checkpoint()  # before the registration leaves the node
@@ -261,13 +313,14 @@ class Node:
                     raise schema.SchemaError("configure query without a payload; allowed: a configure message")
                 message = schema.decode_json(bytes(payload), "configure message")
                 digest = config_digest(message)
-                if self.station is not None and message.get("run") == self.run and digest == self.digest:
+                if self.station is not None and not self.stopped and message.get("run") == self.run and digest == self.digest:
                     reply = {"ok": True, "run": self.run, "resumed": True, "tick": self.last_tick}
                 else:
                     station = build_station(message)
                     self.config, self.station, self.digest = message, station, digest
                     self.run, self.mode = int(message["run"]), message["mode"]
                     self.last_tick, self.last_reply, self.pending = -1, b"", None
+                    self.last_tick_t, self.stopped = float(message["reset"]["t"]), ""
                     if self.state_path is not None:
                         self.checkpoint()
                     reply = {"ok": True, "run": self.run, "resumed": False, "tick": -1}

@@ -52,6 +52,8 @@ def state_path_problem(path: Path) -> str | None:
     folder = path.parent
     if path.is_dir():
         return f"{path} is a directory"
+    if path.exists() and not path.is_file():  # a FIFO would block the first read for good
+        return f"{path} is not a regular file"
     if not folder.is_dir():
         return f"the folder {folder} does not exist" if not folder.exists() else f"{folder} is not a folder"
     probe = folder / f".{path.name}.probe{os.getpid()}"
