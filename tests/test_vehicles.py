@@ -368,6 +368,14 @@ def test_user_vehicle_missing_an_element_is_refused(tmp_path, name, element, pat
     ('<motor name="fy" joint="y" class="point_mass"/>',                        # attached, silently dropped
      '<motor name="fy" joint="y" class="point_mass"/><motor name="spare" joint="nojoint"/>',
      "unknown transmission target 'nojoint'"),
+    # Found by the second QA pass: each of these ran with exit 0 (or failed mid-run) before.
+    ('damping="0"', 'damping="-5"', "dof_damping -5 is negative"),
+    ('armature="0"', 'armature="-1"', "MuJoCo warns when compiling it: Inertia matrix is too close to singular"),
+    ('limited="false"', 'limited="true" range="0 0.001"', "slide joint 'x' has a range [0.0, 0.001]"),
+    ('size="0.1" mass="1"', 'size="3" mass="1"', "its colliding geoms reach 3 from its base; allowed: at most 0.5"),
+    ('gear="1"', 'gear="0"', "driven toward a point 3 ahead for 8 time units, it ends 3 from it"),
+    ('gear="1"', 'gear="-1"', "does not follow the controller's force: driven toward a point 3 ahead"),
+    ('<motor name="fx" joint="x"', '<motor name="fx" joint="y"', "does not follow the controller's force"),
 ])
 def test_a_vehicle_with_a_bad_value_is_refused_before_any_step(tmp_path, old, new, says):
     text = (VEHICLES_DIR / "point_mass" / "point_mass.xml").read_text()

@@ -13,6 +13,7 @@ import contextlib
 import copy
 import math
 import threading
+import warnings as py_warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -41,6 +42,18 @@ ADAPTER_ACTUATORS = {
 ADAPTER_NEEDS_YAW = frozenset({"differential", "hovercraft", "discrete_steering"})
 #: Optional one-line description of a vehicle (``--list-vehicles``); the model name otherwise.
 DESCRIPTION_TEXT = "swarmsim_description"
+#: How far a vehicle's colliding geoms may reach from its base's joint origin (the built-in
+#: vehicles reach 0.10-0.18): a swarm starts as a cluster of random points, about the paper's
+#: repulsion length l_r = 0.5 apart, and a larger body overlaps its swarm-mates there, which
+#: the contacts resolve by flinging agents through the walls.
+MAX_REACH = 0.5
+#: The drive test: from rest at the centre of an empty 10 x 10 arena, a force of the control
+#: law's kind (a spring toward a point DRIVE_DISTANCE away, critically damped at the halt
+#: brake's gain 4: 4 (goal - x) - 4 v) through the vehicle's own adapter, for DRIVE_TIME time
+#: units, must bring it to within half that distance, for a point ahead, behind and to either
+#: side (a one-speed car stops within about 1 of it: its throttle is on while the asked-for
+#: speed is at least half its own).
+DRIVE_DISTANCE, DRIVE_TIME = 3.0, 8.0
 
 
 class WorldIndex(NamedTuple):
@@ -145,13 +158,16 @@ def _mujoco_warnings():
     """MuJoCo's warnings while the block runs, collected instead of printed (its default handler
     also appends them to MUJOCO_LOG.TXT in the working folder)."""
     caught: list[str] = []
-    with _WARNING_LOCK:
+    with _WARNING_LOCK, py_warnings.catch_warnings(record=True) as raised:
+        # The compiler and mj_step report through Python's warnings instead (a singular inertia).
+        py_warnings.simplefilter("always")
         previous = mujoco.get_mju_user_warning()
         mujoco.set_mju_user_warning(caught.append)
         try:
             yield caught
         finally:
             mujoco.set_mju_user_warning(previous)
+            caught.extend(str(w.message) for w in raised)
 
 
 def builtin_vehicles() -> dict[str, Path]:
@@ -235,10 +251,14 @@ class Vehicle:
                 missing.append("hinge joint 'yaw'")
         if missing:
             raise VehicleError(f"vehicle file {path} does not meet the vehicle contract: missing {', '.join(missing)}")
-        try:  # alone, as its own scene would: a copy, or an attached one, drops an actuator on a missing joint
-            spec.compile()
-        except Exception as exc:
-            raise VehicleError(f"vehicle file {path} does not compile ({_one_line(exc)}); {allowed}") from None
+        with _mujoco_warnings() as warnings:
+            try:  # alone, as its own scene would: a copy, or an attached one, drops an actuator on a missing joint
+                alone = spec.compile()
+            except Exception as exc:
+                raise VehicleError(f"vehicle file {path} does not compile ({_one_line(exc)}); {allowed}") from None
+        if warnings:  # e.g. a negative armature: an inertia MuJoCo cannot factor
+            raise VehicleError(f"vehicle file {path}: MuJoCo warns when compiling it: {_one_line(warnings[0])}; {allowed}")
+        _check_physics(path, alone)
         yaw = spec.joint("yaw")
         description = next((t.data for t in spec.texts if t.name == DESCRIPTION_TEXT), spec.modelname)
         vehicle = cls(path=path, adapter=adapter, actuators=ADAPTER_ACTUATORS[adapter],
@@ -253,21 +273,77 @@ class Vehicle:
         loader's one-line error, and not when a run starts."""
         from controllers.adapters import ADAPTERS
 
-        try:
-            world = build_world(4.0, 1, self)
-            ADAPTERS[self.adapter](1, world.adapter_params())
-        except Exception as exc:  # MuJoCo's compiler errors and the adapters' ValueErrors alike
-            raise VehicleError(f"vehicle file {self.path}: {_one_line(exc)}") from None
-        model = world.model
-        for name in sorted(dir(model)):
-            value = getattr(model, name, None) if not name.startswith("_") else None
-            if isinstance(value, np.ndarray) and value.dtype.kind == "f" and not np.isfinite(value).all():
-                raise VehicleError(f"vehicle file {self.path}: the compiled model's {name} is not finite; "
-                                   "allowed: finite numbers in every attribute")
+        with _mujoco_warnings() as warnings:
+            try:
+                world = build_world(10.0, 1, self, timestep=0.025)
+                adapter = ADAPTERS[self.adapter](1, world.adapter_params())
+            except Exception as exc:  # MuJoCo's compiler errors and the adapters' ValueErrors alike
+                raise VehicleError(f"vehicle file {self.path}: {_one_line(exc)}") from None
+            model = world.model
+            for name in sorted(dir(model)):
+                value = getattr(model, name, None) if not name.startswith("_") else None
+                if isinstance(value, np.ndarray) and value.dtype.kind == "f" and not np.isfinite(value).all():
+                    raise VehicleError(f"vehicle file {self.path}: the compiled model's {name} is not finite; "
+                                       "allowed: finite numbers in every attribute")
+            self._check_drives(world, adapter)
+        if warnings:
+            raise VehicleError(f"vehicle file {self.path}: MuJoCo warns while it drives: {_one_line(warnings[0])}; "
+                               "allowed: a vehicle that steps without warnings")
+
+    def _check_drives(self, world: "World", adapter) -> None:
+        """The drive test (:data:`DRIVE_TIME`): a vehicle the control law cannot steer (a motor of
+        gear 0 or of the wrong sign, joints along the wrong axes or with a range, a body the
+        floor holds) is refused here, not found out by a run that goes nowhere."""
+        centre = np.array([[5.0, 5.0]])
+        pos, vel, controls = np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, world.n_controls))
+        steps = round(DRIVE_TIME / 0.05)
+        for name, direction in (("ahead", (1.0, 0.0)), ("to its left", (0.0, 1.0)), ("behind", (-1.0, 0.0)),
+                                ("to its right", (0.0, -1.0))):
+            goal = centre + DRIVE_DISTANCE * np.array([direction])
+            world.set_planar_state(centre, np.zeros((1, 2)), np.zeros(1))
+            for _ in range(steps):
+                world.read_state(pos, vel)
+                adapter(4.0 * (goal - pos) - 4.0 * vel, vel, world.yaw, world.yaw_rate, controls)
+                world.write_controls(controls)
+                world.step(2)
+            world.read_state(pos, vel)
+            left = float(np.hypot(*(goal - pos)[0]))
+            if not left < 0.5 * DRIVE_DISTANCE:
+                raise VehicleError(
+                    f"vehicle file {self.path} does not follow the controller's force: driven toward a point "
+                    f"{DRIVE_DISTANCE:g} {name} for {DRIVE_TIME:g} time units, it ends {left:.3g} from it; allowed: "
+                    f"a vehicle its adapter moves where the force points (check each actuator's gear sign, the "
+                    f"joints' axes and ranges, models/vehicles/README.md)")
 
     def spec(self) -> mujoco.MjSpec:
         """A fresh spec of the vehicle: a copy of the file parsed once (20x cheaper than parsing)."""
         return _parsed_spec_copy(self.path)
+
+
+def _check_physics(path: Path, model: mujoco.MjModel) -> None:
+    """A vehicle compiled alone: passive dof parameters a physical body has, planar joints
+    without a range (the arena's walls bound it), and a body within :data:`MAX_REACH`."""
+    for name in ("dof_damping", "dof_armature", "dof_frictionloss", "jnt_stiffness"):
+        values = getattr(model, name)
+        if np.any(values < 0):
+            raise VehicleError(f"vehicle file {path}: {name} {float(values.min()):g} is negative; allowed: >= 0 "
+                               f"(a negative one feeds energy in, and the run blows up)")
+    for joint in CONTRACT_JOINTS:
+        if model.jnt_limited[model.joint(joint).id]:
+            raise VehicleError(f"vehicle file {path}: slide joint '{joint}' has a range "
+                               f"{model.jnt_range[model.joint(joint).id].tolist()}; allowed: an unlimited joint "
+                               f"(limited=\"false\"): the arena's walls bound the plane")
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    base = model.body(CONTRACT_BODY).id
+    origin = data.xpos[base][:2]
+    reach = 0.0
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] != 0 and (model.geom_contype[g] or model.geom_conaffinity[g]):
+            reach = max(reach, float(np.hypot(*(data.geom_xpos[g][:2] - origin))) + float(model.geom_rbound[g]))
+    if reach > MAX_REACH:
+        raise VehicleError(f"vehicle file {path}: its colliding geoms reach {reach:.3g} from its base; allowed: at "
+                           f"most {MAX_REACH:g} (swarm-mates start about 0.5 apart)")
 
 
 class Arena:
