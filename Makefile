@@ -34,7 +34,7 @@ screenshot: $(STAMP)
 	$(PY) -m swarmsim.ui.screenshot $(ARGS)
 
 bench: $(STAMP)
-	$(PY) benchmarks/step_cost.py
+	$(PY) benchmarks/step_cost.py $(ARGS)
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .numba_cache

@@ -87,10 +87,12 @@ def trial(cfg: SimConfig, seed: int) -> dict:
 def main(argv=None) -> int:
     p = OneLineParser(description=__doc__.split("\n\n")[0])
     # Bounded as the sweep commands' counts are: the task list is built in memory before any trial.
-    p.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=100)
-    p.add_argument("--out", default="results/ablation")
-    p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0)
-    p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=None)
+    p.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=100,
+                   help=f"trials per configuration, at most {MAX_TRIALS} (default %(default)s)")
+    p.add_argument("--out", default="results/ablation", help="output folder (default %(default)s)")
+    p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0, help="base seed (default %(default)s)")
+    p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=None,
+                   help="worker processes (default: every CPU)")
     args = p.parse_args(argv)
     out = Path(args.out)
     problem = sweep_outputs_problem(out, {"trials.csv": None}, ["ablation.md"])

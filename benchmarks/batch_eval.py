@@ -631,12 +631,18 @@ def main(argv=None) -> dict:
           f"and Simulation.run's Python; the loop trajectory's own physics, mj_step on it less the flocked-state "
           f"floor: {loop1_phys - per_b[B1]['floor_separate_mjdata_us']:.1f})")
     print(f"  modelled parts at B={Bmax}: {rb['full_model_batched_us']:.1f} vs {model1:.1f} at B=1: x{gain_modelled:.2f}")
-    print(f"  whole loop at B={Bmax} (residual kept): {batched_full:.1f} µs/trial-step vs single-trial loop "
-          f"{loop1:.1f}: x{gain_vs_loop:.2f} ({'pays' if gain_vs_loop > 1.15 else 'does not pay enough'})")
+    if residual < 0:  # the parts, timed apart, add up to more than the loop: a noisy round, no verdict
+        print(f"  the modelled parts exceed the measured loop by {-residual:.1f} µs/trial-step (the machine was busy "
+              f"while they were timed): no verdict from this run; rerun with more --rounds")
+    else:
+        print(f"  whole loop at B={Bmax} (residual kept): {batched_full:.1f} µs/trial-step vs single-trial loop "
+              f"{loop1:.1f}: x{gain_vs_loop:.2f} on time ({'faster' if gain_vs_loop > 1.15 else 'not faster enough'}); "
+              f"but its trials are not the trials alone, (e) below")
     print(f"  fastest physics at B={Bmax}: {best_floor[0]} {best_floor[1]:.1f} µs (single-trial floor here "
           f"{per_b[B1]['floor_separate_mjdata_us']:.1f}, from the initial state {floor1:.1f})")
-    print(f"  shares of the batched B={Bmax} loop: " + ", ".join(f"{k} {100 * v:.0f}%" for k, v in share.items())
-          + f"; dominant: {dominant}")
+    if residual >= 0:
+        print(f"  shares of the batched B={Bmax} loop: " + ", ".join(f"{k} {100 * v:.0f}%" for k, v in share.items())
+              + f"; dominant: {dominant}")
 
     divergence = one_model_divergence(cfg, 3, vehicle)
     print("(e) one MjModel of 3 arenas replaying 3 trials' controls vs each trial alone: " + "; ".join(

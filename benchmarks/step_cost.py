@@ -51,7 +51,7 @@ from swarmsim.presets import PRESETS
 from swarmsim.loop.batch import run_batch
 from swarmsim.loop.simulation import Simulation, run_trial
 from swarmsim.loop.stepper import _mj_step
-from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, spec_of
+from swarmsim.schema import SEED_SPEC, OneLineParser, arg_type, count_arg, spec_of
 from swarmsim.sweeps.runner import progress_bar
 from swarmsim.ui.run import _fail_spec, _noise_spec
 from swarmsim.world.assembly import Vehicle, VehicleError
@@ -373,10 +373,11 @@ def _table(r: dict, cfg: SimConfig, trials: int) -> list[tuple[str, str]]:
 def main(argv=None) -> dict:
     p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0, help="the first world seed (default 0)")
-    p.add_argument("--seeds", type=int, default=5,
+    p.add_argument("--seeds", type=count_arg(1, 1000), default=5,
                    help="world seeds --seed .. --seed + N - 1, timed together in each round (default 5)")
-    p.add_argument("--rounds", type=int, default=5, help="rounds per median")
-    p.add_argument("--trials", type=int, default=4, help="timed trials per case for trials/minute")
+    p.add_argument("--rounds", type=count_arg(1, 1000), default=5, help="rounds per median (default 5)")
+    p.add_argument("--trials", type=count_arg(1, 1000), default=4,
+                   help="timed trials per case for trials/minute (default 4)")
     p.add_argument("--vehicle", default=None, help="built-in vehicle name or path (default point_mass)")
     add_fault_flags(p)
     p.add_argument("--timestep", type=float, default=None, help="override SimConfig.timestep")
@@ -389,13 +390,11 @@ def main(argv=None) -> dict:
                         "(benchmarks/ablation.py's 'before')")
     p.add_argument("--numba-compile", action="store_true", help="also time numba's cold compile vs cached load")
     p.add_argument("--no-guard", action="store_true", help="without the per-step numerical guard")
-    p.add_argument("--batch", type=int, default=8, help="trials in the batch rows (0: no batch rows)")
-    p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1), help="threads for the batch rows")
+    p.add_argument("--batch", type=count_arg(0, 1024), default=8,
+                   help="trials in the batch rows (0: no batch rows; default 8)")
+    p.add_argument("--threads", type=count_arg(1, 1024), default=min(2, os.cpu_count() or 1),
+                   help="threads for the batch rows (default: 2, or 1 on one CPU)")
     args = p.parse_args(argv)
-    if args.batch < 0 or args.threads < 1:
-        p.error("--batch must be an integer >= 0 and --threads an integer >= 1")
-    if args.seeds < 1 or args.rounds < 1 or args.trials < 1:
-        p.error("--seeds, --rounds and --trials must be integers >= 1")
     global GUARD
     GUARD = not args.no_guard
 

@@ -48,7 +48,8 @@ def timed_sweep(out: Path, trials: int, workers: int | None, rows: str | None = 
 
 def main(argv=None) -> int:
     p = OneLineParser(description=__doc__.splitlines()[0])
-    p.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=100)
+    p.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=100,
+                   help="trials per row of the timed tables sweep (default %(default)s, as README's figure)")
     p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=None, help="default: every CPU")
     p.add_argument("--out", type=Path, default=None, help="keep the outputs here (default: a temporary folder)")
     p.add_argument("--efficiency", action="store_true", help="also measure the parallel efficiency (1 vs 2 workers)")

@@ -339,7 +339,8 @@ class SimConfig:
     timestep: MuJoCo's physics step. 0.025 resolves the fastest dynamics of the force law
         (repulsion stiffness C_r / l_r^2 = 8 with unit mass: period about 2.2) ninety-fold and
         the steering (gain 2) twenty-fold; on 20 seeds of case 1 it gives the same metrics as
-        0.01 within their standard errors, for half the CPU per simulated time unit
+        0.01, each difference within its 95% interval (the largest, avg_time's, 1.6 standard
+        errors), for half the CPU per simulated time unit
         (benchmarks/timestep_eval.py --seeds 20). Contacts are softened to MuJoCo's safe minimum time
         constant 2 * timestep, which matters only when agents of different swarms bump.
     control_interval: physics steps per sensing/control step. The paper senses "once per time
@@ -439,11 +440,43 @@ def field_value(cfg: Any, key: str) -> Any:
     return cfg
 
 
-def apply_preset(cfg: SimConfig, name: str) -> SimConfig:
-    """``cfg`` with preset ``name``'s values (``swarmsim.presets``) and ``preset = name`` recorded."""
+def _dotted(table: dict, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        if isinstance(value, dict):
+            out.update(_dotted(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _nested(dotted: dict[str, Any]) -> dict:
+    out: dict = {}
+    for key, value in dotted.items():
+        *parents, last = key.split(".")
+        table = out
+        for part in parents:
+            table = table.setdefault(part, {})
+        table[last] = value
+    return out
+
+
+def preset_values(name: str) -> dict:
+    """Every value any preset sets, as preset ``name`` has it (the defaults, ``SimConfig()``'s,
+    where it sets none): so a preset gives the same algorithm whatever config it is applied to
+    (``--preset swarmsim`` on a scenario built with the paper preset restores the defaults)."""
     if name not in PRESETS:
         raise ConfigError(f"preset must be one of {', '.join(PRESETS)} (got {name!r})", "preset")
-    return dataclasses.replace(with_overrides(cfg, PRESETS[name]), preset=name)
+    defaults = SimConfig()
+    keys = sorted({key for table in PRESETS.values() for key in _dotted(table)})
+    values = {key: field_value(defaults, key) for key in keys}
+    values.update(_dotted(PRESETS[name]))
+    return _nested(values)
+
+
+def apply_preset(cfg: SimConfig, name: str) -> SimConfig:
+    """``cfg`` with preset ``name``'s values (:func:`preset_values`) and ``preset = name`` recorded."""
+    return dataclasses.replace(with_overrides(cfg, preset_values(name)), preset=name)
 
 
 def with_overrides(cfg: Any, overrides: dict[str, Any], prefix: str = "") -> Any:

@@ -7,6 +7,7 @@ rerun CLI accepts.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -163,3 +164,58 @@ def test_recording_is_verified_by_rerun(tmp_path):
     assert [p.name for p in rrd.parent.iterdir()] == ["run.rrd"]  # the temporary file was renamed away
     verify = subprocess.run([str(RERUN), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert verify.returncode == 0, verify.stdout + verify.stderr
+
+
+# -- found by the second QA pass (a walk through README) ------------------------------------------
+
+def test_output_into_a_pipe_whose_reader_left_ends_quietly(tmp_path):
+    """``... --list-vehicles | head -1`` once ended in a BrokenPipeError traceback."""
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone before the first line
+    try:
+        proc = subprocess.run([sys.executable, "-m", "swarmsim.run", "--list-vehicles"], cwd=tmp_path, stdout=write,
+                              stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write)
+    assert proc.returncode == 141 and proc.stderr == "", proc.stderr  # 128 + SIGPIPE, as a Unix tool ends
+
+
+def test_the_vehicle_list_is_aligned(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "swarmsim.run", "--list-vehicles"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    rows = [line.split(None, 2) for line in proc.stdout.splitlines()]
+    lines = proc.stdout.splitlines()
+    starts = {(line.index(row[1], len(row[0])), line.index(row[2], len(row[0]) + len(row[1])))
+              for line, row in zip(lines, rows)}
+    assert len(rows) >= 4 and len(starts) == 1, proc.stdout  # each column starts at one place
+
+
+def test_a_preset_replaces_the_scenarios_algorithm_whole():
+    """``--scenario flyover --preset swarmsim`` ran the paper's algorithm under the name swarmsim."""
+    from swarmsim.config import SimConfig, apply_preset
+    from swarmsim.scenarios import flyover
+
+    ours = apply_preset(flyover(), "swarmsim")
+    world = dataclasses.replace(flyover(), preset="swarmsim", locating=SimConfig().locating,
+                                filters=SimConfig().filters)
+    assert ours.preset == "swarmsim" and ours.locating == SimConfig().locating and ours.filters == SimConfig().filters
+    assert ours.swarm.C_r == world.swarm.C_r == 10.0 and ours.arena_size == 40.0  # the scenario's world stays
+    assert ours.search.coverage == SimConfig().search.coverage and ours.search.min_flight == 1000.0
+    for name in ("swarmsim", "paper"):  # applying a preset twice, or after the other, gives the same config
+        assert apply_preset(apply_preset(SimConfig(), name), name) == apply_preset(SimConfig(), name)
+        other = "paper" if name == "swarmsim" else "swarmsim"
+        assert apply_preset(apply_preset(SimConfig(), other), name) == apply_preset(SimConfig(), name)
+    assert apply_preset(SimConfig(), "swarmsim") == SimConfig()
+
+
+def test_a_replay_keeps_the_recording_of_the_run_it_checks(tmp_path):
+    first = subprocess.run([sys.executable, "-m", "swarmsim.run", "--duration", "1", "--summary", "s.json",
+                            "--quiet"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr
+    recording = tmp_path / "results" / "run_seed0.rrd"
+    before = recording.stat().st_mtime_ns
+    replay = subprocess.run([sys.executable, "-m", "swarmsim.run", "--replay", "s.json", "--quiet"], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=300)
+    assert replay.returncode == 0, replay.stderr
+    assert recording.stat().st_mtime_ns == before and "recording:" not in replay.stdout
+    assert replay.stdout.splitlines()[-1].startswith("replay: the summary is identical")  # the verdict comes last

@@ -315,7 +315,7 @@ def _locating_run(tamper=None, duration: float = 30.0, dt: float = 0.002) -> dic
     """
     cfg = SimConfig(arena_size=20.0, n_agents=8, n_swarms=1, n_targets=1,
                     search=dataclasses.replace(SimConfig().search, policy="roam"),
-                    locating=dataclasses.replace(LocatingParams(), estimate_interval=1e9, min_samples=10**9,
+                    locating=dataclasses.replace(LocatingParams(), estimate_interval=1e9, min_samples=1_000_000,
                                                  lost_timeout=1e9, max_duration=1e9))
     sw, n = cfg.swarm, 8
     rng = np.random.default_rng(0)

@@ -29,7 +29,7 @@ from controllers.locating import estimate_target
 from controllers.node import schema
 from controllers.node.build import build_station
 from controllers.node.state import StateError, config_digest, load_state, save_state
-from controllers.node.transport import keys, session_config
+from controllers.node.transport import keys, session_config, zenoh_error_line
 
 PROG = "controllers.node"
 #: Lines of rejected messages logged before the log only counts them (then one line per 1000).
@@ -351,7 +351,9 @@ def main(args) -> int:
     try:
         node.open()
     except Exception as exc:  # noqa: BLE001 - zenoh's ZError: the endpoint is taken or refused
-        sys.stderr.write(f"{PROG}: error: cannot listen on {args.listen}: {str(exc).strip().splitlines()[0]}\n")
+        sys.stderr.write(f"python -m {PROG}: error: cannot listen on {args.listen}: {zenoh_error_line(exc)}; "
+                         f"allowed: a free port (this status, {EXIT_LISTEN}, tells a simulator that started the "
+                         f"node to try another)\n")
         return EXIT_LISTEN
     try:
         note = f" resumed run {node.run:#x} after tick {node.last_tick}" if resumed else ""

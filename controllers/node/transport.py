@@ -26,6 +26,17 @@ _FLEET = re.compile(r"[A-Za-z0-9_-]{1,64}")
 FLEET_ALLOWED = "1-64 letters, digits, '_' or '-'"
 
 
+#: Where Zenoh's Rust sources raised an error (" at /home/.../tcp.rs:61."): the build machine's paths.
+_RUST_SOURCE = re.compile(r"\s*\bat \S+\.rs:\d+\.?")
+
+
+def zenoh_error_line(exc: BaseException) -> str:
+    """One line of a Zenoh error for a user: its first line without the Rust source locations."""
+    text = str(exc).strip()
+    line = _RUST_SOURCE.sub("", text.splitlines()[0]).strip() if text else ""
+    return line or type(exc).__name__
+
+
 def check_endpoint(text: str) -> str:
     """``text`` if it is a loopback TCP endpoint, else ValueError (one line, with what is allowed)."""
     m = _ENDPOINT.fullmatch(text or "")

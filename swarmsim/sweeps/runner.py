@@ -138,8 +138,8 @@ def run_sweep(tasks: Sequence[Task], out_csv: str | os.PathLike,
                 by = f"{fail_fast_flag} {fail_fast}" if fail_fast_flag else f"fail_fast={fail_fast}"
                 never = f" ({fail_fast_flag} 0 never stops)" if fail_fast_flag else ""
                 raise SweepError(f"stopped by {by}: the first {n_attempts} trial attempts all failed (last: "
-                                 f"{outcome['error']}); fix the cause and rerun with --retry-failed "
-                                 f"(retry_failed=True){never}")
+                                 f"{outcome['error']}); fix the cause and rerun with "
+                                 f"{'--retry-failed' if fail_fast_flag else 'retry_failed=True'}{never}")
             finished = outcome["ok"] or attempt >= max_attempts
             if finished:
                 n_done += 1

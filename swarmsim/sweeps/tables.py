@@ -30,9 +30,11 @@ rewrites summary.csv, tables.md and the figures (atomically) from trials.csv, so
 and resumed sweep gives the same summary as an uninterrupted one. The summaries cover the
 trials this command asks for; trials.csv keeps any others (e.g. from other --rows).
 
-Exit status: 0 done (failed trials are recorded and counted, see the summary), 2 bad
-input (one line on stderr, nothing written; an output name above that is a folder is bad input
-too, found before the sweep), 130 Ctrl-C (143 SIGTERM): pending trials are cancelled,
+Exit status: 0 done, every trial ok; 1 the sweep could not go on (an unusable trials.csv, a
+lost cluster, or --fail-fast N: the first N attempts all failed); 2 bad input (one line on
+stderr, nothing written; an output name above that is a folder is bad input too, found
+before the sweep); 3 done with failed trials (recorded in trials.csv and counted in the last
+line; --retry-failed reruns them); 130 Ctrl-C (143 SIGTERM): pending trials are cancelled,
 trials.csv stays complete; rerun to resume.
 
 ``run_sweep`` (in :mod:`swarmsim.sweeps`) is the reusable engine; another experiment builds

@@ -32,7 +32,7 @@ import numpy as np
 from controllers.controller import Registration
 from controllers.node import schema
 from controllers.state import params_to_message
-from controllers.node.transport import keys, session_config
+from controllers.node.transport import keys, session_config, zenoh_error_line
 from swarmsim.testbed.link import Command, NodeSilent, TestbedError
 
 PROG = "python -m swarmsim.run"
@@ -183,7 +183,8 @@ class RemoteClient:
             self.session = zenoh.open(session_config("client", connect=(endpoint,)))
         except Exception as exc:  # noqa: BLE001 - zenoh's ZError: nothing listens there
             raise TestbedError(f"cannot reach a controller node at {endpoint}: "
-                               f"{str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}") from None
+                               f"{zenoh_error_line(exc)}; allowed: the endpoint of a running node "
+                               f"(python -m controllers.node --listen {endpoint})") from None
         self.inbox: queue.Queue = queue.Queue()
         self._sub = self.session.declare_subscriber(self.keys["down"], lambda s: self.inbox.put(bytes(s.payload)))
         self._pubs = {k: self.session.declare_publisher(self.keys[k]) for k in ("frame", "up", "clock")}

@@ -12,6 +12,7 @@ trials.csv, a lost cluster, or ``--fail-fast N``: the first N attempts all faile
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import re
 import sys
 import time
@@ -102,18 +103,23 @@ def _cluster_arg(text: str) -> str:
         raise argparse.ArgumentTypeError(f"{e}; allowed: tcp://HOST:PORT of a Dask scheduler") from None
 
 
-def add_sweep_arguments(p: argparse.ArgumentParser, default_out: str = "results") -> None:
+def add_sweep_arguments(p: argparse.ArgumentParser, default_out: str = "results",
+                        default_preset: str = PRESET_NAMES[0]) -> None:
     """The flags every sweep experiment shares (--trials is the experiment's own)."""
+    other = next(name for name in PRESET_NAMES if name != default_preset)
+    words = {"swarmsim": "this project's", "paper": "the paper's, as it states it"}
     p.add_argument("--preset", choices=PRESET_NAMES, default=None,
-                   help="the algorithm: swarmsim (default, this project's) or paper (the paper's, as it states it); "
-                        "--config values override it")
+                   help=f"the algorithm: {default_preset} (default, {words[default_preset]}) or {other} "
+                        f"({words[other]}); --config values override it")
     p.add_argument("--out", default=None, metavar="DIR",
                    help=f"output folder; nothing is written outside it (default: {default_out}, or "
-                        f"{default_out}-paper with --preset paper)")
-    p.set_defaults(default_out=default_out)
+                        f"{default_out}-{other} with --preset {other})")
+    p.set_defaults(default_out=default_out, default_preset=default_preset)
+    tables = ", ".join(f"[{f.name}]" for f in dataclasses.fields(SimConfig)
+                       if dataclasses.is_dataclass(f.default_factory))  # MISSING for plain fields: not one
     p.add_argument("--config", metavar="FILE",
-                   help="TOML file overriding model parameters for the whole sweep "
-                        "(top-level keys and [swarm], [search], [sensor], [filters], [locating] tables)")
+                   help=f"TOML file overriding model parameters for the whole sweep (top-level keys and {tables} "
+                        f"tables; python -m swarmsim.config lists every key)")
     p.add_argument("--workers", type=count_arg(0, MAX_WORKERS, " (0: run trials in this process)"),
                    metavar="N", help=f"worker processes, at most {MAX_WORKERS} (default: the CPUs available, here "
                                      f"{default_workers()}; 0: run in this process, for debugging)")
@@ -385,10 +391,10 @@ def add_scaling_parser(sub) -> argparse.ArgumentParser:
     s.add_argument("--calibration-time", type=field("duration"),
                    default=DEFAULT_CALIBRATION_TIME, metavar="T",
                    help="length of a calibration run; D is averaged over its second half (default: %(default)s)")
-    add_sweep_arguments(s, default_out="results/scaling")
     # Section 6 is about the paper's algorithm: its preset by default (our homing in on sensing
     # agents, above all, would detect the targets Eq. 22 says a wide swarm misses).
-    s.set_defaults(handler=_scaling_command, trial_fn=DETECTION_TRIAL_FN, default_preset="paper")
+    add_sweep_arguments(s, default_out="results/scaling", default_preset="paper")
+    s.set_defaults(handler=_scaling_command, trial_fn=DETECTION_TRIAL_FN)
     return s
 
 

@@ -119,7 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the algorithm: swarmsim (default, this project's) or paper (the paper's, as it states it); "
                         "explicit flags and --config values override it")
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default=None,
-                   help="base set-up: " + "; ".join(f"{k}: {f.__doc__.splitlines()[0]}" for k, f in sorted(SCENARIOS.items())))
+                   help="base set-up: " + "; ".join(f"{k}: {f.__doc__.splitlines()[0].rstrip('.')}"
+                                                     for k, f in sorted(SCENARIOS.items())))
     for flag, key, text in FIELD_FLAGS:
         spec = _field_spec(key)
         scale, unit = FLAG_UNITS.get(flag, (1.0, None))
@@ -144,7 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "the same; takes no model flags")
     p.add_argument("--config", type=Path, help="TOML file overriding any model parameter (sections = SimConfig sub-configs)")
     p.add_argument("--summary", type=Path, help="write a JSON summary here")
-    p.add_argument("--rrd", type=Path, help="Rerun recording path (default results/run_seed<SEED>.rrd)")
+    p.add_argument("--rrd", type=Path, help="Rerun recording path (default results/run_seed<SEED>.rrd; with "
+                                             "--replay, none unless given)")
     p.add_argument("--no-rrd", action="store_true", help="do not record")
     p.add_argument("--spawn", action="store_true", help="open the recording in a Rerun viewer when the run ends")
     p.add_argument("--list-vehicles", action="store_true", help="list the built-in vehicles and exit")
@@ -470,9 +472,10 @@ def _main(argv: list[str] | None) -> int:
     args = parser.parse_args(argv)
     testbed_cli.check_flags(args, parser)
     if args.list_vehicles:
-        for name in builtin_vehicles():
-            v = Vehicle.load(name)
-            print(f"{name:12s} {v.adapter:12s} {v.description}")
+        vehicles = {name: Vehicle.load(name) for name in builtin_vehicles()}
+        width = max(map(len, vehicles)), max(len(v.adapter) for v in vehicles.values())
+        for name, v in vehicles.items():
+            print(f"{name:{width[0]}s}  {v.adapter:{width[1]}s}  {v.description}")
         return 0
     recorded = None
     if args.replay is not None:
@@ -480,7 +483,9 @@ def _main(argv: list[str] | None) -> int:
     else:
         cfg = config_from_args(args, parser)
         seed = 0 if args.seed is None else args.seed
-    rrd = None if args.no_rrd else (args.rrd or Path("results") / f"run_seed{seed}.rrd")
+    # A replay records only where --rrd says: its default path is the recorded run's own recording.
+    default_rrd = None if args.replay is not None else Path("results") / f"run_seed{seed}.rrd"
+    rrd = None if args.no_rrd else (args.rrd or default_rrd)
     outputs = Outputs(parser)
     outputs.check_all(args.summary, rrd)
 
@@ -541,14 +546,6 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
             sys.stderr.write(f"{PROG}: error: cannot write --summary {args.summary} "
                              f"({exc.strerror or type(exc).__name__}); nothing was kept\n")
             return 1
-    if recorded is not None:
-        ours, theirs = _comparable(summary), _comparable(recorded)
-        if ours != theirs:
-            keys = sorted(k for k in ours.keys() | theirs.keys() if ours.get(k) != theirs.get(k))
-            sys.stderr.write(f"{PROG}: error: replay of {args.replay} differs from the recorded summary in: "
-                             f"{', '.join(keys)}\n")
-            return 1
-        print(f"replay: the summary is identical to {args.replay} (apart from wall_seconds)")
     m = result.metrics
     print(f"sim_time {result.sim_time:.2f} in {result.wall_seconds:.1f} s wall; registered {m.registered} "
           f"(true targets found {m.true_found}/{len(result.targets)}, false {m.false_registers}); "
@@ -557,6 +554,14 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
         print(f"recording: {rrd}")
     if args.summary is not None:
         print(f"summary: {args.summary}")
+    if recorded is not None:
+        ours, theirs = _comparable(summary), _comparable(recorded)
+        if ours != theirs:
+            keys = sorted(k for k in ours.keys() | theirs.keys() if ours.get(k) != theirs.get(k))
+            sys.stderr.write(f"{PROG}: error: replay of {args.replay} differs from the recorded summary in: "
+                             f"{', '.join(keys)}\n")
+            return 1
+        print(f"replay: the summary is identical to {args.replay} (apart from wall_seconds)")
     return 0
 
 

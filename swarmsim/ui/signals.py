@@ -137,6 +137,20 @@ def _flush() -> None:
             pass
 
 
+#: Exit status when stdout's reader has gone: 128 + SIGPIPE, what a tool killed by it returns.
+EXIT_BROKEN_PIPE = 128 + 13
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that flushing what is left of it at exit raises nothing."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
 def _leave(code: int) -> None:
     """Exit with ``code`` after an interruption that was handled. A KeyboardInterrupt raised
     inside code that an extension ran through PyRun_String (a library import cut short, at
@@ -168,7 +182,11 @@ def entry(prog: str, load_main) -> int:
         # pybind11 modules (MuJoCo's) turn a KeyboardInterrupt during their set-up into
         # "ImportError: initialization failed".
         _leave(startup_interrupted(prog, KeyboardInterrupt()))
-    status = main()
+    try:
+        status = main()
+    except BrokenPipeError:  # stdout's reader left (``... | head``): stop writing, as a Unix tool does
+        _quiet_stdout()
+        _leave(EXIT_BROKEN_PIPE)
     code = status if isinstance(status, int) else 1
     if interrupted() is not None:
         _leave(code)
