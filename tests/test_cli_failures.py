@@ -225,15 +225,22 @@ def test_run_interrupted_leaves_nothing(tmp_path, sig, status, rrd):
     assert tree(tmp_path) == []  # no partial recording, no results/ or out/ folder
 
 
-@pytest.mark.parametrize("delay", [0.5, 0.9, 1.3])
-def test_sweep_interrupted_in_its_first_second_is_one_line(tmp_path, delay):
-    """Ctrl-C while the sweep starts (imports, checks, the forkserver and workers starting)."""
+@pytest.mark.parametrize("delay, group", [(0.5, False), (0.9, False), (1.3, False), (1.0, True), (1.5, True)],
+                         ids=["0.5s", "0.9s", "1.3s", "0.9s-group", "1.5s-group"])
+def test_sweep_interrupted_in_its_first_second_is_one_line(tmp_path, delay, group):
+    """Ctrl-C while the sweep starts (imports, checks, the forkserver and workers starting).
+
+    ``group``: to the whole process group, as a terminal sends it; the forkserver, importing
+    its preload modules then, printed a KeyboardInterrupt traceback of its own (QA pass 2)."""
     args = ["tables", "--out", "res", "--trials", "2", "--rows", "4", "--cases", "1", "--workers", "2"]
     proc = subprocess.Popen([sys.executable, "-m", "swarmsim.experiments", *args], cwd=tmp_path, env=ENV,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=group)
     try:
         time.sleep(delay)
-        proc.send_signal(signal.SIGINT)
+        if group:
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
         proc.kill()

@@ -45,7 +45,7 @@ from swarmsim.presets import PAPER_RULES, _merge
 from swarmsim.schema import SEED_SPEC, Bounds, OneLineParser, Spec, arg_type, count_arg, spec_of
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
 from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text, sweep_outputs_problem
-from swarmsim.sweeps.runner import nothing_left_if_stopped, report_stopped_sweep, run_sweep
+from swarmsim.sweeps.runner import nothing_left_if_stopped, report_stopped_sweep, report_write_failure, run_sweep
 from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci
 from swarmsim.sweeps.tables import paper_rows, table_config
@@ -238,6 +238,10 @@ def _main(argv) -> int:
     except SweepError as e:
         print(f"{PROG}: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
+    except OSError as e:
+        if signals.interrupted() is not None:
+            return report_stopped_sweep(PROG, e, recorded)
+        return report_write_failure(PROG, e)
     except (KeyboardInterrupt, Exception) as e:
         # An extension may turn a KeyboardInterrupt into another error (pybind11's ImportError).
         if not isinstance(e, KeyboardInterrupt) and signals.interrupted() is None:

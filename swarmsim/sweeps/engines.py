@@ -144,6 +144,28 @@ def _signals_deferred():
                 signal.raise_signal(sig)
 
 
+def _start_forkserver_ignoring_ctrl_c() -> None:
+    """Start multiprocessing's forkserver with SIGINT ignored, the one disposition a process
+    keeps across exec (it unblocks a blocked mask): a Ctrl-C to the process group while the
+    forkserver imports its preload modules (seconds) then reaches neither it nor the workers it
+    forks, which would each print a KeyboardInterrupt traceback. Called inside
+    ``_signals_deferred``: a Ctrl-C pending here (blocked) would be discarded by ignoring it, so
+    it is raised again once the handler is back, and the deferral delivers it as usual."""
+    from multiprocessing import forkserver
+
+    if threading.current_thread() is not threading.main_thread():
+        forkserver.ensure_running()
+        return
+    pending = signal.SIGINT in signal.sigpending() if hasattr(signal, "sigpending") else False
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        forkserver.ensure_running()  # a no-op once it runs
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if pending:
+            signal.raise_signal(signal.SIGINT)
+
+
 def default_workers() -> int:
     """CPUs this process may run on (``os.sched_getaffinity``), else ``os.cpu_count()``."""
     try:
@@ -179,6 +201,8 @@ class ProcessPoolEngine:
         self.restarts = 0
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
+        if self.start_method == "forkserver":
+            _start_forkserver_ignoring_ctrl_c()
         return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=self._ctx,
                                       initializer=_worker_init, initargs=(os.getpid(),))
 
@@ -241,8 +265,13 @@ class DaskEngine:
     name = "Dask cluster"
 
     def __init__(self, address: str | None = None, client=None, timeout: float = 10.0):
+        import logging
+
         from distributed import Client
 
+        # A lost scheduler is reported by the sweep in one line (lost()); the client would log its
+        # reconnection failure with a traceback first.
+        logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
         if client is None:
             check_cluster_address(address)
             self._client, self._owned = Client(address, timeout=timeout, set_as_default=False), True
@@ -257,6 +286,21 @@ class DaskEngine:
 
     def is_pool_crash(self, exc: BaseException) -> bool:
         return False
+
+    def lost(self) -> str | None:
+        """Why the cluster is gone (one line), or None while its scheduler answers: the client
+        may still say "running" while it tries to reconnect, so the scheduler's port is asked."""
+        import socket
+        from urllib.parse import urlsplit
+
+        if self._client.status not in ("running", "connecting"):
+            return f"lost the Dask scheduler at {self.address} (client {self._client.status})"
+        where = urlsplit(self.address)
+        try:
+            with socket.create_connection((where.hostname, where.port), timeout=2.0):
+                return None
+        except (OSError, ValueError, TypeError) as exc:
+            return f"lost the Dask scheduler at {self.address} ({getattr(exc, 'strerror', None) or exc})"
 
     def cancel(self, futures: Iterable) -> None:
         futures = list(futures)

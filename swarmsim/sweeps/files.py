@@ -31,10 +31,14 @@ def _atomic_replace(path: Path, write: Callable[[Path], None]) -> None:
         # on some systems, swap the folder away); the commands check this before any work.
         raise IsADirectoryError(21, "Is a directory", str(path))
     if written_in_place(path):
-        write(path)
+        try:
+            write(path)
+        except OSError as exc:
+            raise _named(exc, path) from None
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    remove_stale_temporaries(path.parent, f".{path.name}.", ".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp")
     os.close(fd)
     try:
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 -> what open() would give
@@ -42,12 +46,50 @@ def _atomic_replace(path: Path, write: Callable[[Path], None]) -> None:
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise _named(exc, path) from None
         raise
+
+
+def _named(exc: OSError, path: Path) -> OSError:
+    """``exc`` naming the output (not its temporary file), for the one line that reports it."""
+    if exc.errno is None:
+        return exc
+    return type(exc)(exc.errno, exc.strerror, str(path))
+
+
+def remove_stale_temporaries(folder: Path, prefix: str, suffix: str) -> None:
+    """Remove ``folder``'s temporary files ``PREFIX<pid>...SUFFIX`` whose process has gone: an
+    output's temporary name carries its writer's PID, so one left by a killed run (SIGKILL runs
+    no clean-up) goes with the next write of the same output, and a live writer's stays."""
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return
+    for name in names:
+        if not (name.startswith(prefix) and name.endswith(suffix)):
+            continue
+        pid = name[len(prefix):].split(".", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            try:
+                os.unlink(os.path.join(folder, name))
+            except OSError:
+                pass
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 def _umask() -> int:

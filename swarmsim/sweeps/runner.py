@@ -174,8 +174,9 @@ def run_sweep(tasks: Sequence[Task], out_csv: str | os.PathLike,
                     suspects.append((i, attempt))  # not charged: maybe another trial's crash
                     continue
                 elif _is_cancellation(exc):
-                    raise SweepError(f"the executor cancelled a trial ({format_error(exc)}); "
-                                     "rerun the same command to resume")
+                    lost = getattr(engine, "lost", lambda: None)()
+                    raise SweepError(f"{lost or f'the executor cancelled a trial ({format_error(exc)})'}; every trial "
+                                     f"recorded before is kept; rerun the same command to resume")
                 else:
                     outcome = {"ok": False, "error": format_error(exc)}
                 n_attempts += 1
@@ -233,6 +234,37 @@ def report_stopped_sweep(prefix: str, exc: BaseException, recorded: Sequence[os.
     return status
 
 
+def report_write_failure(prefix: str, exc: OSError) -> int:
+    """One line for an output a sweep could not write while it ran (a full disk, a folder made
+    read-only), and exit status 1: every trial recorded before stays in trials.csv (a torn last
+    line is repaired when the sweep resumes)."""
+    what = exc.filename or "an output"
+    print(f"{prefix}: error: cannot write {what} ({exc.strerror or type(exc).__name__}); every trial recorded "
+          f"before is kept; free space or fix the folder, then rerun the same command to resume", file=sys.stderr)
+    return 1
+
+
+def _remove_if_unheld_and_empty(log: Path, columns: Sequence[str] | None) -> None:
+    """Remove ``log`` if it holds no trial and no other sweep holds its lock. Two sweeps started
+    at once into one folder both find no log; the one that loses the lock must not remove the
+    log the other has just created and is writing (it did: the winner's trials went to an
+    unlinked file, and it ended 0 with an empty summary)."""
+    fd = os.open(log, os.O_RDWR)
+    try:
+        try:
+            import fcntl
+
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # pragma: no cover - not POSIX: no lock to ask
+            pass
+        except OSError:
+            return  # another sweep writes it
+        if not read_trials(log, columns):
+            log.unlink()
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def nothing_left_if_stopped(log: Path, columns: Sequence[str] | None = None):
     """Around a sweep into ``log``: makes its folder, and if the sweep stops (Ctrl-C, an error)
@@ -245,8 +277,8 @@ def nothing_left_if_stopped(log: Path, columns: Sequence[str] | None = None):
         yield
     except BaseException:
         try:
-            if fresh and log.exists() and not read_trials(log, columns):
-                log.unlink()
+            if fresh and log.exists():
+                _remove_if_unheld_and_empty(log, columns)
         except (OSError, SweepError):
             pass
         if created:

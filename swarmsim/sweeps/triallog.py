@@ -102,18 +102,31 @@ class _TrialLog:
     def __init__(self, path: Path, columns: Sequence[str], fsync: bool = True):
         self.path, self.columns, self.fsync = path, list(columns), fsync
         path.parent.mkdir(parents=True, exist_ok=True)
-        self._fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
-        try:
-            import fcntl
+        for _ in range(10):
+            self._fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
+            try:
+                import fcntl
 
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except ImportError:  # pragma: no cover - not POSIX
-            pass
-        except OSError as exc:
+                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except ImportError:  # pragma: no cover - not POSIX
+                break
+            except OSError as exc:
+                os.close(self._fd)
+                if exc.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                    raise SweepError(f"another sweep is writing {path}") from None
+                raise
+            # Locked, but is it still the file at ``path``? A sweep that lost the lock to us may have
+            # removed an empty log between our open and our lock (runner.nothing_left_if_stopped).
+            try:
+                same = os.path.samestat(os.fstat(self._fd), os.stat(path))
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
             os.close(self._fd)
-            if exc.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
-                raise SweepError(f"another sweep is writing {path}") from None
-            raise
+        else:
+            raise SweepError(f"{path} kept being replaced while this sweep opened it; allowed: one sweep at a "
+                             f"time in a folder")
         try:
             self.rows = read_trials(path, self.columns, repair=True)
             if os.fstat(self._fd).st_size == 0:
@@ -124,11 +137,16 @@ class _TrialLog:
 
     def _write(self, text: str) -> None:
         data = text.encode("utf-8")
-        while data:
-            n = os.write(self._fd, data)
-            data = data[n:]
-        if self.fsync:
-            os.fsync(self._fd)
+        try:
+            while data:
+                n = os.write(self._fd, data)
+                data = data[n:]
+            if self.fsync:
+                os.fsync(self._fd)
+        except OSError as exc:  # a full disk: a torn last line, which the next run repairs
+            if exc.errno is None:
+                raise
+            raise type(exc)(exc.errno, exc.strerror, str(self.path)) from None
 
     def append(self, row: Mapping[str, Any]) -> None:
         self._write(_csv_line([_cell(row.get(c, "")) for c in self.columns]))

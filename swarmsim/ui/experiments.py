@@ -44,7 +44,7 @@ from swarmsim.sweeps import (
 )
 from swarmsim.sweeps import scaling as scaling_experiment
 from swarmsim.sweeps.files import sweep_outputs_problem
-from swarmsim.sweeps.runner import nothing_left_if_stopped, report_stopped_sweep
+from swarmsim.sweeps.runner import nothing_left_if_stopped, report_stopped_sweep, report_write_failure
 from swarmsim.sweeps import tables as tables_experiment
 from swarmsim.sweeps.scaling import (DEFAULT_TARGET_MARGIN, DETECTION_COLUMNS, DETECTION_META, DETECTION_TRIAL_FN,
                                      DIAMETER_COLUMNS, DIAMETER_META, DIAMETER_TRIAL_FN, GRIDS,
@@ -337,6 +337,10 @@ def _main(argv: Sequence[str] | None) -> int:
     except SweepError as e:
         print(f"{PROG} {command}: error: {_one_line(e)}", file=sys.stderr)
         return 1
+    except OSError as e:  # an output that could not be written once the sweep ran (the checks came first)
+        if signals.interrupted() is not None:
+            return report_stopped_sweep(f"{PROG} {command}", e, [r.path for r in getattr(args, "recorded", [])])
+        return report_write_failure(f"{PROG} {command}", e)
     except (KeyboardInterrupt, Exception) as e:
         # An extension may turn a KeyboardInterrupt into another error (pybind11's ImportError).
         if not isinstance(e, KeyboardInterrupt) and signals.interrupted() is None:

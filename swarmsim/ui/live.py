@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import subprocess
@@ -13,13 +14,13 @@ import numpy as np
 
 from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import RunResult, Simulation
-from swarmsim.sweeps.files import written_in_place
+from swarmsim.sweeps.files import remove_stale_temporaries, written_in_place
 
 
 def partial_path(rrd: Path) -> Path:
     """The temporary name ``rrd`` is recorded under until the run completes (then renamed, or
     copied into a device or FIFO, whose folder, /dev say, need not take new files)."""
-    name = f".{rrd.stem}.partial{os.getpid()}.rrd"
+    name = f".{rrd.stem}.partial{os.getpid()}.rrd"  # the PID: remove_stale_temporaries knows a killed run's
     return Path(tempfile.gettempdir()) / name if written_in_place(rrd) else rrd.with_name(name)
 
 
@@ -39,6 +40,7 @@ def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool 
 
         rrd.parent.mkdir(parents=True, exist_ok=True)
         tmp = partial_path(rrd)
+        remove_stale_temporaries(tmp.parent, f".{rrd.stem}.partial", ".rrd")  # those of killed runs
         recorder = SwarmRecording(tmp, cfg.arena_size, sim.swarm_of_agent,
                                   sim.regions if cfg.search.policy == "divide" else None, sim.targets,
                                   cfg.sensor.rs, sim.filters.B, traced_agents=(0, 1, 2),
@@ -82,8 +84,12 @@ def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool 
     finally:
         if bar is not None:
             bar.close()
-        if recorder is not None:
-            recorder.close()
+        try:
+            if recorder is not None:
+                recorder.close()
+        except RuntimeError as exc:  # the SDK's file writer stopped: a full disk, say
+            tmp.unlink(missing_ok=True)
+            raise OSError(errno.EIO, f"the recording could not be written: {exc}; is the disk full?", str(rrd)) from None
         if not finished and tmp is not None:  # a failed run (e.g. NumericalError) leaves no partial recording
             tmp.unlink(missing_ok=True)
     if tmp is not None:
@@ -91,6 +97,8 @@ def run_with_recording(cfg: SimConfig, seed: int, rrd: Path | None, spawn: bool 
             try:
                 with open(tmp, "rb") as recording, open(rrd, "wb") as device:
                     shutil.copyfileobj(recording, device)
+            except OSError as exc:
+                raise OSError(exc.errno, exc.strerror, str(rrd)) from None
             finally:
                 tmp.unlink(missing_ok=True)
         else:

@@ -59,8 +59,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
+
+# The SDK's own log lines (its file writer's error when the disk fills) would follow the one
+# line a failed recording gets (run_with_recording turns the failure into an OSError naming the
+# file); a RUST_LOG the user set wins.
+os.environ.setdefault("RUST_LOG", "re_sdk=off")
+
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
 
 __all__ = ["SwarmRecording", "SWARM_PALETTE", "swarm_colors", "contrast_ratio"]
 

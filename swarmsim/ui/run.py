@@ -520,6 +520,12 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
     except KeyboardInterrupt:
         signals.acknowledge()  # handled (main's one line): the clean-up below is not interrupted again
         raise
+    except OSError as exc:  # the recording could not be written (a full disk): the run kept nothing
+        if exc.filename is None:
+            raise
+        sys.stderr.write(f"{PROG}: error: cannot write {exc.filename or 'the recording'} "
+                         f"({exc.strerror or type(exc).__name__}); nothing was kept\n")
+        return 1
     except (NumericalError, testbed_cli.TestbedError) as exc:
         summary = failure_summary(cfg, seed, exc, time.perf_counter() - started)
         if args.summary is not None:
@@ -533,9 +539,9 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
         if rrd is not None:  # a run that did not complete leaves no partial recording
             partial_path(rrd).unlink(missing_ok=True)
         testbed_cli.close_controller(controller)
-    summary = summary_dict(result, cfg)
     if args.summary is not None:
-        try:
+        try:  # from the summary's first line on: a signal now must not leave the recording alone either
+            summary = summary_dict(result, cfg)
             atomic_write_text(args.summary, json.dumps(summary, indent=1))
         except BaseException as exc:
             # A recording without the summary asked for is not the run's output; a device keeps what it took.
@@ -546,6 +552,8 @@ def _run(args: argparse.Namespace, cfg: SimConfig, seed: int, recorded: dict | N
             sys.stderr.write(f"{PROG}: error: cannot write --summary {args.summary} "
                              f"({exc.strerror or type(exc).__name__}); nothing was kept\n")
             return 1
+    else:
+        summary = summary_dict(result, cfg)
     m = result.metrics
     print(f"sim_time {result.sim_time:.2f} in {result.wall_seconds:.1f} s wall; registered {m.registered} "
           f"(true targets found {m.true_found}/{len(result.targets)}, false {m.false_registers}); "
