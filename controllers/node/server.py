@@ -339,16 +339,15 @@ def main(args) -> int:
     try:
         resumed = node.resume_from_state()
     except StateError as exc:  # bad input, like a bad flag: refused before the node serves
-        sys.stderr.write(f"{PROG}: error: argument --state: {exc}\n")
+        sys.stderr.write(f"python -m {PROG}: error: argument --state: {exc}\n")
         return 2
-    warm_up()
 
     def stop(signum, frame):  # noqa: ARG001
         node.stopping = True
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    try:
+    try:  # before the kernels' warm-up: a port already taken is known at once, not seconds later
         node.open()
     except Exception as exc:  # noqa: BLE001 - zenoh's ZError: the endpoint is taken or refused
         sys.stderr.write(f"python -m {PROG}: error: cannot listen on {args.listen}: {zenoh_error_line(exc)}; "
@@ -356,6 +355,7 @@ def main(args) -> int:
                          f"node to try another)\n")
         return EXIT_LISTEN
     try:
+        warm_up()  # messages that come meanwhile wait in the inbox; "ready" is said after it
         note = f" resumed run {node.run:#x} after tick {node.last_tick}" if resumed else ""
         sys.stdout.write(f"ready {args.listen} fleet {args.fleet}{note}\n")
         sys.stdout.flush()
