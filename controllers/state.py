@@ -273,7 +273,11 @@ def _scalar(name: str, value, kind: str):
     if not ok:
         noun = {"bool": "true or false", "int": "an integer"}.get(kind, "a number")
         raise ValueError(f"{name} is {value!r}; allowed: {noun}")
-    return bool(value) if kind == "bool" else int(value) if kind == "int" else float(value)
+    try:
+        return bool(value) if kind == "bool" else int(value) if kind == "int" else float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        raise ValueError(f"{name} is an integer too large for a float; allowed: a finite number within "
+                         f"±{MAX_PARAMETER:g}") from None
 
 
 def _array(name: str, value, dtype, kind: str) -> np.ndarray:
@@ -284,7 +288,11 @@ def _array(name: str, value, dtype, kind: str) -> np.ndarray:
     if not all(isinstance(x, want if want is not float else (int, float)) and (want is bool or not isinstance(x, bool))
                for x in flat):
         raise ValueError(f"{name} holds something other than {kind} (or rows of unequal length); allowed: {kind}")
-    return np.ascontiguousarray(value, dtype=dtype)
+    try:
+        return np.ascontiguousarray(value, dtype=dtype)
+    except OverflowError:
+        raise ValueError(f"{name} holds a number too large for its type; allowed: {kind} within "
+                         f"±{MAX_COORDINATE:g}") from None
 
 
 def params_from_message(message: dict) -> ControlParams:
@@ -293,6 +301,10 @@ def params_from_message(message: dict) -> ControlParams:
     if not isinstance(message, dict):
         raise ValueError(f"the parameters are {type(message).__name__}; allowed: a table of the control step's parameters")
     fields = dict(message)
+    unknown = sorted(set(fields) - set(ControlParams._fields))
+    if unknown:
+        raise ValueError(f"{unknown[0]} is not a parameter of the control step; allowed: the fields of "
+                         f"controllers.state.ControlParams")
     sig = fields["sig"]
     if not isinstance(sig, dict):
         raise ValueError(f"sig is {type(sig).__name__}; allowed: a table of {', '.join(Signal._fields)}")

@@ -33,6 +33,11 @@ import numpy as np
 FORCE, DISCRETE = 1, 2
 
 
+#: Frames of a car closer than this (time units) update its position, not its velocity (a
+#: tracker at TestbedParams' fastest rate, 1e4 a time unit, is a hundred times slower).
+MIN_FRAME_DT = 1e-6
+
+
 class PoseEstimator:
     """Per-car position, velocity, heading and heading rate from tracker frames."""
 
@@ -71,6 +76,15 @@ class PoseEstimator:
             if headings is not None:
                 self.yaw[first] = headings[first]
                 self.w[first] = 0.0
+        # Two frames of a car closer than MIN_FRAME_DT give no velocity: a residual over 1e-300
+        # time units would make it infinite (and the command with it).
+        close = later[(t - self.t_seen[later]) < MIN_FRAME_DT]
+        if len(close):
+            self.p[close] += self.alpha * (positions[close] - self.p[close])
+            if headings is not None:
+                err = (headings[close] - self.yaw[close] + math.pi) % (2 * math.pi) - math.pi
+                self.yaw[close] += self.alpha * err
+            later = later[(t - self.t_seen[later]) >= MIN_FRAME_DT]
         if len(later):
             dt = (t - self.t_seen[later])[:, None]
             predicted = self.p[later] + self.v[later] * dt

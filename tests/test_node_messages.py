@@ -313,3 +313,51 @@ def test_a_state_path_that_is_a_fifo_is_refused_before_it_blocks(tmp_path):
     os.mkfifo(fifo)
     assert "is not a regular file" in state_path_problem(fifo)
     assert state_path_problem(tmp_path / "new.state") is None
+
+
+# -- found by the re-check of these fixes ----------------------------------------------------------
+
+def test_a_tick_stamped_far_ahead_is_refused_and_later_ticks_are_answered(configure):
+    """Taken, it made every later real tick look as if time went back."""
+    node, lines = _served(configure)
+    assert _tick(node, 3, t=1e9 / 2) is None
+    assert f"at most {server.MAX_TICK_LEAD:g} after it" in lines[-1]
+    for k in range(3, 6):
+        assert _tick(node, k) is not None
+
+
+def test_a_waiting_tick_sent_again_with_another_time_is_refused(configure):
+    node, lines = _served(configure)
+    node.handle("clock", schema.encode_clock(RUN, schema.Clock(3, 0.15, 4, 4, 0, np.zeros(N, bool))))  # waits
+    node.handle("clock", schema.encode_clock(RUN, schema.Clock(3, -100.0, 4, 4, 0, np.zeros(N, bool))))
+    assert "never go back" in lines[-1]
+    assert _tick(node, 3) is not None and schema.decode(node.publisher.sent[-1], schema.COMMAND, RUN, N).t == 0.15
+
+
+def test_two_frames_a_hair_apart_give_no_infinite_velocity(configure):
+    message = copy.deepcopy(configure)
+    message["station"].update(track_alpha=0.5, track_beta=0.5)
+    node, lines = _node()
+    assert _configure(node, message)["ok"] is True
+    for seq, t, shift in ((1, 0.0, 0.0), (2, 5e-324, 1.0)):
+        node.handle("frame", schema.encode_frame(RUN, schema.Frame(seq, t, np.ones(N, bool), POSITIONS + shift,
+                                                                   None, None)))
+    node.handle("readings", schema.encode_readings(RUN, schema.Readings(2, 0.0, np.ones(N, bool), np.zeros(N))))
+    node.handle("clock", schema.encode_clock(RUN, schema.Clock(0, 0.0, 2, 2, 0, np.zeros(N, bool))))
+    assert lines == [] and np.all(np.abs(_forces(node.publisher.sent[-1])) < 1e3)
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (_params(Q=10**401), "Q is an integer too large"),
+    (_set("reset.t", 10**401), "reset"),
+    (_set("station.track_alpha", 10**401), "station.track_alpha is not a finite number"),
+    (_params(starts=[0, 8, 16, 24, 2**64]), "starts holds a number too large"),
+    (_params(windw=5), "windw is not a parameter of the control step"),
+    (_set("extra", 1), "has the key 'extra'"),
+], ids=["huge Q", "huge reset t", "huge track_alpha", "huge starts", "unknown parameter", "unknown key"])
+def test_huge_integers_and_unknown_keys_are_refused_by_name(configure, mutate, needle):
+    node, lines = _node()
+    message = copy.deepcopy(configure)
+    mutate(message)
+    reply = _configure(node, message)
+    assert reply["ok"] is False and needle in reply["error"] and "allowed" in reply["error"], reply

@@ -61,8 +61,22 @@ def make_generator(state: dict) -> np.random.Generator:
     return np.random.Generator(bit_generator)
 
 
+#: The keys of a configure message (another key is a sender's mistake, never ignored).
+MESSAGE_KEYS = {"schema", "kind", "run", "mode", "controller", "reset", "station", "vehicle"}
+
+
+def _finite(value) -> bool:
+    try:
+        return math.isfinite(value) and abs(value) <= MAX_TIME
+    except OverflowError:  # an integer of hundreds of digits
+        return False
+
+
 def check_configure(message: dict) -> dict:
     """The message if its structure is that of a configure message (SchemaError naming the first problem)."""
+    unknown = sorted(set(message) - MESSAGE_KEYS)
+    if unknown:
+        raise SchemaError(f"configure message has the key {unknown[0]!r}; allowed: {', '.join(sorted(MESSAGE_KEYS))}")
     if message.get("kind") != "configure":
         raise SchemaError(f"configure message of kind {message.get('kind')!r}; allowed: 'configure'")
     run = _need(message, "run", int, "")
@@ -76,14 +90,14 @@ def check_configure(message: dict) -> dict:
     reset = _need(message, "reset", dict, "")
     t = _need(reset, "t", float, "reset.")
     heading = reset.get("heading_angle")
-    if not (math.isfinite(t) and abs(t) <= MAX_TIME) or not (heading is None or (
-            isinstance(heading, (int, float)) and not isinstance(heading, bool) and math.isfinite(heading)
-            and abs(heading) <= MAX_TIME)):
+    if not _finite(t) or not (heading is None or (
+            isinstance(heading, (int, float)) and not isinstance(heading, bool) and _finite(heading))):
         raise SchemaError(f"configure message reset {reset!r}; allowed: t a finite time within ±{MAX_TIME:g}, "
                           f"heading_angle a finite angle (radians) or null")
     station = _need(message, "station", dict, "")
     for key in ("track_alpha", "track_beta", "extrapolate_max"):
-        _need(station, key, float, "station.")
+        if not _finite(_need(station, key, float, "station.")):
+            raise SchemaError(f"configure message station.{key} is not a finite number; allowed: a finite number")
     vehicle = _need(message, "vehicle", dict, "")
     if vehicle.get("command") not in ("force", "discrete"):
         raise SchemaError(f"configure message vehicle.command {vehicle.get('command')!r}; allowed: force, discrete")
@@ -126,8 +140,9 @@ def build_station(message: dict, controller: SwarmController | None = None) -> C
         try:
             commander = DiscreteSteeringAdapter(n, {"ctrl_lo": np.asarray(vehicle["ctrl_lo"], dtype=float),
                                                     "ctrl_hi": np.asarray(vehicle["ctrl_hi"], dtype=float)})
-        except (KeyError, TypeError, ValueError) as exc:
-            raise SchemaError(f"configure message vehicle: {exc}") from None
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise SchemaError(f"configure message vehicle: {exc}; allowed: ctrl_lo and ctrl_hi, finite [drive, "
+                              f"steer] rows") from None
     station = ControlStation(controller, estimator, commander)
     reset = message["reset"]
     heading = reset.get("heading_angle")

@@ -45,8 +45,12 @@ EXIT_CRASH = 70
 #: look old.
 MAX_SEQ_GAP = 1000
 #: A frame or readings message may be stamped at most this far (time units) after the newest
-#: clock tick (or the run's start), so that one wrong stamp cannot make later frames look old.
-MAX_LEAD = 10.0
+#: clock tick (or the run's start), so that one wrong stamp cannot make later frames look old
+#: for long (a tracker's frame comes within a control period or two of its tick).
+MAX_LEAD = 1.0
+#: A clock tick may be at most this far (time units) after the last tick answered: one tick
+#: stamped far ahead would otherwise make every later real tick look as if time went back.
+MAX_TICK_LEAD = 10.0
 
 
 class RejectLog:
@@ -240,15 +244,23 @@ class Node:
                                      f"newest tick; allowed: at most {MAX_LEAD:g} after it")
 
     def _check_clock(self, c: schema.Clock) -> None:
-        newest = self.pending.seq if self.pending is not None else self.last_tick
-        if c.seq < newest:
+        """Against the last tick answered (the state the controller is in), and the one waiting."""
+        last, last_t, waiting = self.last_tick, self.last_tick_t, self.pending
+        if c.seq < last or (waiting is not None and c.seq < waiting.seq):
+            newest = waiting.seq if waiting is not None and c.seq < waiting.seq else last
             raise schema.SchemaError(f"tick {c.seq} is older than tick {newest}, already taken; dropped")
-        if c.seq > max(newest, 0) + MAX_SEQ_GAP:
-            raise schema.SchemaError(f"tick {c.seq} is {c.seq - newest} after tick {newest}; allowed: at most "
-                                     f"{MAX_SEQ_GAP} ahead")
-        if c.seq > newest and c.t < self._clock_time():
-            raise schema.SchemaError(f"tick {c.seq} at t={c.t!r} is before tick {newest}'s t={self._clock_time()!r}; "
-                                     f"allowed: times that never go back")
+        if c.seq > max(last, 0) + MAX_SEQ_GAP:
+            raise schema.SchemaError(f"tick {c.seq} is {c.seq - last} after tick {last}, the last answered; allowed: "
+                                     f"at most {MAX_SEQ_GAP} ahead")
+        if c.t < last_t:
+            raise schema.SchemaError(f"tick {c.seq} at t={c.t!r} is before tick {last}'s t={last_t!r}; allowed: times "
+                                     f"that never go back")
+        if c.t > last_t + MAX_TICK_LEAD:
+            raise schema.SchemaError(f"tick {c.seq} at t={c.t!r} is {c.t - last_t:g} after tick {last}'s; allowed: at "
+                                     f"most {MAX_TICK_LEAD:g} after it")
+        if waiting is not None and c.seq == waiting.seq and c.t != waiting.t:
+            raise schema.SchemaError(f"tick {c.seq} sent again at t={c.t!r}, first at t={waiting.t!r}; allowed: the "
+                                     f"same tick the same")
         problem = self.station.failed_problem(c.failed)
         if problem:
             raise schema.SchemaError(f"tick {c.seq}'s failed mask: {problem}")
