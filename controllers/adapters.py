@@ -76,6 +76,11 @@ class HolonomicAdapter:
     def __init__(self, n_agents: int, params: dict):
         lo = np.broadcast_to(np.asarray(params["ctrl_lo"], dtype=float), (n_agents, 2))
         hi = np.broadcast_to(np.asarray(params["ctrl_hi"], dtype=float), (n_agents, 2))
+        gear = np.asarray(params.get("actuator_gear", [[1, 0, 0, 0, 0, 0]] * 2), dtype=float)
+        if not (np.allclose(gear[:, 0], 1.0) and not np.any(gear[:, 1:])):
+            # The law writes the force as the control: another gear scales every force it asks for.
+            raise ValueError(f"holonomic adapter: 'fx' and 'fy' must be force motors of gear 1 (got "
+                             f"{gear[:, 0].tolist()}); allowed: gear=\"1\", the control being the force")
         self.law = _law(HOLONOMIC, lo, hi, mass=params.get("mass", 1.0), damping=params.get("damping", 0.0))
 
     def __call__(self, force, vel, yaw, yaw_rate, out):
@@ -222,8 +227,8 @@ class DifferentialDriveAdapter:
         gear = np.asarray(params["actuator_gear"], dtype=float)
         if sites.shape[0] != 2 or np.any(np.isnan(sites)) or not np.allclose(gear[:, :3], [[1, 0, 0], [1, 0, 0]]) \
                 or np.any(gear[:, 3:]):
-            raise ValueError("differential adapter: 'left' and 'right' must be site actuators pushing along the heading "
-                             "(gear=\"1 0 0 0 0 0\")")
+            raise ValueError("differential adapter: 'left' and 'right' must be site actuators pushing along the heading; "
+                             "allowed: gear=\"1 0 0 0 0 0\" on both")
         self.track = float(sites[0, 1] - sites[1, 1])
         if not self.track > 0:
             raise ValueError(f"differential adapter: the 'left' wheel site must be left of the 'right' one (track {self.track:g})")
@@ -263,8 +268,8 @@ class HovercraftAdapter:
             raise ValueError("hovercraft adapter: thruster limits must allow zero thrust")
         gear = np.asarray(params["actuator_gear"], dtype=float)
         if not (np.allclose(gear[0], [1, 0, 0, 0, 0, 0]) and np.allclose(gear[1], [0, 1, 0, 0, 0, 0])):
-            raise ValueError("hovercraft adapter: 'surge' must push along the heading (gear=\"1 0 0 0 0 0\") and "
-                             "'sway' across it (gear=\"0 1 0 0 0 0\")")
+            raise ValueError("hovercraft adapter: 'surge' must push along the heading and 'sway' across it; allowed: "
+                             "gear=\"1 0 0 0 0 0\" on surge, gear=\"0 1 0 0 0 0\" on sway")
         self.mass = float(params["mass"])
         self.damping = float(params.get("damping", 0.0))
         self.inertia = float(params["yaw_inertia"])

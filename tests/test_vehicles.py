@@ -372,10 +372,16 @@ def test_user_vehicle_missing_an_element_is_refused(tmp_path, name, element, pat
     ('damping="0"', 'damping="-5"', "dof_damping -5 is negative"),
     ('armature="0"', 'armature="-1"', "MuJoCo warns when compiling it: Inertia matrix is too close to singular"),
     ('limited="false"', 'limited="true" range="0 0.001"', "slide joint 'x' has a range [0.0, 0.001]"),
-    ('size="0.1" mass="1"', 'size="3" mass="1"', "its colliding geoms reach 3 from its base; allowed: at most 0.5"),
-    ('gear="1"', 'gear="0"', "driven toward a point 3 ahead for 8 time units, it ends 3 from it"),
-    ('gear="1"', 'gear="-1"', "does not follow the controller's force: driven toward a point 3 ahead"),
-    ('<motor name="fx" joint="x"', '<motor name="fx" joint="y"', "does not follow the controller's force"),
+    ('size="0.1" mass="1"', 'size="3" mass="1"', "its colliding geoms reach 3 from its base (margins included); allowed: at most 0.5"),
+    ('gear="1"', 'gear="0"', "must be force motors of gear 1 (got [0.0, 0.0])"),
+    ('gear="1"', 'gear="-1"', "must be force motors of gear 1 (got [-1.0, -1.0])"),
+    ('<motor name="fx" joint="x"', '<motor name="fx" joint="y"',                 # the drive test's
+     "does not follow the controller's force: driven toward a point 3 ahead for 8 time units"),
+    # Found by the re-check of those fixes: each of these loaded and ran.
+    ('gear="1"', 'gear="2"', "must be force motors of gear 1 (got [2.0, 2.0]); allowed: gear=\"1\""),
+    ('<joint name="x" axis="1 0 0"/>', '<joint name="x" axis="0 0 1"/>', "slide joint 'x' moves along [0.0, 0.0, 1.0]"),
+    ('<joint name="x" axis="1 0 0"/>', '<joint name="x" axis="1 0 0" stiffness="0.5"/>', "has stiffness 0.5"),
+    ('<geom name="hull"/>', '<geom name="hull" margin="0.8"/>', "reach 0.9 from its base (margins included)"),
 ])
 def test_a_vehicle_with_a_bad_value_is_refused_before_any_step(tmp_path, old, new, says):
     text = (VEHICLES_DIR / "point_mass" / "point_mass.xml").read_text()

@@ -322,28 +322,39 @@ class Vehicle:
 
 def _check_physics(path: Path, model: mujoco.MjModel) -> None:
     """A vehicle compiled alone: passive dof parameters a physical body has, planar joints
-    without a range (the arena's walls bound it), and a body within :data:`MAX_REACH`."""
+    along world X and Y without a range or a spring (the arena's walls bound them), and a body
+    within :data:`MAX_REACH`, margins included."""
     for name in ("dof_damping", "dof_armature", "dof_frictionloss", "jnt_stiffness"):
         values = getattr(model, name)
         if np.any(values < 0):
             raise VehicleError(f"vehicle file {path}: {name} {float(values.min()):g} is negative; allowed: >= 0 "
                                f"(a negative one feeds energy in, and the run blows up)")
-    for joint in CONTRACT_JOINTS:
-        if model.jnt_limited[model.joint(joint).id]:
-            raise VehicleError(f"vehicle file {path}: slide joint '{joint}' has a range "
-                               f"{model.jnt_range[model.joint(joint).id].tolist()}; allowed: an unlimited joint "
-                               f"(limited=\"false\"): the arena's walls bound the plane")
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
+    for joint, axis in zip(CONTRACT_JOINTS, ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))):
+        jid = model.joint(joint).id
+        if model.jnt_limited[jid]:
+            raise VehicleError(f"vehicle file {path}: slide joint '{joint}' has a range "
+                               f"{model.jnt_range[jid].tolist()}; allowed: an unlimited joint "
+                               f"(limited=\"false\"): the arena's walls bound the plane")
+        if model.jnt_stiffness[jid] != 0:
+            raise VehicleError(f"vehicle file {path}: slide joint '{joint}' has stiffness {model.jnt_stiffness[jid]:g}, "
+                               f"a spring to the world origin; allowed: 0")
+        if not np.allclose(data.xaxis[jid], axis, atol=1e-9):
+            raise VehicleError(f"vehicle file {path}: slide joint '{joint}' moves along {data.xaxis[jid].round(6).tolist()} "
+                               f"in the world; allowed: world {'XY'[CONTRACT_JOINTS.index(joint)]} {list(axis)} (its qpos "
+                               f"is the vehicle's world position)")
     base = model.body(CONTRACT_BODY).id
     origin = data.xpos[base][:2]
     reach = 0.0
     for g in range(model.ngeom):
         if model.geom_bodyid[g] != 0 and (model.geom_contype[g] or model.geom_conaffinity[g]):
-            reach = max(reach, float(np.hypot(*(data.geom_xpos[g][:2] - origin))) + float(model.geom_rbound[g]))
+            # A contact starts at the geom's margin, beyond its bounding sphere.
+            reach = max(reach, float(np.hypot(*(data.geom_xpos[g][:2] - origin))) + float(model.geom_rbound[g])
+                        + float(model.geom_margin[g]))
     if reach > MAX_REACH:
-        raise VehicleError(f"vehicle file {path}: its colliding geoms reach {reach:.3g} from its base; allowed: at "
-                           f"most {MAX_REACH:g} (swarm-mates start about 0.5 apart)")
+        raise VehicleError(f"vehicle file {path}: its colliding geoms reach {reach:.3g} from its base (margins "
+                           f"included); allowed: at most {MAX_REACH:g} (swarm-mates start about 0.5 apart)")
 
 
 class Arena:
