@@ -523,6 +523,12 @@ def from_dict(data: dict[str, Any]) -> SimConfig:
 if __name__ == "__main__":  # python -m swarmsim.config: every key, its type, allowed values and default
     from swarmsim.schema import OneLineParser, describe
 
-    OneLineParser(prog="python -m swarmsim.config",
-                  description="Every config key, its type, its allowed values and its default.").parse_args()
-    print("\n".join(describe(SimConfig)))
+    from swarmsim.ui import signals
+
+    def _listing() -> int:
+        OneLineParser(prog="python -m swarmsim.config",
+                      description="Every config key, its type, its allowed values and its default.").parse_args()
+        print("\n".join(describe(SimConfig)))
+        return 0
+
+    raise SystemExit(signals.entry("python -m swarmsim.config", lambda: _listing))

@@ -64,3 +64,21 @@ def test_a_log_removed_between_open_and_lock_is_opened_again(tmp_path, monkeypat
         assert [r["seed"] for r in read_trials(log, COLUMNS)] == ["2"]
     finally:
         trial_log.close()
+
+
+def test_two_checks_of_one_new_output_folder_at_once_both_pass(tmp_path, monkeypatch):
+    """The loser of the race above once exited 2, "--out: cannot write in ... (File exists)":
+    both commands' checks made the new folder, and the second mkdir failed."""
+    from pathlib import Path
+
+    from swarmsim.sweeps.files import folder_problem
+
+    out = tmp_path / "new" / "res"
+    real_mkdir = Path.mkdir
+
+    def mkdir_after_the_other(self, *args, **kwargs):
+        real_mkdir(self, *args, **kwargs)  # the other command made it first ...
+        raise FileExistsError(17, "File exists", str(self))  # ... so this one's mkdir fails
+
+    monkeypatch.setattr(Path, "mkdir", mkdir_after_the_other)
+    assert folder_problem(out) is None

@@ -60,3 +60,16 @@ def test_a_killed_writers_temporaries_go_with_the_next_write(tmp_path):
     recording.write_text("partial")
     remove_stale_temporaries(tmp_path, ".run.partial", ".rrd")
     assert not recording.exists()
+
+
+@needs_dev_full
+@pytest.mark.parametrize("command", [["swarmsim.run", "--list-vehicles"], ["swarmsim.run", "--help"],
+                                     ["swarmsim.config"], ["swarmsim.run", "--duration", "1", "--no-rrd", "--quiet"]],
+                         ids=["list-vehicles", "help", "config", "run"])
+def test_standard_output_on_a_full_disk_is_one_line(tmp_path, command):
+    """A traceback of 15 lines (and, for --help, exit 0 with the output lost) before (re-check of QA pass 2)."""
+    with open(FULL, "w") as full:
+        proc = subprocess.run([sys.executable, "-m", *command], cwd=tmp_path, env=ENV, stdout=full,
+                              stderr=subprocess.PIPE, text=True, timeout=300)
+    assert proc.returncode == 1
+    one_line(proc, "cannot write to standard output (No space left on device)")

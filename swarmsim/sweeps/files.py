@@ -130,22 +130,33 @@ def folder_problem(folder: str | os.PathLike) -> str | None:
         parent = parent.parent
     if not parent.is_dir():
         return f"{str(out)!r}: {str(parent)!r} is not a folder"
-    made = []
-    try:
-        for new in reversed(missing):
-            new.mkdir()
-            made.append(new)
-        probe = out / f".probe{os.getpid()}"
-        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
-        probe.unlink()
-    except OSError as e:
-        return f"cannot write in {str(out)!r} ({e.strerror or type(e).__name__})"
-    finally:
-        for new in reversed(made):
-            try:
-                new.rmdir()
-            except OSError:
-                pass
+    # Another command checking the same new folder at the same moment makes and removes it too:
+    # a folder that appears is used as it is, and one that vanishes is made again.
+    for attempt in range(3):
+        made = []
+        try:
+            for new in reversed(missing):
+                try:
+                    new.mkdir()
+                    made.append(new)
+                except FileExistsError:
+                    if not new.is_dir():
+                        raise
+            probe = out / f".probe{os.getpid()}"
+            os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+            probe.unlink()
+            return None
+        except FileNotFoundError as e:
+            if attempt == 2:
+                return f"cannot write in {str(out)!r} ({e.strerror or type(e).__name__})"
+        except OSError as e:
+            return f"cannot write in {str(out)!r} ({e.strerror or type(e).__name__})"
+        finally:
+            for new in reversed(made):
+                try:
+                    new.rmdir()
+                except OSError:
+                    pass
     return None
 
 

@@ -141,6 +141,45 @@ def _flush() -> None:
 EXIT_BROKEN_PIPE = 128 + 13
 
 
+class StdoutError(OSError):
+    """A write to standard output failed (a full disk, /dev/full); BrokenPipeError stays itself."""
+
+
+class _TaggedStdout:
+    """``sys.stdout`` whose failed writes raise :class:`StdoutError`, so that the entry point tells
+    them from any other OSError of the command."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self.failure: StdoutError | None = None  # kept: argparse swallows the OSError of its --help
+
+    def _guard(self, call, *args):
+        try:
+            return call(*args)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            self.failure = StdoutError(exc.errno, exc.strerror)
+            raise self.failure from None
+
+    def write(self, text):
+        return self._guard(self._stream.write, text)
+
+    def flush(self):
+        return self._guard(self._stream.flush)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _stdout_written(prog: str) -> None:
+    """Flush stdout now, while a failure can still be reported (at exit it would be lost)."""
+    sys.stdout.flush()
+    failure = getattr(sys.stdout, "failure", None)
+    if failure is not None:
+        raise failure
+
+
 def _quiet_stdout() -> None:
     """Point stdout at /dev/null, so that flushing what is left of it at exit raises nothing."""
     try:
@@ -168,6 +207,8 @@ def entry(prog: str, load_main) -> int:
     returned its status, a signal during the interpreter's shutdown ends the process with that
     status at once (the work is done and its outputs are complete) instead of a traceback."""
     install()
+    if sys.stdout is not None and not isinstance(sys.stdout, _TaggedStdout):
+        sys.stdout = _TaggedStdout(sys.stdout)
     # Exit handlers run last-registered first, so this one runs after those registered later
     # (the libraries'): from then on a signal is ignored instead of killing the interpreter in
     # its finalization, which resets Python-level handlers to the default action.
@@ -183,10 +224,19 @@ def entry(prog: str, load_main) -> int:
         # "ImportError: initialization failed".
         _leave(startup_interrupted(prog, KeyboardInterrupt()))
     try:
-        status = main()
+        try:
+            status = main()
+        except SystemExit:  # --help, or a one-line refusal: its output must reach stdout too
+            _stdout_written(prog)
+            raise
+        _stdout_written(prog)
     except BrokenPipeError:  # stdout's reader left (``... | head``): stop writing, as a Unix tool does
         _quiet_stdout()
         _leave(EXIT_BROKEN_PIPE)
+    except StdoutError as exc:
+        _quiet_stdout()  # stdout on a full disk (or /dev/full): one line, as for any output
+        sys.stderr.write(f"{prog}: error: cannot write to standard output ({exc.strerror or type(exc).__name__})\n")
+        _leave(1)
     code = status if isinstance(status, int) else 1
     if interrupted() is not None:
         _leave(code)
