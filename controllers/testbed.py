@@ -55,11 +55,13 @@ class PoseEstimator:
         self.measured_velocity = False
 
     def update(self, t: float, visible: np.ndarray, positions: np.ndarray, headings: np.ndarray | None,
-               velocities: np.ndarray | None) -> None:
-        """Take one frame captured at ``t`` (cars where ``visible``); older than a car's last frame: ignored."""
+               velocities: np.ndarray | None) -> int:
+        """Take one frame captured at ``t`` (cars where ``visible``); older than a car's last frame: ignored.
+        Returns how many visible cars it ignored so."""
         rows = np.flatnonzero(visible & (t > self.t_seen))
+        stale = int(np.count_nonzero(visible)) - len(rows)
         if not len(rows):
-            return
+            return stale
         if velocities is not None:  # the ideal tracker: the state itself
             self.measured_velocity = True
             self.p[rows] = positions[rows]
@@ -67,7 +69,7 @@ class PoseEstimator:
             if headings is not None:
                 self.yaw[rows] = headings[rows]
             self.t_seen[rows] = t
-            return
+            return stale
         first = rows[~np.isfinite(self.t_seen[rows])]
         later = rows[np.isfinite(self.t_seen[rows])]
         if len(first):
@@ -98,6 +100,7 @@ class PoseEstimator:
                 self.yaw[later] = yaw_pred + self.alpha * err
                 self.w[later] += (self.beta / dts) * err
         self.t_seen[rows] = t
+        return stale
 
     def predict(self, t: float, positions: np.ndarray, velocities: np.ndarray, yaw: np.ndarray) -> None:
         """The poses at ``t`` into the given arrays (extrapolated for at most ``extrapolate_max``)."""
@@ -162,11 +165,14 @@ class ControlStation:
     def reset(self, t: float, heading_angle: float | None = None) -> None:
         self.controller.reset(t, heading_angle)
 
-    def on_frame(self, seq: int, t: float, visible, positions, headings, velocities) -> None:
+    def on_frame(self, seq: int, t: float, visible, positions, headings, velocities) -> int:
+        """Take a frame; how many of its visible cars it held older than their last frame (0 for a
+        frame taken before, which is sent again after a lost reply)."""
         if seq <= self.last_frame_seq:
-            return  # a frame already taken (sent again after a lost reply)
-        self.estimator.update(t, np.asarray(visible, dtype=bool), positions, headings, velocities)
+            return 0
+        stale = self.estimator.update(t, np.asarray(visible, dtype=bool), positions, headings, velocities)
         self.last_frame_seq = seq
+        return stale
 
     def on_readings(self, seq: int, t: float, valid, values) -> None:
         if seq <= self.last_readings_seq:

@@ -361,3 +361,14 @@ def test_huge_integers_and_unknown_keys_are_refused_by_name(configure, mutate, n
     mutate(message)
     reply = _configure(node, message)
     assert reply["ok"] is False and needle in reply["error"] and "allowed" in reply["error"], reply
+
+
+def test_frames_a_stray_frame_made_old_are_said_to_be_dropped(configure):
+    """A frame stamped 0.9 ahead (within the lead) made the next real frames old, car by car, in silence."""
+    node, lines = _served(configure)
+    stray = schema.encode_frame(RUN, schema.Frame(4, 0.15 + 0.9, np.ones(N, bool), POSITIONS + 1.0, None,
+                                                  np.zeros((N, 2))))
+    node.handle("frame", stray)
+    assert lines == []
+    assert _tick(node, 4) is not None  # its own frame (seq 5, t = 0.2) is older than the stray's
+    assert len(lines) == 1 and f"{N} of its cars have a newer frame already" in lines[0]

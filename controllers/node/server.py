@@ -204,7 +204,10 @@ class Node:
             if kind == "frame":
                 m = schema.decode(payload, schema.FRAME, self.run, st.n)
                 self._check_input(m, st.last_frame_seq, "frame")
-                st.on_frame(m.seq, m.t, m.visible, m.positions, m.headings, m.velocities)
+                stale = st.on_frame(m.seq, m.t, m.visible, m.positions, m.headings, m.velocities)
+                if stale:  # a stray frame stamped ahead went before it: taken, but said, not lost in silence
+                    self.log(f"frame message: frame {m.seq} at t={m.t!r}: {stale} of its cars have a newer frame "
+                             f"already; their positions in it were dropped")
             elif kind == "readings":
                 m = schema.decode(payload, schema.READINGS, self.run, st.n)
                 self._check_input(m, st.last_readings_seq, "readings")
