@@ -2,6 +2,30 @@
 
 import sys as _sys
 
+
+def _reopen_closed_standard_streams() -> None:
+    """A command started with stdin, stdout or stderr closed (``2>&-``) gets /dev/null there:
+    Python leaves ``sys.stderr`` None then (the progress bar's ``isatty`` failed on it), and the
+    next file opened would take the closed descriptor, so that a C library's or MuJoCo's
+    message to fd 2 would land in an output file."""
+    import os
+
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDWR)
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
+    if _sys.stdout is None:
+        _sys.stdout = open(1, "w", closefd=False)  # noqa: SIM115 - the process's own stream
+    if _sys.stderr is None:
+        _sys.stderr = open(2, "w", closefd=False, errors="backslashreplace")  # noqa: SIM115
+
+
+_reopen_closed_standard_streams()
+
 #: The command lines whose Ctrl-C / SIGTERM handling (swarmsim.ui.signals) starts here.
 _CLI_MODULES = ("swarmsim.run", "swarmsim.experiments")
 

@@ -21,7 +21,7 @@ from typing import Any
 
 from swarmsim.presets import PRESETS
 from swarmsim.testbed.profiles import TestbedParams
-from swarmsim.schema import ConfigError, Points, Spec, coerce, param, specs, validate_fields
+from swarmsim.schema import ConfigError, Points, Spec, coerce, param, short_repr, specs, validate_fields
 
 SOLVERS = ("kernel",)
 POLICIES = ("divide", "roam")
@@ -390,7 +390,7 @@ class SimConfig:
         validate_fields(self)
         for key, related, ok, allowed in self._cross_field_rules():
             if not ok:
-                raise ConfigError(f"{key} must be {allowed} (got {field_value(self, key)!r})", key, related)
+                raise ConfigError(f"{key} must be {allowed} (got {short_repr(field_value(self, key))})", key, related)
 
     def _cross_field_rules(self):
         """(dotted key, the other keys involved, holds, allowed values) of the rules between fields."""
@@ -466,7 +466,7 @@ def preset_values(name: str) -> dict:
     where it sets none): so a preset gives the same algorithm whatever config it is applied to
     (``--preset swarmsim`` on a scenario built with the paper preset restores the defaults)."""
     if name not in PRESETS:
-        raise ConfigError(f"preset must be one of {', '.join(PRESETS)} (got {name!r})", "preset")
+        raise ConfigError(f"preset must be one of {', '.join(PRESETS)} (got {short_repr(name)})", "preset")
     defaults = SimConfig()
     keys = sorted({key for table in PRESETS.values() for key in _dotted(table)})
     values = {key: field_value(defaults, key) for key in keys}
@@ -493,7 +493,7 @@ def with_overrides(cfg: Any, overrides: dict[str, Any], prefix: str = "") -> Any
     if not prefix and isinstance(cfg, SimConfig) and "preset" in overrides:
         name = overrides["preset"]
         if not isinstance(name, str):
-            raise ConfigError(f"preset must be one of {', '.join(PRESETS)} (got {name!r})", "preset")
+            raise ConfigError(f"preset must be one of {', '.join(PRESETS)} (got {short_repr(name)})", "preset")
         cfg = apply_preset(cfg, name)
         overrides = {k: v for k, v in overrides.items() if k != "preset"}
     changes: dict[str, Any] = {}
@@ -505,7 +505,7 @@ def with_overrides(cfg: Any, overrides: dict[str, Any], prefix: str = "") -> Any
         spec = declared[key]
         if not isinstance(spec, Spec):
             if not isinstance(value, dict):
-                raise ConfigError(f"config section {prefix}{key} must be a table of values (got {value!r})", prefix + key)
+                raise ConfigError(f"config section {prefix}{key} must be a table of values (got {short_repr(value)})", prefix + key)
             changes[key] = with_overrides(getattr(cfg, key), value, f"{prefix}{key}.")
         else:
             if isinstance(value, dict):

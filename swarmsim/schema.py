@@ -48,6 +48,16 @@ class ConfigError(ValueError):
         self.related = tuple(related)
 
 
+def short_repr(value: Any, limit: int = 160) -> str:
+    """``repr(value)``, cut to about ``limit`` characters: a refused list of a million points is
+    named in one short line, not in one of megabytes."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    size = f", {len(value)} items" if hasattr(value, "__len__") else ""
+    return f"{text[:limit]}... ({len(text)} characters{size})"
+
+
 @dataclass(frozen=True)
 class Bounds:
     """What :func:`param` declares about a field (the type comes from the annotation)."""
@@ -211,7 +221,7 @@ def check_value(spec: Spec, value: Any) -> str | None:
     if value is None and spec.optional:
         return None
     if not _type_ok(spec.kind, value) or not spec.in_range(value):
-        return f"{spec.key} must be {spec.allowed()} (got {value!r})"
+        return f"{spec.key} must be {spec.allowed()} (got {short_repr(value)})"
     return None
 
 
@@ -221,7 +231,7 @@ def coerce(spec: Spec, value: Any) -> Any:
     if value is None and spec.optional:
         return None
     if not _type_ok(spec.kind, value):
-        raise ConfigError(f"{spec.key} must be {spec.allowed()} (got {value!r})", spec.key)
+        raise ConfigError(f"{spec.key} must be {spec.allowed()} (got {short_repr(value)})", spec.key)
     if spec.kind == "float":
         return float(value)
     if spec.kind == "points":
@@ -240,7 +250,7 @@ def validate_fields(cfg: Any, prefix: str = "") -> None:
             if problem:
                 raise ConfigError(problem, spec.key)
         elif not isinstance(value, spec):
-            raise ConfigError(f"{prefix}{name} must be a {spec.__name__} section (got {value!r})", prefix + name)
+            raise ConfigError(f"{prefix}{name} must be a {spec.__name__} section (got {short_repr(value)})", prefix + name)
         else:
             validate_fields(value, f"{prefix}{name}.")
 

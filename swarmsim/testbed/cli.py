@@ -85,8 +85,12 @@ def check_flags(args: argparse.Namespace, parser: argparse.ArgumentParser) -> No
             parser.error(f"argument --node-state: {problem}; allowed: {STATE_ALLOWED}")
 
 
-def apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser, cfg):
-    """``cfg`` with --testbed applied (and its vehicle, unless --vehicle is given); the [testbed] table checked."""
+def apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser, cfg, file_keys: set[str] = frozenset()):
+    """``cfg`` with --testbed applied (and its vehicle, unless --vehicle is given); the [testbed] table checked.
+
+    ``file_keys``: the dotted keys the --config file set. A profile or a vehicle its [testbed]
+    table names selects the vehicle as --testbed does (unless the file's own ``vehicle`` or
+    --vehicle chose one): it used to be recorded and then ignored, an unknown name included."""
     testbed = cfg.testbed
     if args.testbed is not None:
         testbed = dataclasses.replace(testbed, profile=args.testbed)
@@ -97,7 +101,8 @@ def apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser, cfg)
             parser.error(f"argument --config: {args.config}: {exc}")
         parser.error(f"argument --scenario: {getattr(args, 'scenario', None) or 'case1'}: {exc}")
     cfg = dataclasses.replace(cfg, testbed=testbed)
-    if args.testbed is not None and args.vehicle is None and profile.vehicle:
+    chosen = args.testbed is not None or bool({"testbed.profile", "testbed.vehicle"} & set(file_keys))
+    if chosen and args.vehicle is None and "vehicle" not in file_keys and profile.vehicle:
         cfg = dataclasses.replace(cfg, vehicle=profile.vehicle)
     return cfg
 

@@ -12,6 +12,8 @@ trials.csv, a lost cluster, or ``--fail-fast N``: the first N attempts all faile
 from __future__ import annotations
 
 import argparse
+import stat
+import os
 import dataclasses
 import re
 import sys
@@ -165,6 +167,11 @@ def load_overrides(path: str | None) -> dict:
     """The TOML file's contents (``{}`` for None); UsageError naming --config otherwise."""
     if path is None:
         return {}
+    try:
+        if stat.S_ISFIFO(os.stat(path).st_mode):  # reading one without a writer would wait for good
+            raise UsageError(f"--config: {path!r} is a FIFO (a pipe); allowed: a TOML file (write it to a file first)")
+    except OSError:
+        pass  # open() below names the problem
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)

@@ -187,6 +187,13 @@ def _toml_keys(data: dict, prefix: str = "") -> set[str]:
     return keys
 
 
+def _is_fifo(path) -> bool:
+    try:
+        return stat.S_ISFIFO(os.stat(path).st_mode)
+    except OSError:
+        return False
+
+
 def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> SimConfig:
     """The scenario, then the preset (--preset, else the TOML's ``preset`` key), then the --config
     TOML, then the flags; every error one line naming its source."""
@@ -198,6 +205,8 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
     toml_keys: set[str] = set()
     if args.config is not None:
         where = f"argument --config: {args.config}"
+        if _is_fifo(args.config):  # reading one without a writer would wait for good
+            parser.error(f"{where} is a FIFO (a pipe); allowed: a TOML file (write it to a file first)")
         try:
             data = tomllib.loads(args.config.read_text(encoding="utf-8"))
         except FileNotFoundError:
@@ -218,7 +227,7 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
     flags = _flag_values(args)
     for key, value in flags.items():
         cfg = _set(cfg, key, value)
-    cfg = testbed_cli.apply_config(args, parser, cfg)
+    cfg = testbed_cli.apply_config(args, parser, cfg, toml_keys)
     try:
         cfg.validate()
     except ConfigError as exc:
@@ -234,10 +243,10 @@ def _vehicle_source(cfg: SimConfig, flags: dict, toml_keys: set[str], args: argp
     """What chose ``cfg.vehicle``, in the order :func:`config_from_args` applies them."""
     if "vehicle" in flags:
         return "argument --vehicle"
-    if args.testbed is not None and cfg.testbed.resolved().vehicle:  # --testbed took its profile's vehicle
-        if "testbed.vehicle" in toml_keys:
+    if cfg.testbed.resolved().vehicle and (args.testbed is not None or {"testbed.profile", "testbed.vehicle"} & toml_keys):
+        if "testbed.vehicle" in toml_keys:  # the profile's vehicle was taken
             return f"argument --config: {args.config}: testbed.vehicle"
-        return "argument --testbed"
+        return "argument --testbed" if args.testbed is not None else f"argument --config: {args.config}: testbed.profile"
     if "vehicle" in toml_keys:
         return f"argument --config: {args.config}: vehicle"
     return f"argument --scenario: {args.scenario or 'case1'}"

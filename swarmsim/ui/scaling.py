@@ -48,8 +48,12 @@ def _build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point: print the Section 6 scaling quantities as JSON."""
-    args = _build_parser().parse_args(argv)
+    parser = _build_parser()
+    args = parser.parse_args(argv)
     D_opt, d_opt = optimal_diameter(args.rs, args.p)
+    if args.field_area <= math.pi * d_opt**2:  # Eq. 26 needs a field larger than the detection disc
+        parser.error(f"argument --field-area: {args.field_area:g} is not larger than the detection disc pi d_max^2 = "
+                     f"{math.pi * d_opt**2:.6g} at D_opt for --rs {args.rs:g}; allowed: a larger field area")
     result = {
         "rs": args.rs,
         "p": args.p,

@@ -182,15 +182,20 @@ def resolve_vehicle(name_or_path: str) -> Path:
         return builtins[name_or_path]
     path = Path(name_or_path)
     allowed = f"allowed: {', '.join(builtins)} or a path to a vehicle .xml file"
-    if path.is_dir():
-        raise VehicleError(f"vehicle path {path} is a directory, not a vehicle file; {allowed}")
-    if path.suffix == ".xml":
-        if not path.exists():
-            raise VehicleError(f"vehicle file {path} does not exist; {allowed}")
-        if not path.is_file():
-            raise VehicleError(f"vehicle path {path} is not a regular file; {allowed}")
-        return path
-    raise VehicleError(f"unknown vehicle {name_or_path!r}; {allowed}")
+    shown = name_or_path if len(name_or_path) <= 120 else f"{name_or_path[:100]}... ({len(name_or_path)} characters)"
+    try:
+        if path.is_dir():
+            raise VehicleError(f"vehicle path {shown} is a directory, not a vehicle file; {allowed}")
+        if path.suffix == ".xml":
+            if not path.exists():
+                raise VehicleError(f"vehicle file {shown} does not exist; {allowed}")
+            if not path.is_file():
+                raise VehicleError(f"vehicle path {shown} is not a regular file; {allowed}")
+            return path
+    except OSError as exc:  # a name too long for the file system, say
+        raise VehicleError(f"vehicle path {shown} cannot be used ({exc.strerror or type(exc).__name__}); "
+                           f"{allowed}") from None
+    raise VehicleError(f"unknown vehicle {shown!r}; {allowed}")
 
 
 @dataclass(frozen=True)
