@@ -174,7 +174,7 @@ def load_overrides(path: str | None) -> dict:
         pass  # open() below names the problem
     try:
         with open(path, "rb") as f:
-            return tomllib.load(f)
+            return tomllib.loads(f.read().decode("utf-8-sig"))  # a BOM (Windows editors) is not TOML
     except FileNotFoundError:
         raise UsageError(f"--config: no such file {path!r}; allowed: a readable TOML file") from None
     except (OSError, UnicodeDecodeError) as e:

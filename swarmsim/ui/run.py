@@ -208,7 +208,7 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
         if _is_fifo(args.config):  # reading one without a writer would wait for good
             parser.error(f"{where} is a FIFO (a pipe); allowed: a TOML file (write it to a file first)")
         try:
-            data = tomllib.loads(args.config.read_text(encoding="utf-8"))
+            data = tomllib.loads(args.config.read_text(encoding="utf-8-sig"))  # a BOM (Windows editors) is not TOML
         except FileNotFoundError:
             parser.error(f"{where} does not exist; allowed: a TOML file")
         except IsADirectoryError:
