@@ -105,8 +105,16 @@ def test_scaling_refuses_an_output_that_is_a_folder_before_the_sweeps(tmp_path, 
 def test_a_scaling_flag_off_its_config_range_is_named_not_config(tmp_path, capsys):
     out = tmp_path / "res"
     assert main(["scaling", "--target-margin", "100", "--out", str(out), *FAKE]) == 2
-    line = one_line(capsys.readouterr().err, "--target-margin: sensor.target_margin must be")
+    line = one_line(capsys.readouterr().err, "--target-margin/--arena: sensor.target_margin must be")
     assert "--config" not in line
+    assert not out.exists()
+
+
+def test_a_rule_between_two_flags_names_both(tmp_path, capsys):
+    """--arena 1 alone was reported as --target-margin's fault (its default, 2, no longer fits)."""
+    out = tmp_path / "res"
+    assert main(["scaling", "--arena", "1", "--out", str(out), *FAKE]) == 2
+    one_line(capsys.readouterr().err, "--target-margin/--arena:", "arena_size/2 = 0.5")
     assert not out.exists()
 
 

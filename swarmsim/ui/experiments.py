@@ -228,8 +228,9 @@ def _validate(tasks: Sequence[Task], flags: Mapping[str, str] | None = None) -> 
             task.config.validate()
         except ConfigError as e:
             keys = [k for k in (e.key, *e.related) if k]
-            source = next((flags[k] for k in keys if flags and k in flags), "--config")
-            raise UsageError(f"{source}: {e}") from None
+            # Every flag a rule between fields involves: --arena 1 leaves no room for the default margin.
+            named = list(dict.fromkeys(flags[k] for k in keys if flags and k in flags))
+            raise UsageError(f"{'/'.join(named) or '--config'}: {e}") from None
 
 
 def _check_trial_fn(spec: str) -> None:
