@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from controllers.node import schema, server
+from node_fakes import FakePublisher, FakeQuery
 from controllers.node.state import state_path_problem
 from controllers.state import check_params, params_from_message, params_to_message
 from swarmsim.config import SimConfig
@@ -34,30 +35,6 @@ from swarmsim.testbed.remote import RemoteClient
 
 N = 32
 RUN = 0x5EED
-
-
-class FakeQuery:
-    """A Zenoh query as the node's loop sees it (payload in, one reply out)."""
-
-    def __init__(self, payload: bytes):
-        self.payload, self.replies = payload, []
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def reply(self, key: str, data: bytes) -> None:
-        self.replies.append(json.loads(data))
-
-
-class FakePublisher:
-    def __init__(self):
-        self.sent: list[bytes] = []
-
-    def put(self, data: bytes) -> None:
-        self.sent.append(bytes(data))
 
 
 class _Captured(Exception):

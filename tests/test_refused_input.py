@@ -31,6 +31,7 @@ from pathlib import Path
 import pytest
 
 from cli_checks import cli, one_line
+from node_fakes import FakeQuery
 from controllers.node import schema
 from controllers.node.state import StateError, load_state, save_state
 from swarmsim.config import SimConfig
@@ -105,22 +106,6 @@ def test_a_socket_output_is_refused_before_the_run(tmp_path, flag, capsys, monke
 
 
 # -- a configure message nested too deeply -----------------------------------------------------------
-
-class FakeQuery:
-    """A Zenoh query as the node's loop sees it (payload in, one reply out)."""
-
-    def __init__(self, payload: bytes):
-        self.payload, self.replies = payload, []
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def reply(self, key: str, data: bytes) -> None:
-        self.replies.append(json.loads(data))
-
 
 def test_a_deeply_nested_configure_message_is_refused_as_not_following_the_schema():
     with pytest.raises(schema.SchemaError, match="nested too deeply"):
