@@ -80,13 +80,13 @@ class PoseEstimator:
                 self.w[first] = 0.0
         # Two frames of a car closer than MIN_FRAME_DT give no velocity: a residual over 1e-300
         # time units would make it infinite (and the command with it).
-        close = later[(t - self.t_seen[later]) < MIN_FRAME_DT]
-        if len(close):
+        near = (t - self.t_seen[later]) < MIN_FRAME_DT
+        if near.any():
+            close, later = later[near], later[~near]
             self.p[close] += self.alpha * (positions[close] - self.p[close])
             if headings is not None:
                 err = (headings[close] - self.yaw[close] + math.pi) % (2 * math.pi) - math.pi
                 self.yaw[close] += self.alpha * err
-            later = later[(t - self.t_seen[later]) >= MIN_FRAME_DT]
         if len(later):
             dt = (t - self.t_seen[later])[:, None]
             predicted = self.p[later] + self.v[later] * dt

@@ -24,6 +24,14 @@ def written_in_place(path: str | os.PathLike) -> bool:
     return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
 
 
+def is_fifo(path: str | os.PathLike) -> bool:
+    """True for a FIFO (a named pipe): an input read from one waits for good while nothing writes it."""
+    try:
+        return stat.S_ISFIFO(os.stat(path).st_mode)
+    except OSError:
+        return False
+
+
 def _atomic_replace(path: Path, write: Callable[[Path], None]) -> None:
     path = Path(path)
     if path.is_dir():

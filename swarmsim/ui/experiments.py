@@ -12,8 +12,6 @@ trials.csv, a lost cluster, or ``--fail-fast N``: the first N attempts all faile
 from __future__ import annotations
 
 import argparse
-import stat
-import os
 import dataclasses
 import re
 import sys
@@ -45,7 +43,7 @@ from swarmsim.sweeps import (
     trial_columns,
 )
 from swarmsim.sweeps import scaling as scaling_experiment
-from swarmsim.sweeps.files import sweep_outputs_problem
+from swarmsim.sweeps.files import is_fifo, sweep_outputs_problem
 from swarmsim.sweeps.runner import nothing_left_if_stopped, report_stopped_sweep, report_write_failure
 from swarmsim.sweeps import tables as tables_experiment
 from swarmsim.sweeps.scaling import (DEFAULT_TARGET_MARGIN, DETECTION_COLUMNS, DETECTION_META, DETECTION_TRIAL_FN,
@@ -167,11 +165,8 @@ def load_overrides(path: str | None) -> dict:
     """The TOML file's contents (``{}`` for None); UsageError naming --config otherwise."""
     if path is None:
         return {}
-    try:
-        if stat.S_ISFIFO(os.stat(path).st_mode):  # reading one without a writer would wait for good
-            raise UsageError(f"--config: {path!r} is a FIFO (a pipe); allowed: a TOML file (write it to a file first)")
-    except OSError:
-        pass  # open() below names the problem
+    if is_fifo(path):  # reading one without a writer would wait for good
+        raise UsageError(f"--config: {path!r} is a FIFO (a pipe); allowed: a TOML file (write it to a file first)")
     try:
         with open(path, "rb") as f:
             return tomllib.loads(f.read().decode("utf-8-sig"))  # a BOM (Windows editors) is not TOML

@@ -187,13 +187,6 @@ def _toml_keys(data: dict, prefix: str = "") -> set[str]:
     return keys
 
 
-def _is_fifo(path) -> bool:
-    try:
-        return stat.S_ISFIFO(os.stat(path).st_mode)
-    except OSError:
-        return False
-
-
 def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> SimConfig:
     """The scenario, then the preset (--preset, else the TOML's ``preset`` key), then the --config
     TOML, then the flags; every error one line naming its source."""
@@ -205,7 +198,9 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
     toml_keys: set[str] = set()
     if args.config is not None:
         where = f"argument --config: {args.config}"
-        if _is_fifo(args.config):  # reading one without a writer would wait for good
+        from swarmsim.sweeps.files import is_fifo
+
+        if is_fifo(args.config):  # reading one without a writer would wait for good
             parser.error(f"{where} is a FIFO (a pipe); allowed: a TOML file (write it to a file first)")
         try:
             data = tomllib.loads(args.config.read_text(encoding="utf-8-sig"))  # a BOM (Windows editors) is not TOML

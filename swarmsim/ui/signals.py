@@ -172,7 +172,7 @@ class _TaggedStdout:
         return getattr(self._stream, name)
 
 
-def _stdout_written(prog: str) -> None:
+def _stdout_written() -> None:
     """Flush stdout now, while a failure can still be reported (at exit it would be lost)."""
     sys.stdout.flush()
     failure = getattr(sys.stdout, "failure", None)
@@ -227,9 +227,9 @@ def entry(prog: str, load_main) -> int:
         try:
             status = main()
         except SystemExit:  # --help, or a one-line refusal: its output must reach stdout too
-            _stdout_written(prog)
+            _stdout_written()
             raise
-        _stdout_written(prog)
+        _stdout_written()
     except BrokenPipeError:  # stdout's reader left (``... | head``): stop writing, as a Unix tool does
         _quiet_stdout()
         _leave(EXIT_BROKEN_PIPE)
