@@ -60,7 +60,7 @@ def _start_locating(s: int, t: float, positions: np.ndarray, p: ControlParams, s
     st.C_c[s], st.brake_gain[s] = p.C_c, p.halt_gain
     st.phase_start[s] = st.last_seen[s] = st.mon_start[s] = t
     st.next_estimate[s] = t + p.estimate_interval
-    st.mon_count[s] = st.mon_next[s] = st.reg_size[s] = 0
+    st.mon_count[s] = st.mon_next[s] = st.reg_size[s] = st.fit_size[s] = 0
     st.contributed[p.starts[s]:p.starts[s + 1]] = False
     _stand_in_estimate(s, positions, p, st)
     st.suspended[s] = -1
@@ -105,7 +105,7 @@ def _return_to_search(s: int, t: float, positions: np.ndarray, p: ControlParams,
     st.alpha[s], st.C_o[s], st.steer_gain[s] = p.alpha, p.C_o, p.heading_gain
     st.C_c[s] = st.brake_gain[s] = 0.0
     st.estimate[s] = np.nan
-    st.reg_size[s] = 0
+    st.reg_size[s] = st.fit_size[s] = 0
     if st.suspended[s] >= 0:
         _shift_kalman(s, positions, int(st.suspended[s]), -1.0, p, st)
     st.suspended[s] = -1
@@ -132,7 +132,8 @@ def _locate(s: int, t: float, positions: np.ndarray, p: ControlParams, st: Contr
     if t >= st.next_estimate[s]:
         st.next_estimate[s] = t + p.estimate_interval
         had_latest = st.mon_count[s] > 0
-        if size >= 3:
+        if size >= 3 and (size > st.fit_size[s] or not p.fresh_data):
+            st.fit_size[s] = size
             start = st.estimate[s].copy() if p.warm_start and np.isfinite(st.estimate[s]).all() else None
             y, ok = fit(st.reg_pos[s, :size], st.reg_val[s, :size], p, start)
             record_estimate(st.mon_recent, st.mon_count, st.mon_next, s, y, ok)

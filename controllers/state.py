@@ -97,6 +97,7 @@ class ControlParams(NamedTuple):
     leave_unresolved: bool   # leave an unresolved pair's site before locating again (ours)
     min_spread_fraction: float
     warm_start: bool         # each Eq. 19 solution starts from the swarm's previous estimate
+    fresh_data: bool         # a solution of Eq. 19 is made only when the register grew since the last one
     starts: np.ndarray       # (S + 1,) first agent of each swarm (agents of a swarm are contiguous)
     regions: np.ndarray      # (S, 4) each swarm's assigned region [xmin, ymin, xmax, ymax]
     arena: np.ndarray        # (4,) the whole arena (the union of the regions)
@@ -162,6 +163,7 @@ class ControlState(NamedTuple):
     reg_pos: np.ndarray         # (S, capacity, 2)
     reg_val: np.ndarray         # (S, capacity)
     reg_size: np.ndarray        # int64 (S,)
+    fit_size: np.ndarray        # int64 (S,): the register's size at the swarm's last solution of Eq. 19
     # registrations (the first n_registered[0] rows)
     registered: np.ndarray      # (capacity, 2)
     reg_time: np.ndarray
@@ -234,6 +236,7 @@ def make_params(swarm_of_agent, regions, swarm, search, locating, filters, signa
         beside_radius=float(getattr(locating, "beside_radius", locating.duplicate_radius)),
         leave_unresolved=bool(getattr(locating, "leave_unresolved", False)), min_spread_fraction=float(MIN_SPREAD_FRACTION),
         warm_start=bool(getattr(locating, "warm_start", False)),
+        fresh_data=bool(getattr(locating, "fresh_data", False)),
         starts=starts, regions=regions, arena=arena, region_cells=cells,
         region_cell_count=cells.reshape(cells.shape[0], -1).sum(axis=1).astype(np.int64))
     check_params(params)
@@ -459,6 +462,7 @@ def new_state(params: ControlParams, register_capacity: int = 1024, registered_c
         region_covered=np.zeros(s, dtype=np.int64), mon_recent=np.zeros((s, w, 2)), mon_count=np.zeros(s, dtype=np.int64), mon_next=np.zeros(s, dtype=np.int64),
         mon_start=np.zeros(s),
         reg_pos=np.zeros((s, capacity, 2)), reg_val=np.zeros((s, capacity)), reg_size=np.zeros(s, dtype=np.int64),
+        fit_size=np.zeros(s, dtype=np.int64),
         reg_version=np.zeros(1, dtype=np.int64), suspended=np.full(s, -1, dtype=np.int64),
         unresolved_site=np.full((s, 2), np.nan),
         skip=np.full(n, -1, dtype=np.int64),

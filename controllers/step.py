@@ -97,6 +97,7 @@ def start_locating(s, t, positions, p, st):
     st.mon_next[s] = 0
     st.mon_start[s] = t
     st.reg_size[s] = 0
+    st.fit_size[s] = 0
     for i in range(p.starts[s], p.starts[s + 1]):
         st.contributed[i] = False
     _stand_in_estimate(s, positions, p, st)
@@ -353,6 +354,7 @@ def return_to_search(s, t, positions, p, st):
     st.estimate[s, 0] = math.nan
     st.estimate[s, 1] = math.nan
     st.reg_size[s] = 0
+    st.fit_size[s] = 0
     if st.suspended[s] >= 0:
         _shift_kalman(s, positions, st.suspended[s], -1.0, p, st)
     st.suspended[s] = -1
@@ -402,7 +404,8 @@ def locate(s, t, positions, p, st):
     if t >= st.next_estimate[s]:
         st.next_estimate[s] = t + p.estimate_interval
         had_latest = st.mon_count[s] > 0
-        if size >= 3:
+        if size >= 3 and (size > st.fit_size[s] or not p.fresh_data):
+            st.fit_size[s] = size
             ok, y0, y1, _, _ = fit_target(st.reg_pos[s], st.reg_val[s], size, p.sig, p.warm_start,
                                           st.estimate[s, 0], st.estimate[s, 1], p.min_spread_fraction,
                                           st.lm_work, True)

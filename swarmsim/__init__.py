@@ -46,4 +46,4 @@ if _sys.argv[:1] == ["-m"] and _command is not None:
 else:
     import controllers  # noqa: F401  (first: it keys numba's kernel cache to the kernels' sources)
 
-__version__ = "0.8.0"
+__version__ = "0.8.1"

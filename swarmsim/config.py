@@ -234,6 +234,11 @@ class LocatingParams:
         alone. True: from the swarm's previous estimate of the phase (the first from the centre),
         as an estimator that tracks its answer would; where the cut-off leaves the cost flat
         it can stay in a local minimum as the register grows, and stabilise there.
+    fresh_data: when Eq. 19 is solved, which the paper leaves open ("data from agents within
+        the sensing radius is used to continually estimate"). False: every ``estimate_interval``
+        while the register holds 3 samples. True: only when the register grew since the last
+        solution, so that a register no agent adds to any more (its agents back at b = 0) gives
+        no new estimates and cannot stabilise by repeating one answer.
     solver: how Eq. 19 is solved: "kernel", Levenberg-Marquardt in the compiled control step
         (``controllers.locating.fit_target``) with ``scipy.optimize.least_squares``' stopping
         tolerances; tests hold it to least_squares' answers (tests/test_oracle.py). It is the
@@ -258,6 +263,7 @@ class LocatingParams:
     beside_radius: float = param(0.3, ge=0.0, le=1e4)
     leave_unresolved: bool = param(True)
     warm_start: bool = param(False)
+    fresh_data: bool = param(False)
     solver: str = param("kernel", choices=SOLVERS)
 
 

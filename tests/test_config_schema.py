@@ -19,21 +19,21 @@ from swarmsim.loop.simulation import filter_params
 from swarmsim.scenarios import SCENARIOS
 from swarmsim.schema import arg_type, check_value, iter_specs, spec_of
 
-# Digests of swarmsim 0.8.0's configs (recorded sweeps resume by them): the schema's declarations
+# Digests of swarmsim 0.8.1's configs (recorded sweeps resume by them): the schema's declarations
 # add only metadata, so building, validating and rebuilding a config must not change them. (0.1.0's,
 # before the schema, were the same values with the schema; 0.2.0 added fields and the version;
 # 0.3.0 changed the control step and the wall defaults; 0.4.0 added search.wall_leg_weight and wall_leg_agents;
 # 0.5.0 computes the pair force with one exp per pair and the hovercraft's heading error with one atan2;
 # 0.6.0 added locating.beside_radius and leave_unresolved; 0.7.0 sums Eq. 19's registers in vector lanes;
 # 0.7.1 changes no number: its kernels return nothing, and the version is in the digest;
-# 0.8.0 added locating.warm_start.)
+# 0.8.0 added locating.warm_start; 0.8.1 locating.fresh_data.)
 DIGESTS = {
-    "default": "83179a5362619c4f",
-    "case2": "27ef853f475b6e86",
-    "flyover": "954c8f7d7bc1d170",
-    "filters": "aa2deb19c7da8741",
-    "faults": "65abf912cef6f66b",
-    "psnr-roam-8": "68230356db9940e0",
+    "default": "99d9699f510a9a01",
+    "case2": "6e75fa4940ead164",
+    "flyover": "6e082394b251f232",
+    "filters": "d05f680fe37a6dfb",
+    "faults": "4e586b9072c09a2e",
+    "psnr-roam-8": "819a17fbd9077385",
 }
 
 

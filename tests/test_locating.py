@@ -222,3 +222,72 @@ def test_lost_and_timed_out(compiled):
     assert monitor.verdict(5.0 + RULE.lost_timeout, 100, 5.0) == LOST
     assert monitor.verdict(5.0 + RULE.max_duration, 100, 5.0 + RULE.max_duration) == TIMED_OUT
     assert monitor.verdict(6.0, 100, 5.9) == CONTINUE
+
+
+# -- when Eq. 19 is solved: every estimate_interval, or only on fresh data (locating.fresh_data) --------
+def _frozen_register_run(fresh: bool, compiled: bool = True, new_sample_at: float | None = None, locate=None):
+    """A swarm of 8 at (5, 5) that starts locating at t = 0 over a register of 60 samples of a
+    target at (5.2, 5.1), then no agent at b = 1 (nothing more is added), stepped every 0.05:
+    the monitor's estimates counted after each step, until the phase ends. ``new_sample_at``:
+    one agent at b = 1 for that one step (one sample added)."""
+    import dataclasses
+
+    from controllers import reference, step
+    from controllers.state import LOCATING, make_params, new_state
+    from swarmsim.config import SimConfig, apply_preset
+    from swarmsim.loop.simulation import filter_params
+
+    cfg = apply_preset(SimConfig(), "paper")
+    locating = dataclasses.replace(cfg.locating, window=5, fresh_data=fresh)
+    s_ = cfg.sensor
+    from controllers.signal_model import PROFILES
+
+    p = make_params(np.zeros(8, dtype=np.int64), np.array([[0.0, 0.0, 10.0, 10.0]]), cfg.swarm, cfg.search, locating,
+                    filter_params(cfg), s_.peak, s_.width, s_.rs, PROFILES[s_.profile])
+    st = new_state(p)._replace(rand=np.random.default_rng(0).random(64))  # the return to search draws 2
+    rng = np.random.default_rng(1)
+    positions = np.array([5.0, 5.0]) + rng.uniform(-0.5, 0.5, (8, 2))
+    (step.start_locating if compiled else reference._start_locating)(0, 0.0, positions, p, st)
+    samples, values = _disc_samples(np.array([5.2, 5.1]), 60, rng)
+    st.reg_pos[0, :60], st.reg_val[0, :60], st.reg_size[0] = samples, values, 60
+    st.contributed[:] = True
+    st.kalman_f[:] = 0.5
+    if locate is None:
+        locate = step.locate if compiled else (lambda s, t, x, p, st: reference._locate(s, t, x, p, st,
+                                                                                        reference.scipy_fit))
+    counts, t = [], 0.0
+    while st.phase[0] == LOCATING and t < 3.0:
+        t = round(t + 0.05, 10)
+        st.status_b[:] = 0
+        if new_sample_at is not None and abs(t - new_sample_at) < 1e-9:
+            st.status_b[3] = 1
+        locate(0, t, positions, p, st)
+        counts.append(int(st.mon_count[0]))
+    return counts, int(st.n_registered[0]), t
+
+
+@MONITORS
+def test_a_register_no_agent_adds_to_stabilises_only_without_fresh_data(compiled):
+    """Without fresh_data an unchanged register is solved every 0.1 (at 0.1, 0.2, 0.35, 0.45, 0.55 on
+    the grid of 0.05 steps) and its equal answers fill the window of 5: registered at t = 0.55.
+    With it, only the first solution is made (the register grew from empty), and the phase ends
+    lost at the 1.0 without a sensing agent; one sample added at t = 0.3 gives one more estimate at
+    the next solution time (0.35), no more, and the phase ends lost 1.0 after that sample. Catches the rule not
+    applied, a register size compared with >= (no sample added still counts as fresh), and the
+    size at the last solution never recorded (every solution after the first then counts)."""
+    counts, registered, t = _frozen_register_run(False, compiled)
+    assert registered == 1 and t == pytest.approx(0.55) and counts == [0, 1, 1, 2, 2, 2, 3, 3, 4, 4, 5]
+    counts, registered, t = _frozen_register_run(True, compiled)
+    assert registered == 0 and t == pytest.approx(1.0) and max(counts) == 1
+    counts, registered, t = _frozen_register_run(True, compiled, new_sample_at=0.3)
+    assert registered == 0 and t == pytest.approx(1.3) and counts[:7] == [0, 1, 1, 1, 1, 1, 2] and max(counts) == 2
+
+
+def test_planted_defect_fresh_data_compared_with_at_least():
+    from controllers import step as step_module
+    from test_oracle import compile_variant
+
+    variant = compile_variant(step_module, [("size > st.fit_size[s] or not p.fresh_data",
+                                             "size >= st.fit_size[s] or not p.fresh_data")], fresh=("locate",))
+    counts, registered, _ = _frozen_register_run(True, locate=variant.locate)
+    assert registered == 1 and max(counts) > 1

@@ -459,6 +459,10 @@ STEP_CASES = {
     "paper_warm_start": with_overrides(dataclasses.replace(apply_preset(SimConfig(), "paper"), duration=14.0,
                                                            n_targets=4, start=ON_TARGETS),
                                        {"locating": {"warm_start": True}}),
+    # the paper preset with Eq. 19 solved only when the register grew (locating.fresh_data)
+    "paper_fresh_data": with_overrides(dataclasses.replace(apply_preset(SimConfig(), "paper"), duration=14.0,
+                                                           n_targets=4, start=ON_TARGETS),
+                                       {"locating": {"fresh_data": True}}),
 }
 
 
@@ -472,7 +476,8 @@ def compare_steps(cfg, step_fn=control_step, fit=None, seed=3, every=1):
     copies of the same state with the step's inputs, and compare every field of the results."""
     sim = Simulation(cfg, seed)
     ctl = sim.own_controller
-    assert ctl.params.warm_start == cfg.locating.warm_start  # a switch the parameters dropped would pass both sides
+    # a switch the parameters dropped would pass both sides
+    assert (ctl.params.warm_start, ctl.params.fresh_data) == (cfg.locating.warm_start, cfg.locating.fresh_data)
     compared = {"locating": 0, "registrations": 0, "fits": 0, "unresolved": 0}
     for k in range(sim.n_control_steps):
         if sim.failure_pending and sim.time >= cfg.faults.fail_time - 1e-9:
