@@ -291,6 +291,34 @@ def test_a_state_file_without_its_checksum_line_is_refused(tmp_path):
         load_state(path)
 
 
+def test_a_state_file_of_another_controller_version_is_named_so(tmp_path, monkeypatch):
+    """A state written when the controller's state had a field fewer (0.8.0's had no fit_size)
+    is intact but no longer unpickles: refused as another version's, not as damaged."""
+    import sys
+    import types
+    from typing import NamedTuple
+
+    module = types.ModuleType("old_controller_state")
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+
+    class State(NamedTuple):
+        reg_size: int
+
+    State.__module__, State.__qualname__ = module.__name__, "State"
+    module.State = State
+    path = tmp_path / "node.state"
+    save_state(path, {"run": 5, "tick": 3, "digest": "x"}, {"station": State(3)})
+
+    class Grown(NamedTuple):
+        reg_size: int
+        fit_size: int
+
+    Grown.__module__, Grown.__qualname__ = module.__name__, "State"
+    module.State = Grown
+    with pytest.raises(StateError, match="another version of controllers/.*TypeError.*remove it"):
+        load_state(path)
+
+
 def test_a_version_1_state_file_is_still_read(tmp_path):
     path = tmp_path / "node.state"
     path.write_bytes(LEGACY_MAGIC + json.dumps({"run": 5, "tick": 3}).encode() + b"\n" + pickle.dumps(STATE))

@@ -123,6 +123,12 @@ def load_state(path: Path) -> tuple[dict, dict] | None:
     try:
         state = pickle.loads(payload)
     except Exception as exc:  # noqa: BLE001 - an unchecked (version 1) payload can raise anything
+        if checksum is not None and isinstance(exc, (TypeError, AttributeError, ImportError)):
+            # Intact bytes (the checksum held) whose structures this code no longer has: a state
+            # field added or removed since the file was written.
+            raise StateError(f"state file {path} was written by another version of controllers/ "
+                             f"({type(exc).__name__}); allowed: a state file of this version (remove it to "
+                             f"start the run afresh)") from None
         raise StateError(f"state file {path} is damaged ({type(exc).__name__})") from None
     if not isinstance(state, dict):
         raise StateError(f"state file {path} is damaged (bad state)")
