@@ -98,3 +98,48 @@ def test_a_tiny_calibration_writes_its_choice(tmp_path, capsys):
     paper = result["paper_row"]
     loss = sum(math.log(max(float(best[m]), 1e-3) / paper[m]) ** 2 for m in calibration.METRICS)
     assert float(best["loss"]) == pytest.approx(loss)
+
+
+def test_a_config_file_is_the_reading_every_candidate_starts_from(tmp_path, monkeypatch):
+    config = tmp_path / "reading.toml"
+    config.write_text('preset = "paper"\n[locating]\nfresh_data = true\nlost_timeout = 2.0\n')
+    seen = {}
+
+    def fake_run_sweep(tasks, *args, **kwargs):
+        seen["fresh"] = {t.config.locating.fresh_data for t in tasks}
+        seen["lost"] = {t.config.locating.lost_timeout for t in tasks}
+        seen["windows"] = sorted({t.config.locating.window for t in tasks})
+        seen["duplicate"] = {t.config.locating.duplicate_radius for t in tasks}
+        raise SystemExit(0)
+
+    monkeypatch.setattr(calibration, "run_sweep", fake_run_sweep)
+    with pytest.raises(SystemExit):
+        calibration.main(["--config", str(config), "--windows", "6,12", "--tolerances", "0.015", "--workers", "1",
+                          "--out", str(tmp_path / "cal"), "--quiet"])
+    # the file's values, the grid's over them, the paper's rules kept where the file is silent
+    assert seen == {"fresh": {True}, "lost": {2.0}, "windows": [6, 12], "duplicate": {0.0}}
+    values = calibration.candidate_overrides(calibration.candidates()[0], {"locating": {"fresh_data": True}})
+    assert values["locating"]["fresh_data"] is True and values["locating"]["min_agents"] == 1
+
+
+@pytest.mark.parametrize("text, words", [
+    ('preset = "swarmsim"\n', 'preset \'swarmsim\'; allowed: "paper"'),
+    ("[locating]\nwindow = 8\n", "'locating.window' is set by each candidate"),
+    ("[filters]\nU_bar = 2.0\n", "'filters.U_bar' is set by each candidate"),
+    ("n_swarms = 2\n", "'n_swarms' is set by each candidate"),
+    ("[locating]\nfresh = true\n", "--config:"),
+    ("[locating]\nfresh_data = 3\n", "--config:"),
+    ("[locating\n", "is not valid TOML"),
+])
+def test_a_bad_config_file_is_refused_in_one_line_before_any_work(tmp_path, capsys, text, words):
+    config, out = tmp_path / "reading.toml", tmp_path / "cal"
+    config.write_text(text)
+    with pytest.raises(SystemExit) as exit_:
+        calibration.main(["--config", str(config), "--out", str(out)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0] and "--config" in err[0], err
+    assert not out.exists()
+    with pytest.raises(SystemExit) as exit_:
+        calibration.main(["--config", str(tmp_path / "absent.toml"), "--out", str(out)])
+    assert exit_.value.code == 2 and "no such file" in capsys.readouterr().err and not out.exists()

@@ -19,7 +19,10 @@ Each candidate of a grid over them runs ``--trials`` trials of case 1 row 4* (20
 
 all three together, on the same seeds for every candidate. ``--windows`` and ``--tolerances`` replace the
 stabilisation rule's part of the grid, ``--entry-thresholds`` and ``--exit-thresholds`` (Ū and |L̄|, in
-log-likelihood units) the thresholds' part; Q's and the start's stay. The ``--top`` best are run again
+log-likelihood units) the thresholds' part; Q's and the start's stay. ``--config FILE`` starts every
+candidate from other readings of the paper's rules (e.g. ``[locating] fresh_data = true``, or
+``reset_on_return = true``), so that a reading is calibrated as the preset's own was, never only
+checked at the preset's values; the keys the grid or the row sets may not be given. The ``--top`` best are run again
 on ``--confirm`` fresh seeds and the best of those is the answer, printed as the preset's
 values. Trials go through the sweep runner (``trials.csv`` and ``confirm.csv`` in ``--out``,
 resumable: rerun the same command after a kill). Nothing here is checked against any other row:
@@ -80,13 +83,15 @@ TASK_META = ("stage", "candidate", "trial")
 PAPER_KEYS = {"time_per_registration": "avg_time", "avg_error": "avg_error", "false_register_pct": "false_register_pct"}
 
 
-def candidate_overrides(c: dict) -> dict:
-    """The config values of one candidate (the paper's rules plus its open values)."""
+def candidate_overrides(c: dict, reading: dict | None = None) -> dict:
+    """The config values of one candidate: the paper's rules, ``reading``'s values (``--config``)
+    and the candidate's open values, each over the one before."""
     from swarmsim.loop.simulation import filter_params
 
-    base = with_overrides(SimConfig(), PAPER_RULES)
+    rules = _merge(PAPER_RULES, reading or {})
+    base = with_overrides(SimConfig(), rules)
     q = filter_params(base).Q * c["Q_factor"]
-    return _merge(PAPER_RULES, {"filters": {"U_bar": c["U_llr"] * LLR, "L_bar": -c["L_llr"] * LLR, "Q": q},
+    return _merge(rules, {"filters": {"U_bar": c["U_llr"] * LLR, "L_bar": -c["L_llr"] * LLR, "Q": q},
                                 "locating": {"window": c["window"], "tolerance": c["tolerance"],
                                              "warm_start": bool(c["warm_start"])}})
 
@@ -116,11 +121,11 @@ def _label(c: dict) -> str:
     return ",".join(f"{k}={c[k]:g}" for k in GRID)
 
 
-def tasks_for(cands: list[dict], trials: int, base_seed: int, stage: str) -> list[Task]:
+def tasks_for(cands: list[dict], trials: int, base_seed: int, stage: str, reading: dict | None = None) -> list[Task]:
     row = table_config(SimConfig(), 1, "4*")
     tasks = []
     for c in cands:
-        cfg = with_overrides(row, candidate_overrides(c))
+        cfg = with_overrides(row, candidate_overrides(c, reading))
         for k in range(trials):
             tasks.append(Task(cfg, derive_seed(base_seed, "calibration", stage, k), {"stage": stage,
                                                                                     "candidate": _label(c),
@@ -153,6 +158,33 @@ def _size_problem(search: dict, args) -> str | None:
         if count * trials > MAX_SWEEP_TRIALS:
             return (f"argument {flag}: {count} candidates x {trials} trials is {count * trials} trials; "
                     f"allowed: at most {MAX_SWEEP_TRIALS} trials in a stage")
+    return None
+
+
+#: Keys a --config file may not set: the grid's own, and the row's (Table 1's row 4*).
+GRID_KEYS = ("filters.U_bar", "filters.L_bar", "filters.Q", "locating.window", "locating.tolerance",
+             "locating.warm_start")
+
+
+def reading_problem(reading: dict) -> str | None:
+    """Why a --config file's values cannot be calibrated (one line), or None. Its ``preset`` key,
+    if any, must be the paper's; the candidates' configs are checked by their declarations."""
+    from swarmsim.config import ConfigError
+    from swarmsim.sweeps.tables import ROW_KEYS
+
+    preset = reading.pop("preset", "paper")
+    if preset != "paper":
+        return f"--config: preset {preset!r}; allowed: \"paper\" or no preset key (this calibrates the paper preset)"
+    for key in (*GRID_KEYS, *ROW_KEYS):
+        section, _, name = key.rpartition(".")
+        table = reading.get(section, {}) if section else reading
+        if isinstance(table, dict) and name in table:
+            return (f"--config: key {key!r} is set by each candidate of the calibration; allowed: any key but "
+                    f"{', '.join((*GRID_KEYS, *ROW_KEYS))}")
+    try:
+        with_overrides(table_config(SimConfig(), 1, "4*"), _merge(PAPER_RULES, reading)).validate()
+    except ConfigError as e:
+        return f"--config: {e}"
     return None
 
 
@@ -190,8 +222,21 @@ def _main(argv) -> int:
     p.add_argument("--exit-thresholds", default=",".join(f"{u:g}" for u in GRID["L_llr"]),
                    help="the CUSUM exit thresholds |L̄| of the grid, in log-likelihood units, comma-separated "
                         "(default %(default)s)")
+    p.add_argument("--config", metavar="FILE",
+                   help="TOML file of config values every candidate starts from, over the paper's rules: a "
+                        "reading of the paper to calibrate (e.g. [locating] fresh_data = true); the grid's keys "
+                        "and the row's may not be set, and a preset key must be \"paper\"")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
+    from swarmsim.ui.experiments import UsageError, load_overrides
+
+    try:
+        reading = load_overrides(args.config)
+    except UsageError as e:
+        p.error(str(e))
+    problem = reading_problem(reading)
+    if problem:
+        p.error(problem)
     search = dict(GRID)
     for flag, key, spec in (("--windows", "window", "locating.window"),
                             ("--tolerances", "tolerance", "locating.tolerance"),
@@ -214,13 +259,13 @@ def _main(argv) -> int:
     recorded: list[Path] = []
     try:
         with ProcessPoolEngine(args.workers or default_workers()) as engine:
-            grid = _sweep(tasks_for(cands, args.trials, args.seed, "grid"), out / LOGS["grid"], engine, args,
+            grid = _sweep(tasks_for(cands, args.trials, args.seed, "grid", reading), out / LOGS["grid"], engine, args,
                           "calibration: grid")
             recorded.append(grid.path)
             scores = score(grid.records, paper)
             best = sorted(scores, key=lambda k: scores[k]["loss"])[:args.top]
             chosen = [c for c in cands if _label(c) in best]
-            confirm = _sweep(tasks_for(chosen, args.confirm, args.seed, "confirm"), out / LOGS["confirm"], engine,
+            confirm = _sweep(tasks_for(chosen, args.confirm, args.seed, "confirm", reading), out / LOGS["confirm"], engine,
                              args, "calibration: confirm")
             recorded.append(confirm.path)
         confirmed = score(confirm.records, paper)
@@ -231,7 +276,8 @@ def _main(argv) -> int:
         atomic_write_csv(out / OUTPUTS[0], ["stage", "candidate", *METRICS, "loss", "n"], rows)
         c = next(c for c in cands if _label(c) == winner)
         result = {"paper_row": {k: paper[PAPER_KEYS[k]] for k in METRICS}, "chosen": c,
-                  "confirmed": confirmed[winner], "preset_values": candidate_overrides(c)}
+                  "confirmed": confirmed[winner], "reading": reading,
+                  "preset_values": candidate_overrides(c, reading)}
         atomic_write_text(out / OUTPUTS[1], json.dumps(result, indent=1, default=float))
     except SweepInterrupted as e:
         return report_stopped_sweep(PROG, e, recorded)
