@@ -3,6 +3,7 @@ tables' own trials traced to the locating phase that made it (README, "The paper
 
     python benchmarks/registration_trace.py --preset paper                  # 30 trials a row, 2 workers
     python benchmarks/registration_trace.py --preset paper --rows 1:16*,2:2 --trials 10
+    python benchmarks/registration_trace.py --config reading.toml   # a preset and values, as tables --config
 
 Each row (``CASE:LABEL``, e.g. ``1:4*`` for case 1, 4 swarms under divide-and-conquer) runs
 the first ``--trials`` trials of the tables sweep (the same configurations and seeds as
@@ -45,7 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages first
 
-from swarmsim.config import PRESET_NAMES, SimConfig, apply_preset  # noqa: E402
+from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, with_overrides  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
 from swarmsim.sweeps.tables import CASES, ROW_LABELS, table_config, table_seed  # noqa: E402
 from swarmsim.schema import OneLineParser  # noqa: E402
@@ -68,11 +69,12 @@ def parse_row_list(text: str) -> list[tuple[int, str]]:
     return list(dict.fromkeys(rows))
 
 
-def trace_trial(preset: str, case: int, label: str, k: int) -> dict[str, list[dict]]:
+def trace_trial(preset: str, case: int, label: str, k: int, overrides: dict | None = None) -> dict[str, list[dict]]:
     """Trial ``k`` of a tables row: every registration, with where it came from
     (``"registrations"``), and every locating phase that ended, whether it was a re-trigger
-    and whether it registered (``"phases"``)."""
-    cfg = table_config(apply_preset(SimConfig(), preset), case, label)
+    and whether it registered (``"phases"``). ``overrides``: config values over the preset
+    (a ``--config`` file's, its ``preset`` key taken out)."""
+    cfg = table_config(with_overrides(apply_preset(SimConfig(), preset), overrides or {}), case, label)
     sim = Simulation(cfg, table_seed(0, case, label, k))
     rs = cfg.sensor.rs
     targets = np.asarray(sim.targets, dtype=float).reshape(-1, 2)
@@ -117,8 +119,8 @@ def trace_trial(preset: str, case: int, label: str, k: int) -> dict[str, list[di
 
 
 def _job(args: tuple) -> tuple[tuple[int, str], dict[str, list[dict]]]:
-    preset, case, label, k = args
-    return (case, label), trace_trial(preset, case, label, k)
+    preset, case, label, k, overrides = args
+    return (case, label), trace_trial(preset, case, label, k, overrides)
 
 
 def _share(records: list[dict], key: str) -> float:
@@ -160,11 +162,22 @@ def row_report(records: list[dict], trials: int, phases: list[dict] = ()) -> dic
 
 def main(argv=None) -> dict:
     p = OneLineParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--preset", default="paper", help=f"the preset ({', '.join(PRESET_NAMES)}; default paper)")
+    p.add_argument("--preset", default=None, help=f"the preset ({', '.join(PRESET_NAMES)}; default: the --config "
+                                                  f"file's preset key, else paper)")
+    p.add_argument("--config", metavar="FILE", help="TOML file of config values over the preset (and its preset "
+                                                    "key), as python -m swarmsim.experiments tables --config")
     p.add_argument("--rows", default=DEFAULT_ROWS, help=f"CASE:LABEL,... (default {DEFAULT_ROWS})")
     p.add_argument("--trials", type=int, default=30, help="trials per row, the tables' first ones (default 30)")
     p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
     args = p.parse_args(argv)
+    from swarmsim.ui.experiments import UsageError, load_overrides
+
+    try:
+        overrides = load_overrides(args.config)
+    except UsageError as e:
+        p.error(str(e))
+    file_preset = overrides.pop("preset", "paper")
+    args.preset = file_preset if args.preset is None else args.preset
     if args.preset not in PRESET_NAMES:
         p.error(f"unknown preset {args.preset!r}; allowed: {', '.join(PRESET_NAMES)}")
     try:
@@ -173,7 +186,12 @@ def main(argv=None) -> dict:
         p.error(str(e))
     if args.trials < 1 or args.workers < 1:
         p.error("--trials and --workers must be integers >= 1")
-    jobs = [(args.preset, c, label, k) for c, label in rows for k in range(args.trials)]
+    try:
+        for c, label in rows:
+            table_config(with_overrides(apply_preset(SimConfig(), args.preset), overrides), c, label).validate()
+    except ConfigError as e:
+        p.error(f"--config: {e}")
+    jobs = [(args.preset, c, label, k, overrides) for c, label in rows for k in range(args.trials)]
     results = []
     with ProcessPoolExecutor(args.workers) as pool, progress_bar(len(jobs), "registration_trace") as bar:
         for result in pool.map(_job, jobs):
@@ -184,7 +202,7 @@ def main(argv=None) -> dict:
         traced = [trace for key, trace in results if key == (c, label)]
         report[f"{c}:{label}"] = row_report([r for tr in traced for r in tr["registrations"]], args.trials,
                                             [ph for tr in traced for ph in tr["phases"]])
-    print(f"preset {args.preset}, the tables' first {args.trials} trials a row, stepped to the run's end "
+    print(f"preset {args.preset}{' with ' + args.config if args.config else ''}, the tables' first {args.trials} trials a row, stepped to the run's end "
           f"(re-trigger: a phase started within {RETRIGGER_WINDOW:g} of the swarm's previous registration)")
     print(f"{'row':6s} {'reg/run':>7s} {'false':>6s} {'error':>6s} {'register':>8s} {'retrig':>6s} {'quiet':>6s}"
           f" | the false: {'retrig':>6s} {'quiet':>6s} {'none at b=1':>11s}"
@@ -200,7 +218,7 @@ def main(argv=None) -> dict:
         print(f"{name:6s} | " + " | ".join(
             f"{r[k + '_per_run']:5.2f} {r[k + '_false_pct']:5.1f}% {r[k + '_avg_error']:6.3f} {r[k + '_p90_error']:6.3f}"
             for k in ("first", "retriggered")))
-    out = {"preset": args.preset, "trials": args.trials, "rows": report, "cpus": os.cpu_count(),
+    out = {"preset": args.preset, "config": overrides, "trials": args.trials, "rows": report, "cpus": os.cpu_count(),
            "machine": platform.machine()}
     print(json.dumps(out, allow_nan=True))
     return out

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from swarmsim.config import SimConfig, apply_preset
+from swarmsim.config import SimConfig, apply_preset, with_overrides
 from swarmsim.loop.simulation import Simulation
 from swarmsim.sweeps.tables import table_config, table_seed
 
@@ -19,12 +19,13 @@ trace = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(trace)
 
 
-@pytest.mark.parametrize("preset, case, label, k", [("paper", 1, "4*", 0), ("paper", 2, "8*", 1),
-                                                    ("swarmsim", 1, "16*", 2)])
-def test_trace_sees_the_registrations_of_the_tables_trial(preset, case, label, k):
-    traced = trace.trace_trial(preset, case, label, k)
+@pytest.mark.parametrize("preset, case, label, k, overrides", [
+    ("paper", 1, "4*", 0, None), ("paper", 2, "8*", 1, None), ("swarmsim", 1, "16*", 2, None),
+    ("paper", 1, "4*", 0, {"locating": {"fresh_data": True, "window": 8}})])  # a --config file's values
+def test_trace_sees_the_registrations_of_the_tables_trial(preset, case, label, k, overrides):
+    traced = trace.trace_trial(preset, case, label, k, overrides)
     records = traced["registrations"]
-    cfg = table_config(apply_preset(SimConfig(), preset), case, label)
+    cfg = table_config(with_overrides(apply_preset(SimConfig(), preset), overrides or {}), case, label)
     metrics = Simulation(cfg, table_seed(0, case, label, k)).run().metrics
     assert len(records) == metrics.registered > 0
     assert sum(r["false"] for r in records) == metrics.false_registers
@@ -57,3 +58,15 @@ def test_report_shares():
 def test_bad_rows_are_refused_naming_what_is_allowed(text):
     with pytest.raises(ValueError, match="allowed: CASE:LABEL"):
         trace.parse_row_list(text)
+
+
+@pytest.mark.parametrize("text, words", [("[locating]\nfresh = true\n", "--config:"),
+                                         ('preset = "nope"\n', "unknown preset 'nope'"),
+                                         ("[locating\n", "is not valid TOML")])
+def test_a_bad_config_file_is_refused_in_one_line(tmp_path, capsys, text, words):
+    config = tmp_path / "reading.toml"
+    config.write_text(text)
+    with pytest.raises(SystemExit) as exit_:
+        trace.main(["--config", str(config), "--rows", "1:4*", "--trials", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_.value.code == 2 and len(err) == 1 and words in err[0], err
