@@ -8,7 +8,9 @@
 - ``--replay`` refuses a ``--summary`` on the file it checks, a config that leaves a field out,
   and a seed ``--seed`` would refuse;
 - a ``[testbed]`` value is reported as the ``--config`` file's, naming the file and the key;
-- a state file that is garbage or damaged (one flipped byte) is refused with exit 2.
+- a state file that is garbage or damaged (one flipped byte) is refused with exit 2, one of
+  another controller version as that;
+- every command's ``--config`` reader words a bad file alike (one reader).
 
 Every node here listens on a free ``tcp/127.0.0.1`` port with scouting off
 (``controllers.node.transport.session_config``) and is stopped by its test.
@@ -339,3 +341,34 @@ def test_the_node_refuses_a_damaged_state_file_with_exit_2(tmp_path, damage):
                 cwd=tmp_path, timeout=60)
     assert proc.returncode == 2 and proc.stdout == "", (proc.stdout, proc.stderr)
     one_line(proc, "argument --state", str(path))
+
+
+@pytest.mark.parametrize("make, words", [
+    (lambda d: d / "absent.toml", "no such file"),
+    (lambda d: d, "is a directory; allowed: a readable TOML file"),
+    (lambda d: (d / "bad.toml", (d / "bad.toml").write_text("[x\n"))[0], "is not valid TOML"),
+    (lambda d: (d / "bin.toml", (d / "bin.toml").write_bytes(b"\xff\xfe\x00"))[0], "UnicodeDecodeError"),
+])
+def test_every_commands_config_reader_words_a_bad_file_alike(tmp_path, capsys, make, words):
+    """The run, tables, scaling and calibration commands read --config through one reader: the
+    same file gives each the same one line after its --config prefix (they had two readers,
+    worded differently: "does not exist" against "no such file")."""
+    from swarmsim.sweeps import calibration
+    from swarmsim.ui import experiments
+
+    path = str(make(tmp_path))
+    out = tmp_path / "out"
+    tails = []
+    for call in (lambda: run_main(["--config", path, "--no-rrd"]),
+                 lambda: experiments.main(["tables", "--config", path, "--out", str(out)]),
+                 lambda: experiments.main(["scaling", "--config", path, "--out", str(out)]),
+                 lambda: calibration.main(["--config", path, "--out", str(out)])):
+        try:
+            code = call()
+        except SystemExit as exit_:
+            code = exit_.code
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and words in err[0], err
+        tails.append(err[0].partition("--config: ")[2])
+    assert len(set(tails)) == 1, tails
+    assert not out.exists()

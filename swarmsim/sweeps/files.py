@@ -32,6 +32,27 @@ def is_fifo(path: str | os.PathLike) -> bool:
         return False
 
 
+def read_toml_file(path: str | os.PathLike) -> dict:
+    """A --config file's contents; ValueError with one line naming what is wrong with it (every
+    command's --config reads it here, so each says the same)."""
+    import tomllib
+
+    shown = repr(str(path))
+    if is_fifo(path):  # reading one without a writer would wait for good
+        raise ValueError(f"{shown} is a FIFO (a pipe); allowed: a TOML file (write it to a file first)")
+    try:
+        with open(path, "rb") as f:
+            return tomllib.loads(f.read().decode("utf-8-sig"))  # a BOM (Windows editors) is not TOML
+    except FileNotFoundError:
+        raise ValueError(f"no such file {shown}; allowed: a readable TOML file") from None
+    except IsADirectoryError:
+        raise ValueError(f"{shown} is a directory; allowed: a readable TOML file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"cannot read {shown} ({type(e).__name__}); allowed: a readable TOML file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{shown} is not valid TOML ({e})") from None
+
+
 def _atomic_replace(path: Path, write: Callable[[Path], None]) -> None:
     path = Path(path)
     if path.is_dir():

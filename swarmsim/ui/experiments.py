@@ -16,7 +16,6 @@ import dataclasses
 import re
 import sys
 import time
-import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -43,7 +42,7 @@ from swarmsim.sweeps import (
     trial_columns,
 )
 from swarmsim.sweeps import scaling as scaling_experiment
-from swarmsim.sweeps.files import is_fifo, sweep_outputs_problem
+from swarmsim.sweeps.files import read_toml_file, sweep_outputs_problem
 from swarmsim.sweeps.runner import nothing_left_if_stopped, report_stopped_sweep, report_write_failure
 from swarmsim.sweeps import tables as tables_experiment
 from swarmsim.sweeps.scaling import (DEFAULT_TARGET_MARGIN, DETECTION_COLUMNS, DETECTION_META, DETECTION_TRIAL_FN,
@@ -165,17 +164,10 @@ def load_overrides(path: str | None) -> dict:
     """The TOML file's contents (``{}`` for None); UsageError naming --config otherwise."""
     if path is None:
         return {}
-    if is_fifo(path):  # reading one without a writer would wait for good
-        raise UsageError(f"--config: {path!r} is a FIFO (a pipe); allowed: a TOML file (write it to a file first)")
     try:
-        with open(path, "rb") as f:
-            return tomllib.loads(f.read().decode("utf-8-sig"))  # a BOM (Windows editors) is not TOML
-    except FileNotFoundError:
-        raise UsageError(f"--config: no such file {path!r}; allowed: a readable TOML file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UsageError(f"--config: cannot read {path!r} ({e}); allowed: a readable TOML file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise UsageError(f"--config: {path!r} is not valid TOML ({e})") from None
+        return read_toml_file(path)
+    except ValueError as e:
+        raise UsageError(f"--config: {e}") from None
 
 
 def resolve_preset_and_out(args, overrides: dict) -> dict:

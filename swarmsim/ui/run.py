@@ -27,7 +27,6 @@ import math
 import os
 import stat
 import sys
-import tomllib
 from pathlib import Path
 
 
@@ -197,21 +196,13 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
         cfg = apply_preset(cfg, args.preset)
     toml_keys: set[str] = set()
     if args.config is not None:
-        where = f"argument --config: {args.config}"
-        from swarmsim.sweeps.files import is_fifo
+        from swarmsim.sweeps.files import read_toml_file
 
-        if is_fifo(args.config):  # reading one without a writer would wait for good
-            parser.error(f"{where} is a FIFO (a pipe); allowed: a TOML file (write it to a file first)")
+        where = f"argument --config: {args.config}"
         try:
-            data = tomllib.loads(args.config.read_text(encoding="utf-8-sig"))  # a BOM (Windows editors) is not TOML
-        except FileNotFoundError:
-            parser.error(f"{where} does not exist; allowed: a TOML file")
-        except IsADirectoryError:
-            parser.error(f"{where} is a directory; allowed: a TOML file")
-        except (OSError, UnicodeDecodeError) as exc:
-            parser.error(f"{where} cannot be read ({type(exc).__name__}); allowed: a readable TOML file")
-        except tomllib.TOMLDecodeError as exc:
-            parser.error(f"{where} is not valid TOML ({exc})")
+            data = read_toml_file(args.config)
+        except ValueError as exc:
+            parser.error(f"argument --config: {exc}")
         toml_keys = _toml_keys(data)
         if args.preset is not None:  # the flag names the preset; the file's other keys still apply
             data.pop("preset", None)
