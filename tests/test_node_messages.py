@@ -349,3 +349,20 @@ def test_frames_a_stray_frame_made_old_are_said_to_be_dropped(configure):
     assert lines == []
     assert _tick(node, 4) is not None  # its own frame (seq 5, t = 0.2) is older than the stray's
     assert len(lines) == 1 and f"{N} of its cars have a newer frame already" in lines[0]
+
+
+@pytest.mark.parametrize("kind", ["frame", "readings"])
+def test_inputs_a_stray_counter_made_old_are_said_to_be_dropped(configure, kind):
+    """A frame (or readings) numbered 500 ahead, within the gap, is taken; the real ones after it
+    are then older than the last taken and were dropped in silence, the controller going on with
+    the stray's data. Each is now dropped with a line; one sent again (the same number) is not."""
+    node, lines = _served(configure)
+    if kind == "frame":
+        stray = schema.encode_frame(RUN, schema.Frame(503, 0.15, np.ones(N, bool), POSITIONS, None, np.zeros((N, 2))))
+    else:
+        stray = schema.encode_readings(RUN, schema.Readings(503, 0.15, np.ones(N, bool), np.zeros(N)))
+    node.handle(kind, stray)
+    node.handle(kind, stray)  # sent again: taken once, no line
+    assert lines == []
+    _tick(node, 3)
+    assert len(lines) == 1 and f"{kind} 4 is older than {kind} 503, the last taken; dropped" in lines[0]

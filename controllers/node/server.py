@@ -239,6 +239,8 @@ class Node:
         return self.pending.t if self.pending is not None else self.last_tick_t
 
     def _check_input(self, m, last_seq: int, what: str) -> None:
+        if m.seq < last_seq:  # the same seq is a message sent again (after a lost reply): taken once, silently
+            raise schema.SchemaError(f"{what} {m.seq} is older than {what} {last_seq}, the last taken; dropped")
         if m.seq > last_seq + MAX_SEQ_GAP:
             raise schema.SchemaError(f"{what} {m.seq} is {m.seq - last_seq} after {what} {last_seq}, the last taken; "
                                      f"allowed: at most {MAX_SEQ_GAP} ahead")
