@@ -75,6 +75,12 @@ def reference_exp(request, monkeypatch):
     if request.param == "nudged":
         # The compiled kernels call math.exp (libm) or controllers.vector_math.exp, never np.exp:
         # only the numpy side moves.
+        # numba registers numpy's ufuncs the first time it compiles or loads a kernel in a process
+        # (numba.np.npyimpl, imported then): done under the patch, it finds a lambda for np.exp and
+        # fails. Load them now, with the real np.exp, whichever test this worker runs first.
+        from numba.core.registry import cpu_target
+
+        cpu_target.target_context.refresh()
         real = np.exp
         monkeypatch.setattr(np, "exp", lambda x, *a, **k: np.nextafter(real(x, *a, **k), np.inf))
     return request.param
