@@ -330,6 +330,9 @@ def params_from_message(message: dict) -> ControlParams:
 MAX_PARAMETER = 1e12
 #: ... and of every coordinate of the regions and the arena.
 MAX_COORDINATE = 1e6
+#: The most agents a control step serves (swarmsim.config's n_agents holds the simulator to it):
+#: a swarm's pair buffer grows as its size squared, and a fleet of 16,384 took seconds a tick.
+MAX_AGENTS = 10_000
 _POSITIVE = ("R", "alpha", "beta", "l_r", "l_a", "speed", "min_flight", "coverage_cell", "tolerance",
              "estimate_interval", "lost_timeout", "max_duration")
 _NON_NEGATIVE = ("Q", "B", "U_bar", "C_r", "C_a", "C_o", "C_c", "heading_gain", "halt_gain", "halt_time",
@@ -396,6 +399,8 @@ def check_params(params: ControlParams) -> None:
     if starts.ndim != 1 or len(starts) < 2 or starts[0] != 0 or np.any(np.diff(starts) < 1):
         raise ValueError(f"starts is {starts.tolist()}; allowed: 0 first, then each swarm's end, increasing "
                          f"(at least one agent a swarm)")
+    if starts[-1] > MAX_AGENTS:
+        raise ValueError(f"starts gives {int(starts[-1])} agents; allowed: at most {MAX_AGENTS}")
     s = len(starts) - 1
     regions, arena = params.regions, params.arena
     if regions.shape != (s, 4) or arena.shape != (4,):

@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from controllers.state import MAX_AGENTS
 from swarmsim.presets import PRESETS
 from swarmsim.testbed.profiles import TestbedParams
 from swarmsim.schema import ConfigError, Points, Spec, coerce, param, short_repr, specs, validate_fields
@@ -357,7 +358,7 @@ class SimConfig:
     """
 
     arena_size: float = param(20.0, ge=1.0, le=1e4)
-    n_agents: int = param(32, ge=1, le=10_000)
+    n_agents: int = param(32, ge=1, le=MAX_AGENTS)
     n_swarms: int = param(4, ge=1, le=10_000)
     n_targets: int = param(20, ge=0, le=10_000)
     duration: float = param(50.0, gt=0.0, le=1e6)

@@ -27,8 +27,9 @@ import pytest
 from controllers.node import schema, server
 from node_fakes import FakePublisher, FakeQuery
 from controllers.node.state import state_path_problem
-from controllers.state import check_params, params_from_message, params_to_message
+from controllers.state import MAX_AGENTS, check_params, params_from_message, params_to_message
 from swarmsim.config import SimConfig
+from swarmsim.schema import spec_of
 from swarmsim.loop.simulation import Simulation
 from swarmsim.testbed.link import TestbedLink
 from swarmsim.testbed.remote import RemoteClient
@@ -160,7 +161,7 @@ BAD_CONFIGURES = [
         region_cells=m["controller"]["params"]["region_cells"][::-1]), "region_cells differ"),
     ("region_cell_count 0", _params(region_cell_count=[0, 0, 0, 0]), "region_cell_count is [0, 0, 0, 0]"),
     ("a missing parameter", lambda m: m["controller"]["params"].pop("window"), "lacks controller.params.window"),
-    ("70,000 cars", _params(starts=[0, 70_000], regions=[[0.0, 0.0, 20.0, 20.0]]), "region_cells of shape"),
+    ("70,000 cars", _params(starts=[0, 70_000], regions=[[0.0, 0.0, 20.0, 20.0]]), "70000 agents; allowed: at most 10000"),
     ("track_alpha 2", _set("station.track_alpha", 2.0), "tracker alpha 2.0"),
     ("extrapolate_max -1", _set("station.extrapolate_max", -1.0), "extrapolate_max in [0, 1000]"),
     ("heading 'abc'", _set("reset.heading_angle", "abc"), "heading_angle a finite angle"),
@@ -184,17 +185,23 @@ def test_a_configure_message_the_controller_cannot_run_is_refused_with_its_reaso
     assert _configure(node, configure)["ok"] is True and _tick(node, 0) is not None  # and the node serves on
 
 
-def test_a_fleet_beyond_what_a_tick_message_carries_is_refused(configure):
+@pytest.mark.parametrize("agents", [MAX_AGENTS + 1, schema.MAX_AGENTS + 1])
+def test_a_fleet_beyond_what_the_control_step_serves_is_refused(configure, agents):
+    """16,384 cars took seconds a tick and 65,536 more memory than the machine has: a table of
+    more than MAX_AGENTS (the simulator's own bound) is refused, before the wire format's limit."""
     message = copy.deepcopy(configure)
     params = params_from_message(message["controller"]["params"])
     cells = params.region_cells[:1] | params.region_cells[1:].any(axis=0)
-    big = params._replace(starts=np.array([0, schema.MAX_AGENTS + 1]), regions=params.arena[None].copy(),
+    big = params._replace(starts=np.array([0, agents]), regions=params.arena[None].copy(),
                           region_cells=cells, region_cell_count=cells.reshape(1, -1).sum(axis=1))
-    check_params(big)  # a valid table: only the wire format limits the fleet
+    with pytest.raises(ValueError, match=f"allowed: at most {MAX_AGENTS}"):
+        check_params(big)
+    check_params(big._replace(starts=np.array([0, MAX_AGENTS])))  # the bound itself is served
     message["controller"]["params"] = params_to_message(big)
     node, lines = _node()
     reply = _configure(node, message)
-    assert reply["ok"] is False and f"allowed: 1-{schema.MAX_AGENTS}" in reply["error"]
+    assert reply["ok"] is False and f"allowed: at most {MAX_AGENTS}" in reply["error"]
+    assert spec_of(SimConfig, "n_agents").bounds.le == MAX_AGENTS  # the simulator never sends more
 
 
 @pytest.mark.parametrize("field", ["window", "min_samples", "min_agents", "coverage_candidates"])
