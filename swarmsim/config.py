@@ -416,6 +416,12 @@ class SimConfig:
              f"an integer in [0, agents per swarm = {self.agents_per_swarm}) (a swarm keeps one agent)"),
             ("start.warmup", ("duration",), start.warmup < self.duration,
              f"a number in [0, duration = {self.duration:g})"),
+            # A run steps whole control steps and ends at the first at or after the duration.
+            ("duration", ("timestep", "control_interval"), self.duration >= self.timestep * self.control_interval * (1 - 1e-9),
+             f"at least one control step, timestep x control_interval = {self.timestep * self.control_interval:g}"),
+            ("faults.fail_time", ("duration", "faults.fail_agents"),
+             self.faults.fail_agents == 0 or self.faults.fail_time < self.duration,
+             f"a time in [0, duration = {self.duration:g}) when agents fail (faults.fail_agents > 0)"),
         ]
 
     def to_dict(self) -> dict[str, Any]:

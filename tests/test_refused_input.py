@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import re
 import select
 import socket
 import stat
@@ -372,3 +373,79 @@ def test_every_commands_config_reader_words_a_bad_file_alike(tmp_path, capsys, m
         tails.append(err[0].partition("--config: ")[2])
     assert len(set(tails)) == 1, tails
     assert not out.exists()
+
+
+# -- a fourth QA pass: outputs over inputs, flags that were ignored, a fleet through the walls -------------
+
+def test_no_output_may_replace_a_file_the_run_reads(tmp_path, capsys):
+    """--summary or --rrd on the --config file, the vehicle file, the --replay summary or the node's
+    state file used to overwrite it with exit 0."""
+    config = tmp_path / "c.toml"
+    config.write_text("[swarm]\nC_o = 0.3\n")
+    vehicle = tmp_path / "pm.xml"
+    vehicle.write_text((REPO / "models/vehicles/point_mass/point_mass.xml").read_text())
+    summary = tmp_path / "s.json"
+    assert run_main(["--duration", "0.1", "--no-rrd", "--quiet", "--summary", str(summary)]) == 0
+    capsys.readouterr()
+    before = {p: p.read_bytes() for p in (config, vehicle, summary)}
+    cases = [(["--config", str(config), "--no-rrd", "--summary", str(config)], "--summary", "--config"),
+             (["--config", str(config), "--rrd", str(config)], "--rrd", "--config"),
+             (["--vehicle", str(vehicle), "--no-rrd", "--summary", str(vehicle)], "--summary", "--vehicle"),
+             (["--replay", str(summary), "--rrd", str(summary)], "--rrd", "--replay"),
+             (["--controller", "remote", "--node-state", str(summary), "--no-rrd", "--summary", str(summary)],
+              "--summary", "--node-state")]
+    for argv, out_flag, in_flag in cases:
+        line = _refused_in_process(["--duration", "0.1", *argv] if "--replay" not in argv else argv, capsys)
+        if in_flag == "--node-state":  # a summary is no node state: refused as that first
+            assert "argument --node-state" in line and "not a controller node state file" in line, line
+            continue
+        assert f"argument {out_flag}" in line and f"the {in_flag} file this run reads" in line, line
+    assert {p: p.read_bytes() for p in before} == before
+    state = tmp_path / "node.state"  # no file yet: the node this run starts would write it
+    for flag in ("--summary", "--rrd"):
+        line = _refused_in_process(["--duration", "0.1", "--controller", "remote", "--node-state", str(state),
+                                    *(["--no-rrd"] if flag == "--summary" else []), flag, str(state)], capsys)
+        assert f"argument {flag}" in line and "the --node-state file this run reads" in line, line
+    assert not state.exists()
+
+
+def test_a_damaged_node_state_is_refused_before_a_node_starts(tmp_path, capsys):
+    bad = tmp_path / "bad.state"
+    bad.write_text("garbage")
+    line = _refused_in_process(["--controller", "remote", "--no-rrd", "--node-state", str(bad)], capsys)
+    assert "argument --node-state" in line and "not a controller node state file" in line
+    assert "a path with no file yet" in line and bad.read_text() == "garbage"
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--no-rrd", "--rrd", "x.rrd"], "--no-rrd: not allowed with --rrd"),
+    (["--no-rrd", "--spawn"], "--no-rrd: not allowed with --spawn"),
+    (["--duration", "0.02", "--no-rrd"], "at least one control step, timestep x control_interval = 0.05"),
+    (["--fail-agents", "1@1000", "--duration", "1", "--no-rrd"], "a time in [0, duration = 1) when agents fail"),
+])
+def test_flags_that_were_accepted_and_ignored_are_refused(tmp_path, capsys, monkeypatch, argv, words):
+    """--no-rrd with --rrd recorded nothing, with --spawn opened nothing; a duration below one control
+    step ran one whole step (0.05 for 0.02); a failure after the end never happened."""
+    monkeypatch.chdir(tmp_path)
+    line = _refused_in_process(argv, capsys)
+    assert words in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_replay_is_refused_in_real_time(tmp_path, capsys):
+    summary = tmp_path / "s.json"
+    assert run_main(["--duration", "0.1", "--no-rrd", "--quiet", "--summary", str(summary)]) == 0
+    capsys.readouterr()
+    line = _refused_in_process(["--replay", str(summary), "--no-rrd", "--controller", "remote", "--realtime"], capsys)
+    assert "--realtime: not allowed with --replay" in line
+
+
+def test_a_fleet_the_arena_cannot_hold_stops_with_one_line_not_ok(tmp_path, capsys):
+    """100 agents in a 1 x 1 arena: packed contacts pushed 63 of them through the walls, some 4.7
+    beyond, and the run ended "ok". Now a numerical failure: exit 1, one line, a failed summary."""
+    summary = tmp_path / "s.json"
+    code = run_main(["--arena", "1", "--agents", "100", "--swarms", "1", "--duration", "0.5", "--no-rrd", "--quiet",
+                     "--summary", str(summary)])
+    line = one_line(capsys.readouterr().err, "beyond the walls of the arena [0, 1]^2", "of 100 agents out")
+    assert code == 1 and re.search(r"position of agent \d+ beyond", line)
+    assert json.loads(summary.read_text())["status"] == "failed"

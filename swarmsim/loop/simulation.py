@@ -170,6 +170,7 @@ class Simulation:
             found=np.zeros(len(self.targets), dtype=bool), targets=np.ascontiguousarray(self.targets, dtype=float),
             sim_steps=np.zeros(1, dtype=np.int64), detected_at=np.full(1, np.nan))
         self.guard = NumericsGuard(self.world.model, self.world.data, self.loop.controls) if guard else None
+        self._inside_buffer = np.zeros((cfg.n_agents, 2))
         # fail_agents: the last K agents of every swarm fail at fail_time (see config.FaultParams).
         self.failure_pending = faults.fail_agents > 0
         self.n_control_steps = math.ceil(round(cfg.duration / cfg.control_dt, 9))
@@ -224,6 +225,8 @@ class Simulation:
                     sensor.valid, ctl.params, ctl.state, self.adapter.law, la, self._settings(early_end))
             else:
                 reason, k = self._external_step(early_end)
+            if guard is not None:
+                self._check_inside()
             done += k
             self._steps_done += k
             if reason == stepper.NEED_NOISE:
@@ -238,6 +241,26 @@ class Simulation:
             elif reason != stepper.DONE:
                 return reason
         return stepper.DONE
+
+    #: How far beyond the arena's inner wall faces an agent's sensor site may be: an agent against a
+    #: wall keeps its hull, and so its site, inside but for the contact's millimetres of
+    #: penetration; farther, it is inside or through the wall, which contacts never allow.
+    WALL_TOLERANCE = 0.05
+
+    def _check_inside(self) -> None:
+        """NumericalError for the first agent beyond the walls: an arena too small for the fleet
+        (the contacts of agents packed too tight push some through a wall), or contacts gone bad.
+        Once per call of the compiled loop (once per control step when stepping), not per step."""
+        positions = self.world.read_positions(self._inside_buffer)
+        reach, L = self.WALL_TOLERANCE, self.cfg.arena_size
+        out = np.flatnonzero(np.any((positions < -reach) | (positions > L + reach), axis=1))
+        if len(out):
+            i = int(out[0])
+            x, y = positions[i]
+            raise NumericalError(
+                f"position of agent {i} beyond the walls of the arena [0, {L:g}]^2 at t={self.time:.2f}: ({x:.3g}, "
+                f"{y:.3g}), {len(out)} of {len(positions)} agents out (an arena too small for the fleet, whose "
+                f"packed contacts push agents through a wall, or a vehicle or contacts gone bad)", self.time, i, "position")
 
     def _external_step(self, early_end: bool) -> tuple[int, int]:
         """One control step around a controller that runs elsewhere: compiled sensing, the

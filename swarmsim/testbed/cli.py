@@ -83,6 +83,13 @@ def check_flags(args: argparse.Namespace, parser: argparse.ArgumentParser) -> No
         problem = state_path_problem(args.node_state)
         if problem is not None:  # else the node this run starts fails at its first checkpoint
             parser.error(f"argument --node-state: {problem}; allowed: {STATE_ALLOWED}")
+        from controllers.node.state import StateError, load_state
+
+        try:  # the node would refuse it after it started; refused here, before any work
+            load_state(args.node_state)
+        except StateError as exc:
+            parser.error(f"argument --node-state: {str(exc).partition('; allowed: ')[0]}; allowed: a state file "
+                         f"a node of this version wrote, or a path with no file yet (the node starts afresh)")
 
 
 def apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser, cfg, file_keys: set[str] = frozenset()):

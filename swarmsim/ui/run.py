@@ -278,6 +278,9 @@ def replay_from_summary(args: argparse.Namespace, parser: argparse.ArgumentParse
         parser.error(f"argument --replay: not allowed with {', '.join(given)}; a replay takes its whole "
                      "configuration and seed from the summary (allowed with it: --summary, --rrd, --no-rrd, "
                      "--spawn, --quiet)")
+    if getattr(args, "realtime", False):  # paced by the wall clock, a run's commands arrive when they may
+        parser.error("argument --realtime: not allowed with --replay; a replay must step as the recorded run did "
+                     "(allowed with it: --summary, --rrd, --no-rrd, --spawn, --quiet, --controller, --node)")
     path = args.replay
     if args.summary is not None and _same_file(args.summary, path):
         parser.error(f"argument --summary: {args.summary} is the summary --replay checks, which the replay would "
@@ -426,10 +429,19 @@ class Outputs:
             self._fail(f"argument {flag}: cannot write in {path.parent} ({exc.strerror or type(exc).__name__}); "
                        f"{allowed}")
 
-    def check_all(self, summary: Path | None, rrd: Path | None) -> None:
+    def check_all(self, summary: Path | None, rrd: Path | None, inputs: dict[str, Path | None] | None = None) -> None:
+        """``inputs``: the files the run reads (flag -> path), which no output may replace."""
         if summary is not None and rrd is not None and os.path.realpath(summary) == os.path.realpath(rrd):
             self._fail(f"argument --summary/--rrd: {rrd} would be both the summary and the recording (--rrd's "
                        "default is results/run_seed<SEED>.rrd); allowed: two different paths, or --no-rrd")
+        for out_flag, out in (("--summary", summary), ("--rrd", rrd)):
+            for in_flag, source in (inputs or {}).items():
+                # Regular files only, and the node's state file, which the node writes when it may not
+                # exist yet: a device such as /dev/null is read and written in place.
+                if out is not None and source is not None and (os.path.isfile(source) or in_flag == "--node-state") \
+                        and _same_file(out, source):
+                    self._fail(f"argument {out_flag}: {out} is the {in_flag} file this run reads, which it would "
+                               f"overwrite; allowed: another path")
         for flag, path in (("--summary", summary), ("--rrd", rrd)):
             if path is not None:
                 self.check(flag, path)
@@ -466,6 +478,10 @@ def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     testbed_cli.check_flags(args, parser)
+    if args.no_rrd and (args.rrd is not None or args.spawn):
+        parser.error(f"argument --no-rrd: not allowed with {'--rrd' if args.rrd is not None else '--spawn'}, "
+                     f"which {'names a recording' if args.rrd is not None else 'opens the recording'}; allowed: "
+                     f"one of them")
     if args.list_vehicles:
         vehicles = {name: Vehicle.load(name) for name in builtin_vehicles()}
         width = max(map(len, vehicles)), max(len(v.adapter) for v in vehicles.values())
@@ -482,7 +498,9 @@ def _main(argv: list[str] | None) -> int:
     default_rrd = None if args.replay is not None else Path("results") / f"run_seed{seed}.rrd"
     rrd = None if args.no_rrd else (args.rrd or default_rrd)
     outputs = Outputs(parser)
-    outputs.check_all(args.summary, rrd)
+    inputs = {"--config": args.config, "--replay": args.replay, "--node-state": args.node_state,
+              "--vehicle": Vehicle.load(cfg.vehicle).path}
+    outputs.check_all(args.summary, rrd, inputs)
 
     import mujoco
 
