@@ -259,6 +259,25 @@ def check_cluster_address(address: str) -> str:
     return address
 
 
+def _client_class(Client):
+    """Dask's Client, less the clean-up of one that never connected: a server that answers but
+    speaks no Dask left a half-built Client whose ``__del__`` waited 20 s to close it and then
+    printed a traceback ("Exception ignored in ... TimeoutError") after the one-line error."""
+
+    class ConnectedClient(Client):
+        _connected = False
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self._connected = True
+
+        def __del__(self):
+            if self._connected:
+                super().__del__()
+
+    return ConnectedClient
+
+
 class DaskEngine:
     """Trials on a Dask ``distributed`` cluster; workers need swarmsim (and the trial module)."""
 
@@ -274,7 +293,7 @@ class DaskEngine:
         logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
         if client is None:
             check_cluster_address(address)
-            self._client, self._owned = Client(address, timeout=timeout, set_as_default=False), True
+            self._client, self._owned = _client_class(Client)(address, timeout=timeout, set_as_default=False), True
         else:
             self._client, self._owned = client, False
         self.address = address or client.scheduler.address
