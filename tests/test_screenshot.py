@@ -91,3 +91,37 @@ def test_stopping_the_viewer_stops_its_launchers_child(tmp_path):
     while _alive(child) and time.monotonic() < deadline:
         time.sleep(0.02)
     assert proc.returncode is not None and not _alive(child)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--rrd", "{tmp}/absent.rrd"], "argument --rrd: no recording at"),
+    (["--rrd", "{tmp}/x.rrd", "--seed", "3"], "argument --seed: not allowed with --rrd"),
+    (["--out", "{tmp}"], "argument --out:"),
+    (["--rrd", "{tmp}/x.rrd", "--out", "{tmp}/x.rrd"], "is the --rrd recording"),
+    (["--out", "/proc/x.png"], "argument --out: cannot write in /proc"),
+])
+def test_bad_input_is_refused_before_any_run_or_viewer(tmp_path, capsys, monkeypatch, args, words):
+    """--out was first checked when the viewer saved its PNG, after the whole run (a traceback for
+    /proc, the recording replaced for --out = --rrd); a missing --rrd was a line without 'error:'."""
+    (tmp_path / "x.rrd").write_bytes(b"RRF2")
+    started = []
+    monkeypatch.setattr(screenshot, "take_screenshot", lambda *a, **k: started.append(a))
+    monkeypatch.setattr(screenshot, "missing_graphics", lambda: None)
+    with pytest.raises(SystemExit) as exit_:
+        screenshot.main([a.format(tmp=tmp_path) for a in args])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_.value.code == 2 and len(err) == 1 and words in err[0] and "error:" in err[0], err
+    assert started == [] and (tmp_path / "x.rrd").read_bytes() == b"RRF2"
+
+
+def test_a_viewer_failure_is_one_line_and_exit_1(tmp_path, capsys, monkeypatch):
+    (tmp_path / "x.rrd").write_bytes(b"RRF2")
+
+    def fails(*args, **kwargs):
+        raise RuntimeError("timed out after 60 s waiting for the time cursor")
+
+    monkeypatch.setattr(screenshot, "take_screenshot", fails)
+    monkeypatch.setattr(screenshot, "missing_graphics", lambda: None)
+    assert screenshot.main(["--rrd", str(tmp_path / "x.rrd"), "--out", str(tmp_path / "s.png"), "--time", "900"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "timed out" in err[0] and "within the recording" in err[0], err

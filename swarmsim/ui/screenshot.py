@@ -174,6 +174,27 @@ def _window_size(text: str) -> str:
     return f"{int(width)}x{int(height)}"
 
 
+def _out_problem(out: Path, rrd: Path | None) -> str | None:
+    """Why the PNG cannot be written at ``out`` (one line), or None; checked before any work."""
+    allowed = "allowed: a .png path in a folder this user can write"
+    if out.is_dir():
+        return f"{out} is a directory; {allowed}"
+    if rrd is not None and out.exists() and os.path.samefile(out, rrd):
+        return f"{out} is the --rrd recording, which the screenshot would replace; {allowed}"
+    folder = out.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        return f"{folder} is not a folder; {allowed}"
+    probe = folder / f".{out.name}.probe{os.getpid()}"  # the file system's own answer: /proc, read-only mounts
+    try:
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+        probe.unlink()
+    except OSError as exc:
+        return f"cannot write in {folder} ({exc.strerror or type(exc).__name__}); {allowed}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     from swarmsim.schema import SEED_SPEC, Bounds, OneLineParser, Spec, arg_type
 
@@ -186,6 +207,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--window-size", type=_window_size, default=WINDOW_SIZE,
                    help=f"viewer size in points, WIDTHxHEIGHT (default {WINDOW_SIZE})")
     args = p.parse_args(argv)
+    if args.rrd is not None:
+        if "--seed" in (argv if argv is not None else sys.argv[1:]) or any(
+                a.startswith("--seed=") for a in (argv if argv is not None else sys.argv[1:])):
+            p.error("argument --seed: not allowed with --rrd, whose recording is of a run already made; allowed: "
+                    "one of them")
+        if not args.rrd.is_file():
+            p.error(f"argument --rrd: no recording at {args.rrd}; allowed: an .rrd file that python -m swarmsim.run "
+                    f"wrote")
+    problem = _out_problem(args.out, args.rrd)
+    if problem:
+        p.error(f"argument --out: {problem}")
     if args.rrd is None:
         from swarmsim.config import SimConfig
 
@@ -208,13 +240,14 @@ def main(argv: list[str] | None = None) -> int:
 
                 rrd = Path(tmp) / f"run_seed{args.seed}.rrd"
                 run_with_recording(SimConfig(), args.seed, rrd)
-            elif not rrd.is_file():
-                print(f"swarmsim.ui.screenshot: no recording at {rrd}", file=sys.stderr)
-                return 2
             out = take_screenshot(rrd, args.out, args.time, args.window_size)
     except GraphicsMissing as exc:
         print(f"swarmsim.ui.screenshot: {exc}; {INSTALL_HINT}", file=sys.stderr)
         return 2
+    except (RuntimeError, OSError) as exc:  # the viewer stopped, or never showed the time asked (past the recording's end)
+        print(f"python -m swarmsim.ui.screenshot: error: {' '.join(str(exc).split())}"
+              f"{' (is --time within the recording?)' if args.rrd is not None else ''}", file=sys.stderr)
+        return 1
     print(f"screenshot: {out} (t = {args.time:g}, {time.monotonic() - t0:.0f} s)")
     return 0
 
