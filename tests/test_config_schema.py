@@ -149,7 +149,7 @@ def _corners() -> list[SimConfig]:
         ends.append((lo, hi))
     out = []
     for combo in itertools.product(*ends):
-        cfg = SimConfig()
+        cfg = SimConfig(duration=1e6)  # at least one control step at the largest (0.1 x 1000)
         for key, value in zip(keys, combo):
             head, _, rest = key.partition(".")
             if rest:
