@@ -16,12 +16,11 @@ sweep, through the experiments' sweep runner, so a killed run resumes; the cells
 from __future__ import annotations
 
 import dataclasses
-import sys
 from pathlib import Path
 
 from swarmsim.config import SimConfig, apply_preset, with_overrides
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
-from swarmsim.sweeps.files import atomic_write_text, sweep_outputs_problem
+from swarmsim.sweeps.files import atomic_write_text, output_folder_arg, sweep_outputs_problem
 from swarmsim.sweeps.runner import run_sweep
 from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci
@@ -89,7 +88,7 @@ def main(argv=None) -> int:
     # Bounded as the sweep commands' counts are: the task list is built in memory before any trial.
     p.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=100,
                    help=f"trials per configuration, at most {MAX_TRIALS} (default %(default)s)")
-    p.add_argument("--out", default="results/ablation", help="output folder (default %(default)s)")
+    p.add_argument("--out", type=output_folder_arg, default="results/ablation", help="output folder (default %(default)s)")
     p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0, help="base seed (default %(default)s)")
     p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=None,
                    help="worker processes (default: every CPU)")
@@ -132,4 +131,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from _cli import run  # benchmarks/_cli.py: one line and 130 / 143 on a signal
+
+    run(main)

@@ -669,4 +669,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    from _cli import run  # benchmarks/_cli.py: one line and 130 / 143 on a signal
+
+    run(main)

@@ -43,7 +43,7 @@ from swarmsim.config import SimConfig  # noqa: E402
 from swarmsim.loop import stepper  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
 from swarmsim.world.sensing import sense  # noqa: E402
-from swarmsim.schema import OneLineParser  # noqa: E402
+from swarmsim.schema import OneLineParser, count_arg  # noqa: E402
 from swarmsim.sweeps.runner import progress_bar  # noqa: E402
 
 
@@ -247,10 +247,9 @@ def stage_timers() -> dict:
 
 def main(argv=None) -> dict:
     parser = OneLineParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--reps", type=int, default=200, help="repetitions inside each timed call")
+    parser.add_argument("--reps", type=count_arg(1, 1_000_000), default=200,
+                        help="repetitions inside each timed call, at most 1000000 (default 200)")
     args = parser.parse_args(argv)
-    if args.reps < 1:
-        parser.error("--reps must be >= 1")
     r = {}
     parts = (lambda: elementwise(args.reps), lambda: fits(max(1, args.reps // 20)), lambda: forces(args.reps * 10),
              lambda: world_kernels(args.reps * 10), stage_timers)
@@ -275,4 +274,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    from _cli import run  # benchmarks/_cli.py: one line and 130 / 143 on a signal
+
+    run(main)

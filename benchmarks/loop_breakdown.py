@@ -94,7 +94,7 @@ from controllers.step import control_step  # noqa: E402
 from swarmsim.config import SimConfig, apply_preset  # noqa: E402
 from swarmsim.presets import PRESETS  # noqa: E402
 from swarmsim.loop.simulation import Simulation, signal_profile  # noqa: E402
-from swarmsim.schema import OneLineParser  # noqa: E402
+from swarmsim.schema import OneLineParser, count_arg  # noqa: E402
 from swarmsim.sweeps.runner import progress_bar  # noqa: E402
 from step_cost import _replay_steps, add_fault_flags, faults_from, refuse_bad_config  # noqa: E402  (benchmarks/step_cost.py, beside this script)
 
@@ -270,7 +270,7 @@ def loop_parts(cfg: SimConfig, seeds: list[int]) -> dict:
             "timed_total_us_per_physics_step": round(total, 3),
             "untimed_total_us_per_physics_step": round(untimed_wall / steps * 1e6, 3),
             "physics_steps": steps, "timed_copies_compile_s": round(compile_s, 1),
-            "fits_per_trial": n_fits / len(seeds),
+            "fits": int(n_fits), "fits_per_trial": n_fits / len(seeds),
             "fit_us_in_loop": round(ns["Eq. 19 fits"] / 1e3 / max(n_fits, 1.0), 3),
             "registration_checks_per_trial": float(acc[SETTLE_COUNT]) / len(seeds)}
 
@@ -480,7 +480,8 @@ def loop_by_difference(cfg: SimConfig, seeds: list[int], rounds: int = 3) -> dic
 
 def main(argv=None) -> dict:
     p = OneLineParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--trials", type=int, default=5, help="case-1 trials (seeds 1..N) per measurement")
+    p.add_argument("--trials", type=count_arg(1, 10_000), default=5,
+                   help="case-1 trials (seeds 1..N) per measurement, at most 10000 (default 5)")
     p.add_argument("--duration", type=float, default=None, help="override SimConfig.duration (default 50: case 1)")
     p.add_argument("--timestep", type=float, default=None, help="override SimConfig.timestep (default 0.025)")
     p.add_argument("--control-interval", type=int, default=None, help="override SimConfig.control_interval (default 2)")
@@ -488,8 +489,6 @@ def main(argv=None) -> dict:
     p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="the algorithm's preset (default swarmsim)")
     add_fault_flags(p)
     args = p.parse_args(argv)
-    if args.trials < 1:
-        p.error("--trials must be >= 1")
     cfg = SimConfig()
     if args.duration is not None:
         cfg = dataclasses.replace(cfg, duration=args.duration)
@@ -509,9 +508,9 @@ def main(argv=None) -> dict:
     bar.update()
     registers = record_registers(cfg, seeds)
     bar.update()
-    if len(registers) != parts["fits_per_trial"] * len(seeds):
+    if len(registers) != parts["fits"]:  # counts, not the per-trial mean times the trials (float rounding)
         raise SystemExit(f"loop_breakdown: {len(registers)} registers recorded, but the loop made "
-                         f"{parts['fits_per_trial'] * len(seeds):.0f} fits: update this script")
+                         f"{parts['fits']} fits: update this script")
     fits = fit_costs(cfg, registers) if registers else {"registers": 0}
     bar.update()
     split = loop_by_difference(cfg, seeds)
@@ -546,4 +545,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    from _cli import run  # benchmarks/_cli.py: one line and 130 / 143 on a signal
+
+    run(main)

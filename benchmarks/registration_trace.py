@@ -34,7 +34,6 @@ The last line printed is JSON.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
@@ -48,8 +47,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 
 from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, with_overrides  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
-from swarmsim.sweeps.tables import CASES, ROW_LABELS, table_config, table_seed  # noqa: E402
-from swarmsim.schema import OneLineParser  # noqa: E402
+from swarmsim.sweeps.tables import CASES, ROW_KEYS, ROW_LABELS, table_config, table_seed  # noqa: E402
+from swarmsim.schema import OneLineParser, count_arg  # noqa: E402
 from swarmsim.sweeps.runner import progress_bar  # noqa: E402
 
 #: A phase that starts this soon after its swarm's previous registration is a re-trigger.
@@ -167,8 +166,9 @@ def main(argv=None) -> dict:
     p.add_argument("--config", metavar="FILE", help="TOML file of config values over the preset (and its preset "
                                                     "key), as python -m swarmsim.experiments tables --config")
     p.add_argument("--rows", default=DEFAULT_ROWS, help=f"CASE:LABEL,... (default {DEFAULT_ROWS})")
-    p.add_argument("--trials", type=int, default=30, help="trials per row, the tables' first ones (default 30)")
-    p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
+    p.add_argument("--trials", type=count_arg(1, 100_000), default=30,
+                   help="trials per row, the tables' first ones, at most 100000 (default 30)")
+    p.add_argument("--workers", type=count_arg(1, 1024), default=2, help="process pool size (default 2)")
     args = p.parse_args(argv)
     from swarmsim.ui.experiments import UsageError, load_overrides
 
@@ -177,6 +177,14 @@ def main(argv=None) -> dict:
     except UsageError as e:
         p.error(str(e))
     file_preset = overrides.pop("preset", "paper")
+    if not isinstance(file_preset, str) or file_preset not in PRESET_NAMES:  # checked even when --preset wins
+        p.error(f"--config: preset {file_preset!r}; allowed: {', '.join(PRESET_NAMES)}")
+    for key in ROW_KEYS:  # each row sets them, as in the tables sweep
+        section, _, name = key.rpartition(".")
+        table = overrides.get(section, {}) if section else overrides
+        if isinstance(table, dict) and name in table:
+            p.error(f"--config: key {key!r} is set by each row of the tables; allowed: any key but "
+                    f"{', '.join(ROW_KEYS)}")
     args.preset = file_preset if args.preset is None else args.preset
     if args.preset not in PRESET_NAMES:
         p.error(f"unknown preset {args.preset!r}; allowed: {', '.join(PRESET_NAMES)}")
@@ -184,8 +192,6 @@ def main(argv=None) -> dict:
         rows = parse_row_list(args.rows)
     except ValueError as e:
         p.error(str(e))
-    if args.trials < 1 or args.workers < 1:
-        p.error("--trials and --workers must be integers >= 1")
     try:
         for c, label in rows:
             table_config(with_overrides(apply_preset(SimConfig(), args.preset), overrides), c, label).validate()
@@ -220,9 +226,13 @@ def main(argv=None) -> dict:
             for k in ("first", "retriggered")))
     out = {"preset": args.preset, "config": overrides, "trials": args.trials, "rows": report, "cpus": os.cpu_count(),
            "machine": platform.machine()}
-    print(json.dumps(out, allow_nan=True))
+    from benchmarks._cli import print_json
+
+    print_json(out)
     return out
 
 
 if __name__ == "__main__":
-    main()
+    from _cli import run  # benchmarks/_cli.py: one line and 130 / 143 on a signal
+
+    run(main)

@@ -32,7 +32,8 @@ from pathlib import Path
 
 from swarmsim.config import SimConfig, with_overrides
 from swarmsim.sweeps import Task, atomic_write_csv, atomic_write_text, make_engine, run_sweep, summarize
-from swarmsim.schema import OneLineParser
+from swarmsim.schema import OneLineParser, count_arg
+from swarmsim.sweeps.files import output_folder_arg, sweep_outputs_problem
 
 #: (label, [faults] overrides) in the table's order.
 CONDITIONS = (
@@ -80,12 +81,15 @@ def markdown(summary: list[dict], seeds: int, command: str) -> str:
 
 def main(argv: list[str] | None = None) -> str:
     p = OneLineParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per condition (default 20)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 0: this process)")
-    p.add_argument("--out", type=Path, default=Path("results/robustness"), help="output folder")
+    p.add_argument("--seeds", type=count_arg(2, 100_000, " (a confidence interval needs two)"), default=20,
+                   help="seeds 0..N-1 per condition, at most 100000 (default 20)")
+    p.add_argument("--workers", type=count_arg(0, 1024, " (0: this process)"), default=2,
+                   help="worker processes (default 2; 0: this process)")
+    p.add_argument("--out", type=lambda t: Path(output_folder_arg(t)), default=Path("results/robustness"), help="output folder")
     args = p.parse_args(argv)
-    if args.seeds < 2:
-        p.error("--seeds must be >= 2 (a confidence interval needs two)")
+    problem = sweep_outputs_problem(args.out, {"trials.csv": None}, ["summary.csv", "table.md"])
+    if problem is not None:  # found now, not in a traceback after the sweep
+        p.error(f"argument --out: {problem}")
     command = "python benchmarks/robustness_table.py" + (f" --seeds {args.seeds}" if args.seeds != 20 else "")
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -106,4 +110,6 @@ def main(argv: list[str] | None = None) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    from _cli import run  # benchmarks/_cli.py: one line and 130 / 143 on a signal
+
+    run(main)

@@ -280,6 +280,7 @@ def interleaved(cfg: SimConfig, seeds: list[int], rounds: int, bar=None) -> dict
     world's cost. ``ratio_by_seed`` is each seed's own median ratio, to show that spread.
     ``bar``: a progress bar advanced once per seed of a round, between the timed parts."""
     _fresh(cfg, seeds[0]).run(early_end=False)  # kernels loaded, caches hot
+    replay_us(cfg, seeds[0], 1)  # the replay's own compiled loop too: else round 1 times its compilation
     keys = ("loop", "loop_cpu", "floor", "floor_cpu", "replay", "replay_cpu", "step")
     per = {k: [] for k in keys}
     ratios, ratios_cpu, replay_ratios, own_ratios = [], [], [], []
@@ -435,4 +436,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    from _cli import run  # benchmarks/_cli.py: one line and 130 / 143 on a signal
+
+    run(main)

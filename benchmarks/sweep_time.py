@@ -25,7 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages first
 
 from swarmsim.schema import OneLineParser, count_arg  # noqa: E402
-from swarmsim.sweeps.files import sweep_outputs_problem  # noqa: E402
+from swarmsim.sweeps.files import output_folder_arg, sweep_outputs_problem  # noqa: E402
 from swarmsim.sweeps.tasks import MAX_TRIALS, MAX_WORKERS  # noqa: E402
 from swarmsim.sweeps.tables import table_outputs  # noqa: E402
 
@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     p.add_argument("--trials", type=count_arg(1, MAX_TRIALS), default=100,
                    help="trials per row of the timed tables sweep (default %(default)s, as README's figure)")
     p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=None, help="default: every CPU")
-    p.add_argument("--out", type=Path, default=None, help="keep the outputs here (default: a temporary folder)")
+    p.add_argument("--out", type=lambda t: Path(output_folder_arg(t)), default=None, help="keep the outputs here (default: a temporary folder)")
     p.add_argument("--efficiency", action="store_true", help="also measure the parallel efficiency (1 vs 2 workers)")
     args = p.parse_args(argv)
     if args.out is not None:  # the sweep would refuse it too, but after this script has started
@@ -78,4 +78,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from _cli import run  # benchmarks/_cli.py: one line and 130 / 143 on a signal
+
+    run(main)

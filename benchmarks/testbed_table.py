@@ -43,11 +43,12 @@ from swarmsim.config import with_overrides
 from swarmsim.loop.simulation import Simulation
 from swarmsim.scenarios import SCENARIOS
 from swarmsim.sweeps.stats import mean_ci
+from swarmsim.sweeps.files import folder_problem, output_folder_arg, output_problem
 from swarmsim.testbed.link import LocalClient, TestbedLink
 from swarmsim.testbed.remote import NodeProcess, RemoteClient, free_port
 from swarmsim.sweeps.runner import progress_bar
 from swarmsim.ui.run import summary_dict
-from swarmsim.schema import OneLineParser
+from swarmsim.schema import OneLineParser, count_arg
 
 METRICS = (("avg_time", "avg time", 2, ""), ("time_per_registration", "time per reg.", 2, ""),
            ("avg_error", "avg error", 3, ""), ("false_register_pct", "false reg.", 2, "%"),
@@ -206,11 +207,14 @@ def cell(values, decimals, unit) -> str:
 
 def main(argv=None) -> str:
     p = OneLineParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per condition (default 20)")
-    p.add_argument("--out", type=Path, default=Path("results/testbed"), help="output folder")
+    p.add_argument("--seeds", type=count_arg(2, 100_000, " (a confidence interval needs two)"), default=20,
+                   help="seeds 0..N-1 per condition, at most 100000 (default 20)")
+    p.add_argument("--out", type=lambda t: Path(output_folder_arg(t)), default=Path("results/testbed"), help="output folder")
     args = p.parse_args(argv)
-    if args.seeds < 2:
-        p.error("--seeds must be >= 2 (a confidence interval needs two)")
+    problem = folder_problem(args.out) or output_problem(args.out / "testbed.md") or \
+        output_problem(args.out / "trials.csv")
+    if problem is not None:  # found now, not in a traceback after every run
+        p.error(f"argument --out: {problem}; allowed: a folder where testbed.md and trials.csv can be written")
     args.out.mkdir(parents=True, exist_ok=True)
     base = SCENARIOS["case1"]()
     seeds = range(args.seeds)
@@ -297,4 +301,6 @@ def main(argv=None) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    from _cli import run  # benchmarks/_cli.py: one line and 130 / 143 on a signal
+
+    run(main)

@@ -25,7 +25,6 @@ The last line printed is JSON.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import platform
 import statistics
@@ -39,11 +38,12 @@ import mujoco
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages first
 sys.path.insert(1, str(Path(__file__).resolve().parent))
 import step_cost as step_cost_module  # noqa: E402  (the floor, loop and replay measurements)
+from _cli import print_json  # noqa: E402
 from swarmsim.config import SimConfig
 from swarmsim.loop.simulation import run_trial
 from swarmsim.sweeps import mean_ci
 from swarmsim.world.assembly import Vehicle, VehicleError, builtin_vehicles
-from swarmsim.schema import OneLineParser
+from swarmsim.schema import OneLineParser, count_arg
 from swarmsim.sweeps.runner import progress_bar
 
 METRICS = ("avg_time", "avg_error", "false_register_pct")
@@ -64,15 +64,14 @@ def step_cost(cfg: SimConfig, seeds: list[int], rounds: int, bar=None) -> dict:
 
 def main(argv=None) -> dict:
     p = OneLineParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per vehicle (default 20; 0: timing only)")
-    p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
-    p.add_argument("--rounds", type=int, default=3, help="timing rounds per measurement (default 3)")
-    p.add_argument("--timing-seeds", type=int, default=5,
+    p.add_argument("--seeds", type=count_arg(0, 100_000, " (0: timing only)"), default=20,
+                   help="seeds 0..N-1 per vehicle, at most 100000 (default 20; 0: timing only)")
+    p.add_argument("--workers", type=count_arg(1, 1024), default=2, help="process pool size (default 2)")
+    p.add_argument("--rounds", type=count_arg(1, 1000), default=3, help="timing rounds per measurement (default 3)")
+    p.add_argument("--timing-seeds", type=count_arg(1, 1000), default=5,
                    help="world seeds 0..N-1 timed together in each round of the step cost (default 5)")
-    p.add_argument("--vehicles", nargs="*", default=None, help="vehicles (default: every built-in)")
+    p.add_argument("--vehicles", nargs="+", default=None, help="vehicles (default: every built-in)")
     args = p.parse_args(argv)
-    if args.seeds < 0 or args.workers < 1 or args.rounds < 1 or args.timing_seeds < 1:
-        p.error("--seeds must be >= 0, and --workers, --rounds and --timing-seeds >= 1")
     vehicles = args.vehicles or list(builtin_vehicles())
     for v in vehicles:  # a bad name fails here, not in a worker
         try:
@@ -124,9 +123,11 @@ def main(argv=None) -> dict:
            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                        "mujoco": mujoco.__version__},
            "sweep_seconds": sweep_seconds, "vehicles": report}
-    print(json.dumps(out))
+    print_json(out)
     return out
 
 
 if __name__ == "__main__":
-    main()
+    from _cli import run  # benchmarks/_cli.py: one line and 130 / 143 on a signal
+
+    run(main)

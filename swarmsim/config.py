@@ -478,7 +478,7 @@ def preset_values(name: str) -> dict:
     """Every value any preset sets, as preset ``name`` has it (the defaults, ``SimConfig()``'s,
     where it sets none): so a preset gives the same algorithm whatever config it is applied to
     (``--preset swarmsim`` on a scenario built with the paper preset restores the defaults)."""
-    if name not in PRESETS:
+    if not isinstance(name, str) or name not in PRESETS:  # a TOML list or table is no name (and unhashable)
         raise ConfigError(f"preset must be one of {', '.join(PRESETS)} (got {short_repr(name)})", "preset")
     defaults = SimConfig()
     keys = sorted({key for table in PRESETS.values() for key in _dotted(table)})

@@ -61,7 +61,10 @@ def test_bad_rows_are_refused_naming_what_is_allowed(text):
 
 
 @pytest.mark.parametrize("text, words", [("[locating]\nfresh = true\n", "--config:"),
-                                         ('preset = "nope"\n', "unknown preset 'nope'"),
+                                         ('preset = "nope"\n', "preset 'nope'; allowed: swarmsim, paper"),
+                                         ('preset = ["paper"]\n', "preset ['paper']; allowed"),
+                                         ("duration = 10\n", "'duration' is set by each row"),
+                                         ("[search]\npolicy = \"roam\"\n", "'search.policy' is set by each row"),
                                          ("[locating\n", "is not valid TOML")])
 def test_a_bad_config_file_is_refused_in_one_line(tmp_path, capsys, text, words):
     config = tmp_path / "reading.toml"
@@ -70,3 +73,48 @@ def test_a_bad_config_file_is_refused_in_one_line(tmp_path, capsys, text, words)
         trace.main(["--config", str(config), "--rows", "1:4*", "--trials", "1"])
     err = capsys.readouterr().err.strip().splitlines()
     assert exit_.value.code == 2 and len(err) == 1 and words in err[0], err
+
+
+def test_a_signal_stops_the_script_and_its_workers_with_one_line():
+    """SIGTERM used to leave its two pool workers behind, waiting on a pipe for good (and Ctrl-C
+    printed a traceback): every benchmark script now ends in one line, 143 (130), its workers
+    gone (benchmarks/_cli.py)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, str(_PATH), "--trials", "200", "--workers", "2"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not _children(proc.pid):
+            time.sleep(0.2)
+        workers = _children(proc.pid)
+        assert workers, "the pool never started"
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        err = proc.communicate(timeout=60)[1]
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines() == ["registration_trace.py: terminated (SIGTERM); stopped before the end, "
+                                        "nothing more was written"], err
+    time.sleep(0.5)
+    assert not [pid for pid in workers if _alive(pid)], workers
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        return []
+    return [int(c) for c in text.split()]
+
+
+def _alive(pid: int) -> bool:
+    """A process that exists and is not a zombie (a zombie has exited; only its parent's reaping is left)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] != "Z"
+    except OSError:
+        return False

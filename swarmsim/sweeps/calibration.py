@@ -47,7 +47,7 @@ from swarmsim.config import SimConfig, with_overrides
 from swarmsim.presets import PAPER_RULES, _merge
 from swarmsim.schema import SEED_SPEC, Bounds, OneLineParser, Spec, arg_type, count_arg, spec_of
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
-from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text, sweep_outputs_problem
+from swarmsim.sweeps.files import atomic_write_csv, atomic_write_text, output_folder_arg, sweep_outputs_problem
 from swarmsim.sweeps.runner import nothing_left_if_stopped, report_stopped_sweep, report_write_failure, run_sweep
 from swarmsim.sweeps.seeds import derive_seed
 from swarmsim.sweeps.stats import mean_ci
@@ -211,7 +211,7 @@ def _main(argv) -> int:
     p.add_argument("--seed", type=arg_type(SEED_SPEC), default=0, help="base seed (default 0)")
     p.add_argument("--workers", type=count_arg(1, MAX_WORKERS), default=None,
                    help=f"worker processes, at most {MAX_WORKERS} (default: the CPUs available)")
-    p.add_argument("--out", default="results/calibration", help="output folder (default results/calibration)")
+    p.add_argument("--out", type=output_folder_arg, default="results/calibration", help="output folder (default results/calibration)")
     p.add_argument("--windows", default=",".join(map(str, GRID["window"])),
                    help="the stabilisation windows of the grid, comma-separated (default %(default)s)")
     p.add_argument("--tolerances", default=",".join(f"{t:g}" for t in GRID["tolerance"]),

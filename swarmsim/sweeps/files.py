@@ -210,6 +210,15 @@ def output_problem(path: str | os.PathLike, *, log: bool = False) -> str | None:
     return None
 
 
+def output_folder_arg(text: str) -> str:
+    """argparse type of an output folder flag: an empty path would be the current folder."""
+    import argparse
+
+    if not text.strip():
+        raise argparse.ArgumentTypeError("the folder path is empty; allowed: a folder path where files can be written")
+    return text
+
+
 def sweep_outputs_problem(out: str | os.PathLike, logs: Mapping[str, Sequence[str] | None],
                           outputs: Sequence[str] = ()) -> str | None:
     """Why a sweep command could not write its files in the folder ``out`` (one line, with what is
@@ -217,6 +226,8 @@ def sweep_outputs_problem(out: str | os.PathLike, logs: Mapping[str, Sequence[st
     (trials.csv and the like: name -> its columns, None for any) and ``outputs`` (written from
     the records at the end) must be absent or writable (:func:`output_problem`); and a log that
     exists must be one the sweep can resume (its header, as :func:`read_trials` checks it)."""
+    if not str(out).strip():  # Path("") is ".": the outputs would land wherever the command runs
+        return "the folder path is empty; allowed: a folder path where files can be written"
     out = Path(out)
     problem = folder_problem(out)
     if problem:

@@ -42,7 +42,7 @@ from swarmsim.sweeps import (
     trial_columns,
 )
 from swarmsim.sweeps import scaling as scaling_experiment
-from swarmsim.sweeps.files import read_toml_file, sweep_outputs_problem
+from swarmsim.sweeps.files import output_folder_arg, read_toml_file, sweep_outputs_problem
 from swarmsim.sweeps.runner import nothing_left_if_stopped, report_stopped_sweep, report_write_failure
 from swarmsim.sweeps import tables as tables_experiment
 from swarmsim.sweeps.scaling import (DEFAULT_TARGET_MARGIN, DETECTION_COLUMNS, DETECTION_META, DETECTION_TRIAL_FN,
@@ -110,7 +110,7 @@ def add_sweep_arguments(p: argparse.ArgumentParser, default_out: str = "results"
     p.add_argument("--preset", choices=PRESET_NAMES, default=None,
                    help=f"the algorithm: {default_preset} (default, {words[default_preset]}) or {other} "
                         f"({words[other]}); --config values override it")
-    p.add_argument("--out", default=None, metavar="DIR",
+    p.add_argument("--out", type=output_folder_arg, default=None, metavar="DIR",
                    help=f"output folder; nothing is written outside it (default: {default_out}, or "
                         f"{default_out}-{other} with --preset {other})")
     p.set_defaults(default_out=default_out, default_preset=default_preset)
