@@ -449,3 +449,26 @@ def test_a_fleet_the_arena_cannot_hold_stops_with_one_line_not_ok(tmp_path, caps
     line = one_line(capsys.readouterr().err, "beyond the walls of the arena [0, 1]^2", "of 100 agents out")
     assert code == 1 and re.search(r"position of agent \d+ beyond", line)
     assert json.loads(summary.read_text())["status"] == "failed"
+
+
+def test_an_empty_out_and_a_preset_that_is_no_name_are_refused(tmp_path, capsys, monkeypatch):
+    """--out "" was read as the current folder (tables, calibration wrote their files there); a
+    TOML list or table as preset raised TypeError (unhashable) with a 28-line traceback."""
+    from swarmsim.sweeps import calibration
+    from swarmsim.ui import experiments
+
+    monkeypatch.chdir(tmp_path)
+    for call in (lambda: experiments.main(["tables", "--trials", "1", "--out", ""]),
+                 lambda: calibration.main(["--out", ""])):
+        try:
+            code = call()
+        except SystemExit as exit_:
+            code = exit_.code
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and "the folder path is empty" in err[0], err
+    for text in ('preset = ["paper"]\n', "[preset]\nx = 1\n"):
+        (tmp_path / "p.toml").write_text(text)
+        code = experiments.main(["tables", "--config", "p.toml", "--trials", "1", "--out", "o"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and "preset must be one of swarmsim, paper" in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml"]
