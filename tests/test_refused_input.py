@@ -422,10 +422,12 @@ def test_a_damaged_node_state_is_refused_before_a_node_starts(tmp_path, capsys):
     (["--no-rrd", "--spawn"], "--no-rrd: not allowed with --spawn"),
     (["--duration", "0.02", "--no-rrd"], "at least one control step, timestep x control_interval = 0.05"),
     (["--fail-agents", "1@1000", "--duration", "1", "--no-rrd"], "a time in [0, duration = 1) when agents fail"),
+    (["--list-vehicles", "--config", "absent.toml"], "--list-vehicles: not allowed with --config"),
 ])
 def test_flags_that_were_accepted_and_ignored_are_refused(tmp_path, capsys, monkeypatch, argv, words):
     """--no-rrd with --rrd recorded nothing, with --spawn opened nothing; a duration below one control
-    step ran one whole step (0.05 for 0.02); a failure after the end never happened."""
+    step ran one whole step (0.05 for 0.02); a failure after the end never happened; --list-vehicles
+    listed and never read the --config file it was given."""
     monkeypatch.chdir(tmp_path)
     line = _refused_in_process(argv, capsys)
     assert words in line, line

@@ -364,6 +364,7 @@ def test_a_realtime_run_runs_on_the_wall_clock(tmp_path):
 @pytest.mark.parametrize("args, words", [
     (["--listen", "tcp/0.0.0.0:7447"], "loopback"),
     (["--checkpoint-every", "0"], "--checkpoint-every"),
+    (["--checkpoint-every", "5"], "no --state is given"),  # accepted and unused before
     (["--fleet", "a/b"], "--fleet"),
     (["--fault", "explode@3"], "--fault"),
 ])

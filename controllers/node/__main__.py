@@ -64,8 +64,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--fleet", type=_typed(check_fleet, FLEET_ALLOWED), default="fleet",
                    help="the fleet name in the key expressions swarmsim/FLEET/... (default fleet)")
     p.add_argument("--state", type=Path, help="state file: resumed from if it exists, checkpointed to")
-    p.add_argument("--checkpoint-every", type=_typed(_positive_int, "an integer >= 1"), default=20, metavar="K",
-                   help="control ticks between checkpoints of --state (default 20)")
+    p.add_argument("--checkpoint-every", type=_typed(_positive_int, "an integer >= 1"), default=None, metavar="K",
+                   help="control ticks between checkpoints of --state (default 20; only with --state)")
     p.add_argument("--exit-with-parent", action="store_true", help="exit when the process that started it exits")
     p.add_argument("--fault", type=_typed(_fault, FAULT_ALLOWED), metavar="KIND@K",
                    help="fault injection: crash (exit at once) or stall (stop answering) at control tick K")
@@ -74,6 +74,10 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    if args.checkpoint_every is not None and args.state is None:
+        parser().error("argument --checkpoint-every: sets how often the --state file is written, and no --state "
+                       "is given; allowed: --checkpoint-every with --state")
+    args.checkpoint_every = 20 if args.checkpoint_every is None else args.checkpoint_every
     if args.state is not None:
         from controllers.node.state import STATE_ALLOWED, state_path_problem
 

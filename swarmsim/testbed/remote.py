@@ -69,7 +69,7 @@ class NodeProcess:
                "--exit-with-parent"]
         if self.state is not None:
             cmd += ["--state", str(self.state)]
-        if self.checkpoint_every is not None:
+        if self.checkpoint_every is not None and self.state is not None:  # the node takes it only with --state
             cmd += ["--checkpoint-every", str(self.checkpoint_every)]
         return cmd
 

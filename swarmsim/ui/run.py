@@ -483,6 +483,11 @@ def _main(argv: list[str] | None) -> int:
                      f"which {'names a recording' if args.rrd is not None else 'opens the recording'}; allowed: "
                      f"one of them")
     if args.list_vehicles:
+        others = [f"--{k.replace('_', '-')}" for k, v in vars(args).items()
+                  if k not in ("list_vehicles", "quiet") and v != parser.get_default(k)]
+        if others:  # it lists and exits: they would be ignored (a --config file never even read)
+            parser.error(f"argument --list-vehicles: not allowed with {', '.join(others)}; allowed: "
+                         f"--list-vehicles alone (or with --quiet)")
         vehicles = {name: Vehicle.load(name) for name in builtin_vehicles()}
         width = max(map(len, vehicles)), max(len(v.adapter) for v in vehicles.values())
         for name, v in vehicles.items():
