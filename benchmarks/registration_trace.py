@@ -45,7 +45,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages first
 
-from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, with_overrides  # noqa: E402
+from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, first_key_set, with_overrides  # noqa: E402
 from swarmsim.loop.simulation import Simulation  # noqa: E402
 from swarmsim.sweeps.tables import CASES, ROW_KEYS, ROW_LABELS, table_config, table_seed  # noqa: E402
 from swarmsim.schema import OneLineParser, count_arg  # noqa: E402
@@ -179,12 +179,9 @@ def main(argv=None) -> dict:
     file_preset = overrides.pop("preset", "paper")
     if not isinstance(file_preset, str) or file_preset not in PRESET_NAMES:  # checked even when --preset wins
         p.error(f"--config: preset {file_preset!r}; allowed: {', '.join(PRESET_NAMES)}")
-    for key in ROW_KEYS:  # each row sets them, as in the tables sweep
-        section, _, name = key.rpartition(".")
-        table = overrides.get(section, {}) if section else overrides
-        if isinstance(table, dict) and name in table:
-            p.error(f"--config: key {key!r} is set by each row of the tables; allowed: any key but "
-                    f"{', '.join(ROW_KEYS)}")
+    key = first_key_set(overrides, ROW_KEYS)  # each row sets them, as in the tables sweep
+    if key is not None:
+        p.error(f"--config: key {key!r} is set by each row of the tables; allowed: any key but {', '.join(ROW_KEYS)}")
     args.preset = file_preset if args.preset is None else args.preset
     if args.preset not in PRESET_NAMES:
         p.error(f"unknown preset {args.preset!r}; allowed: {', '.join(PRESET_NAMES)}")

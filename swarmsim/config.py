@@ -453,6 +453,16 @@ def field_value(cfg: Any, key: str) -> Any:
     return cfg
 
 
+def first_key_set(overrides: dict, keys) -> str | None:
+    """The first of the dotted ``keys`` that the nested ``overrides`` (a --config file's) set, or None."""
+    for key in keys:
+        section, _, name = key.rpartition(".")
+        table = overrides.get(section, {}) if section else overrides
+        if isinstance(table, dict) and name in table:
+            return key
+    return None
+
+
 def _dotted(table: dict, prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in table.items():

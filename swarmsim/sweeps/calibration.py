@@ -43,7 +43,7 @@ import math
 import sys
 from pathlib import Path
 
-from swarmsim.config import SimConfig, with_overrides
+from swarmsim.config import SimConfig, first_key_set, with_overrides
 from swarmsim.presets import PAPER_RULES, _merge
 from swarmsim.schema import SEED_SPEC, Bounds, OneLineParser, Spec, arg_type, count_arg, spec_of
 from swarmsim.sweeps.engines import ProcessPoolEngine, default_workers
@@ -175,12 +175,10 @@ def reading_problem(reading: dict) -> str | None:
     preset = reading.pop("preset", "paper")
     if preset != "paper":
         return f"--config: preset {preset!r}; allowed: \"paper\" or no preset key (this calibrates the paper preset)"
-    for key in (*GRID_KEYS, *ROW_KEYS):
-        section, _, name = key.rpartition(".")
-        table = reading.get(section, {}) if section else reading
-        if isinstance(table, dict) and name in table:
-            return (f"--config: key {key!r} is set by each candidate of the calibration; allowed: any key but "
-                    f"{', '.join((*GRID_KEYS, *ROW_KEYS))}")
+    key = first_key_set(reading, (*GRID_KEYS, *ROW_KEYS))
+    if key is not None:
+        return (f"--config: key {key!r} is set by each candidate of the calibration; allowed: any key but "
+                f"{', '.join((*GRID_KEYS, *ROW_KEYS))}")
     try:
         with_overrides(table_config(SimConfig(), 1, "4*"), _merge(PAPER_RULES, reading)).validate()
     except ConfigError as e:

@@ -19,7 +19,7 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, with_overrides
+from swarmsim.config import PRESET_NAMES, ConfigError, SimConfig, apply_preset, first_key_set, with_overrides
 from swarmsim.schema import OneLineParser, arg_type, count_arg, spec_of
 from swarmsim.ui import signals
 from swarmsim.sweeps import (
@@ -186,12 +186,10 @@ def resolve_preset_and_out(args, overrides: dict) -> dict:
 def base_config(overrides: dict, reserved: Sequence[str] = ()) -> SimConfig:
     """The paper's setup with ``overrides`` applied (a ``preset`` key first); ``reserved`` dotted
     keys may not be set."""
-    for key in reserved:
-        section, _, name = key.rpartition(".")
-        table = overrides.get(section, {}) if section else overrides
-        if isinstance(table, dict) and name in table:
-            raise UsageError(f"--config: key {key!r} is set by each row of this experiment; "
-                             f"allowed: any key but {', '.join(reserved)}")
+    key = first_key_set(overrides, reserved)
+    if key is not None:
+        raise UsageError(f"--config: key {key!r} is set by each row of this experiment; "
+                         f"allowed: any key but {', '.join(reserved)}")
     try:
         setup = with_overrides(SimConfig(), PAPER_SETUP)
         preset = overrides.get("preset")
