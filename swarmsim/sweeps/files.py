@@ -226,8 +226,6 @@ def sweep_outputs_problem(out: str | os.PathLike, logs: Mapping[str, Sequence[st
     (trials.csv and the like: name -> its columns, None for any) and ``outputs`` (written from
     the records at the end) must be absent or writable (:func:`output_problem`); and a log that
     exists must be one the sweep can resume (its header, as :func:`read_trials` checks it)."""
-    if not str(out).strip():  # Path("") is ".": the outputs would land wherever the command runs
-        return "the folder path is empty; allowed: a folder path where files can be written"
     out = Path(out)
     problem = folder_problem(out)
     if problem:
